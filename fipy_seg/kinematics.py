@@ -1,0 +1,75 @@
+"""Mean-flow kinematics of each geometry: velocity and shear rate, in plain numpy.
+
+Chute (paper section 3.1), dimensionless depth zeta = z/delta in [-1, 0]:
+
+* linear:  u/u_s = 1 + zeta,               gammadot/gammadot_m = 1
+* bagnold: u/u_s = 1 - (-zeta)^(3/2),      gammadot/gammadot_m = (3/2) sqrt(-zeta)
+
+u_s is the surface velocity and gammadot_m = u_s/delta the depth-averaged shear rate, which
+is the shear rate in Gamma = d0 gammadot_m delta / D for both profiles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class ChuteProfile:
+    """A chute velocity profile in dimensionless form.
+
+    Attributes
+    ----------
+    name : str
+    velocity : callable
+        u(zeta)/u_s, zeta = z/delta in [-1, 0].
+    shear : callable
+        gammadot(zeta) / (u_s/delta); integrates to 1 over the depth.
+    """
+
+    name: str
+    velocity: Callable[[NDArray], NDArray]
+    shear: Callable[[NDArray], NDArray]
+
+
+CHUTE_PROFILES = {
+    "linear": ChuteProfile("linear", lambda z: 1.0 + np.asarray(z, float),
+                           lambda z: np.ones_like(np.asarray(z, float))),
+    "bagnold": ChuteProfile("bagnold", lambda z: 1.0 - np.abs(np.asarray(z, float)) ** 1.5,
+                            lambda z: 1.5 * np.sqrt(np.abs(np.asarray(z, float)))),
+}
+
+
+def chute_profile(profile: str | ChuteProfile) -> ChuteProfile:
+    """Look up a chute profile by name ("linear" or "bagnold") or pass one through."""
+    if isinstance(profile, ChuteProfile):
+        return profile
+    if profile not in CHUTE_PROFILES:
+        raise ValueError(f"profile must be one of {sorted(CHUTE_PROFILES)}, got {profile!r}")
+    return CHUTE_PROFILES[profile]
+
+
+def gamma_number(d0: float, shear_rate: float, depth: float, diffusivity: float) -> float:
+    """Gamma = d0 gammadot delta / D (paper eq. 3.6), from SI inputs.
+
+    Parameters
+    ----------
+    d0 : float
+        Reference diameter [m] (the median d50 of a log-normal distribution).
+    shear_rate : float
+        Depth-averaged shear rate u_s/delta [1/s].
+    depth : float
+        Flowing depth delta [m].
+    diffusivity : float
+        Diffusion coefficient D [m^2/s].
+    """
+    for name, v in (("d0", d0), ("shear_rate", shear_rate), ("depth", depth),
+                    ("diffusivity", diffusivity)):
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+    return d0 * shear_rate * depth / diffusivity
+

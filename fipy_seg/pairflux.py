@@ -1,0 +1,102 @@
+"""Antisymmetric, exponentially fitted discretisation of the percolation flux on faces.
+
+On a face whose normal is the z direction, between a lower cell L and an upper cell U, the
+percolation flux of class i (paper eq. 2.4 times c_i) is split into pair fluxes
+
+    G_ij = gammadot_f S_ij  phi_i^(ij) phi_j^(ji),        J_i = sum_j G_ij      [m/s]
+
+where the rising member of the pair is taken with weight w from below and 1 - w from above,
+and the sinking member the other way round. G_ji = -G_ij exactly, so sum_i J_i = 0 on every
+face: the mixture constraint sum_i c_i = 1 holds to round-off, whatever the grid.
+
+The weight is the Scharfetter-Gummel (exponential fitting) weight of the pair's Peclet number
+P_ij = gammadot_f |S_ij| h_f / D:
+
+    w(P) = 1 / (1 - exp(-P)) - 1 / P  = 1/2 + (coth(P/2) - 2/P) / 2,
+
+which is 1/2 + P/12 + O(P^3) for small P (second order across the layer) and tends to 1
+(upwind, bounded) for large P. ``fitted=False`` gives plain pair-by-pair upwinding (w = 1,
+first order).
+
+Algebraically J_i = phi_i,L A_L,i + phi_i,U A_U,i with coefficients that depend on the other
+classes only, so each class's equation is linear in its own concentration given the others:
+the form a FiPy convection and diffusion term can carry (see :mod:`fipy_seg.problem`).
+
+Plain numpy: this module never imports FiPy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def fitted_weight(peclet: NDArray) -> NDArray:
+    """Exponential-fitting weight w(P) = 1/(1 - e^-P) - 1/P for P >= 0 (w(0) = 1/2)."""
+    p = np.asarray(peclet, dtype=float)
+    small = p < 1e-3
+    ps = np.where(small, 1.0, p)
+    # -expm1(-P) = 1 - e^-P without cancellation; the series covers P -> 0.
+    big = 1.0 / -np.expm1(-ps) - 1.0 / ps
+    return np.where(small, 0.5 + p / 12.0 - p**3 / 720.0, big)
+
+
+class PairFlux:
+    """Percolation flux through a set of z-faces, for all classes at once.
+
+    Parameters
+    ----------
+    s : ndarray, shape (n, n)
+        Antisymmetric S matrix [m] (or dimensionless).
+    shear : ndarray, shape (F,)
+        Shear rate gammadot at each face [1/s] (or dimensionless, e.g. Gamma times the
+        profile's shear factor).
+    spacing : ndarray, shape (F,)
+        Distance between the centres of the two cells of each face [m].
+    diffusivity : float or ndarray, shape (F,)
+        D at each face [m^2/s]; sets the pair Peclet numbers of the fitted weights.
+    fitted : bool
+        Exponentially fitted weights (second order) or pair-by-pair upwinding (first order).
+    """
+
+    def __init__(self, s: NDArray, shear: NDArray, spacing: NDArray,
+                 diffusivity: float | NDArray, fitted: bool = True) -> None:
+        s = np.asarray(s, dtype=float)
+        shear = np.asarray(shear, dtype=float)
+        m = s[:, :, None] * shear[None, None, :]
+        if fitted:
+            peclet = np.abs(m) * (np.asarray(spacing, float) / np.asarray(diffusivity, float))
+            w = fitted_weight(peclet)
+        else:
+            w = np.ones_like(m)
+        # alpha_ij: weight of class i's lower-cell value in the pair (i, j).
+        alpha = np.where(s[:, :, None] > 0, w, 1.0 - w)
+        self.k1 = m * alpha * (1.0 - alpha)
+        self.k2 = m * alpha**2
+        self.k3 = m * (1.0 - alpha) ** 2
+        self.n = s.shape[0]
+
+    def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
+        """Coefficients (A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i.
+
+        ``lower`` and ``upper`` (shape (n, F)) are the concentrations in the cells below and
+        above each face. A_L,i and A_U,i depend on the other classes only (S_ii = 0).
+        """
+        a_lower = np.einsum("ijf,jf->if", self.k1, lower) + np.einsum("ijf,jf->if", self.k2, upper)
+        a_upper = np.einsum("ijf,jf->if", self.k3, lower) + np.einsum("ijf,jf->if", self.k1, upper)
+        return a_lower, a_upper
+
+    def flux(self, lower: NDArray, upper: NDArray) -> NDArray:
+        """Percolation flux J_i through each face, shape (n, F), positive upwards."""
+        a_lower, a_upper = self.coefficients(lower, upper)
+        return lower * a_lower + upper * a_upper
+
+    def jacobian(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
+        """Derivatives dJ_i/d lower_j and dJ_i/d upper_j, each shape (n, n, F)."""
+        a_lower, a_upper = self.coefficients(lower, upper)
+        d_lower = lower[:, None, :] * self.k1 + upper[:, None, :] * self.k3
+        d_upper = lower[:, None, :] * self.k2 + upper[:, None, :] * self.k1
+        idx = np.arange(self.n)
+        d_lower[idx, idx, :] += a_lower
+        d_upper[idx, idx, :] += a_upper
+        return d_lower, d_upper

@@ -1,0 +1,107 @@
+"""Time (or streamwise) marching of a :class:`~fipy_seg.problem.SegregationProblem`.
+
+Implicit steps with sweeps to a tolerance; a step whose sweeps do not converge is rejected
+and retried with half the step (large steps break the Picard iteration long before they
+break the implicit scheme). Steps grow by a factor 2 after steps that took at most half the allowed sweeps, up to
+``dt_max``.
+Steady state is declared when the largest rate of change max |c - c_old| / dt falls below
+``steady_tol``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm.auto import tqdm
+
+from fipy_seg.problem import SegregationProblem
+from fipy_seg.steady1d import ConvergenceError
+
+
+@dataclass
+class MarchReport:
+    """What a march did: steps, rejections, sweeps, final time and rate, and saved frames."""
+
+    steps: int = 0
+    rejected: int = 0
+    sweeps: int = 0
+    max_sweeps_used: int = 0
+    time: float = 0.0
+    rate: float = np.inf
+    steady: bool = False
+    times: list[float] = field(default_factory=list)
+    frames: list[NDArray] = field(default_factory=list)
+
+
+def march(problem: SegregationProblem, t_end: float | None = None,
+          steady_tol: float | None = None, dt0: float = 1e-4, dt_max: float = 0.1,
+          dt_min: float = 1e-12, tol: float = 1e-12, max_sweeps: int = 30,
+          max_steps: int = 100_000, record: bool = False, progress: bool | None = None,
+          ) -> MarchReport:
+    """March until ``t_end`` or until steady (at least one of them must be given).
+
+    Parameters
+    ----------
+    t_end : float, optional
+        Final time (or streamwise distance).
+    steady_tol : float, optional
+        Stop when max |c - c_old| / dt < steady_tol.
+    dt0, dt_max, dt_min : float
+        First, largest and smallest step.
+    tol, max_sweeps : float, int
+        Sweep tolerance on max |change| and sweeps allowed per step.
+    record : bool
+        Keep the state after every step in ``report.frames`` (with ``report.times``).
+    progress : bool or None
+        Progress bar; None shows it only on a terminal.
+    """
+    if t_end is None and steady_tol is None:
+        raise ValueError("march needs t_end or steady_tol")
+    for name, v in (("dt0", dt0), ("dt_max", dt_max), ("tol", tol)):
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+    rep = MarchReport()
+    if record:
+        rep.times.append(0.0)
+        rep.frames.append(problem.values)
+    dt = min(dt0, dt_max) if t_end is None else min(dt0, dt_max, t_end)
+    bar = tqdm(total=None if t_end is None else t_end, disable=None if progress is None
+               else not progress, unit="t", leave=False)
+    try:
+        while rep.steps < max_steps:
+            old = problem.values
+            sweeps, change = problem.step(dt, tol, max_sweeps)
+            rep.sweeps += sweeps
+            if not change < tol:
+                problem.reject()
+                rep.rejected += 1
+                dt *= 0.5
+                if dt < dt_min:
+                    raise ConvergenceError(f"sweeps did not converge at t = {rep.time:.6g} "
+                                           f"even with dt = {dt:.3g}")
+                continue
+            rep.steps += 1
+            rep.max_sweeps_used = max(rep.max_sweeps_used, sweeps)
+            rep.time += dt
+            rep.rate = float(np.abs(problem.values - old).max() / dt)
+            bar.update(dt if t_end is not None else 0)
+            bar.set_postfix(t=f"{rep.time:.4g}", rate=f"{rep.rate:.2e}", refresh=False)
+            if record:
+                rep.times.append(rep.time)
+                rep.frames.append(problem.values)
+            if steady_tol is not None and rep.rate < steady_tol:
+                rep.steady = True
+                break
+            if t_end is not None and rep.time >= t_end * (1 - 1e-12):
+                break
+            if sweeps <= max_sweeps // 2:
+                dt = min(2.0 * dt, dt_max)
+            if t_end is not None:
+                dt = min(dt, t_end - rep.time)
+        else:
+            raise ConvergenceError(f"march reached max_steps = {max_steps} at t = {rep.time:.6g}")
+    finally:
+        bar.close()
+    return rep

@@ -1,0 +1,158 @@
+"""Verification of the steady chute solver (paper eq. 3.6 with eq. 3.9 or 3.7)."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_bvp
+
+from conftest import observed_order
+from fipy_seg import bin_distribution, distribution, s_matrix
+from fipy_seg.chute import solve_steady
+from fipy_seg.kinematics import chute_profile
+
+# physics.md section 2: tridisperse a = 1, 2, 3, equal fractions, mass constraint, Gamma = 10.
+TRIDISPERSE_TABLE = np.array([
+    [0.00, 0.58619, 0.29780, 0.11601],
+    [0.25, 0.45340, 0.34698, 0.19962],
+    [0.50, 0.32149, 0.36088, 0.31764],
+    [0.75, 0.20821, 0.33111, 0.46068],
+    [1.00, 0.12406, 0.26890, 0.60704],
+])
+
+
+def bidisperse_exact(zeta, m, P):
+    """Small-particle fraction, mass constraint, no-flux, uniform shear (physics.md 2)."""
+    a = -np.expm1(-m * P)
+    return a / (a + np.exp(P * (zeta - m)) * -np.expm1(-(1 - m) * P))
+
+
+@pytest.mark.parametrize("gamma, m", [(10.0, 0.5), (100.0, 0.3)])
+def test_bidisperse_closed_form_second_order(gamma, m):
+    a = [1.0, 2.0]
+    P = gamma * abs(s_matrix(a)[0, 1])
+    cells = [40, 80, 160, 320]
+    errors = []
+    for n in cells:
+        r = solve_steady(a, [m, 1 - m], gamma, "mass", cells=n)
+        errors.append(np.abs(r.phi[0] - bidisperse_exact(r.z + 1, m, P)).max())
+    order = observed_order(cells, errors)
+    assert 1.8 < order < 2.2, (errors, order)
+    assert errors[-1] < 2e-4 * (P / 10) ** 2
+
+
+def test_tridisperse_reference_table():
+    r = solve_steady([1.0, 2.0, 3.0], [1 / 3] * 3, 10.0, "mass", cells=400)
+    # the table includes the walls: extrapolate from the cell centres with the same profile
+    for zeta, *expected in TRIDISPERSE_TABLE:
+        got = np.array([np.interp(zeta - 1, r.z, row, left=np.nan, right=np.nan) for row in r.phi])
+        if zeta in (0.0, 1.0):
+            edge = 0 if zeta == 0.0 else -1
+            step = 1 if edge == 0 else -1
+            got = 1.5 * r.phi[:, edge] - 0.5 * r.phi[:, edge + step]
+        np.testing.assert_allclose(got, expected, atol=2e-3)
+        np.testing.assert_allclose(got, expected, atol=1e-4)  # what it actually reaches
+
+
+def test_invariants_and_outputs():
+    c = bin_distribution(distribution("lognormal", sigma=0.3), 20, 0.5, 2.0)
+    r = solve_steady(c, None, 175.0, "mass")
+    assert r.phi.shape == (20, 100) and r.z.shape == (100,)
+    assert r.z[0] == pytest.approx(-1 + 0.005) and r.z[-1] == pytest.approx(-0.005)
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, atol=1e-10)
+    assert r.phi.min() >= 0
+    assert r.diagnostics["max_sum_error"] < 1e-10
+    np.testing.assert_allclose(r.phi.mean(axis=1), c.fractions, atol=1e-12)  # eq. 3.9
+    # large grains on top: mean diameter increases towards the surface
+    assert np.all(np.diff(r.mean_diameter) > 0)
+    np.testing.assert_allclose(0.5 * (r.top_average + r.bottom_average), c.fractions, atol=1e-12)
+    assert r.top_average @ c.diameters > r.bottom_average @ c.diameters
+
+
+@pytest.mark.parametrize("profile", ["linear", "bagnold"])
+def test_flux_constraint(profile):
+    a, f = [1.0, 1.5, 2.0], [0.2, 0.5, 0.3]
+    r = solve_steady(a, f, 50.0, "flux", cells=100, profile=profile)
+    u = chute_profile(profile).velocity(r.z)
+    np.testing.assert_allclose(r.phi @ u / u.sum(), f, atol=1e-12)  # eq. 3.7
+    mass = solve_steady(a, f, 50.0, "mass", cells=100, profile=profile)
+    # the flux constraint weights the fast surface: the bed below holds more fines
+    assert r.phi[0, 0] > mass.phi[0, 0]
+
+
+def test_no_segregation_without_percolation():
+    r = solve_steady([1.0, 2.0, 3.0], [0.2, 0.3, 0.5], 100.0, B=0.0)
+    np.testing.assert_allclose(r.phi, np.array([[0.2], [0.3], [0.5]]) * np.ones(100), atol=1e-14)
+    r = solve_steady([1.0, 2.0, 3.0], [0.2, 0.3, 0.5], 0.0)
+    np.testing.assert_allclose(r.phi, np.array([[0.2], [0.3], [0.5]]) * np.ones(100), atol=1e-14)
+
+
+def test_upwind_option_is_first_order():
+    a = [1.0, 2.0]
+    P = 30 * abs(s_matrix(a)[0, 1])
+    cells = [40, 80, 160]
+    err = [np.abs(solve_steady(a, [0.5, 0.5], 30.0, cells=n, fitted=False).phi[0]
+                  - bidisperse_exact(-1 + (np.arange(n) + 0.5) / n + 1, 0.5, P)).max()
+           for n in cells]
+    assert 0.8 < observed_order(cells, err) < 1.2
+
+
+def _bvp_reference(classes, gamma, z):
+    """Independent solution by collocation (scipy solve_bvp) of phi' = Gamma phi (S phi),
+    M' = phi with M(-1) = 0, M(0) = f."""
+    s = s_matrix(classes.diameters)
+    n = classes.n
+    f = classes.fractions
+
+    def rhs(x, y):
+        phi = y[:n]
+        return np.vstack([gamma * phi * (s @ phi), phi])
+
+    def bc(ya, yb):
+        return np.concatenate([ya[n:], yb[n:] - f])
+
+    guess = solve_steady(classes, None, gamma, "mass", cells=800)
+    mesh = np.concatenate([[-1.0], guess.z, [0.0]])
+    phi0 = np.array([np.interp(mesh, guess.z, row) for row in guess.phi])
+    m0 = np.concatenate([np.zeros((n, 1)), np.cumsum(phi0[:, 1:] * np.diff(mesh), axis=1)], axis=1)
+    sol = solve_bvp(rhs, bc, mesh, np.vstack([phi0, m0]), tol=1e-9, max_nodes=200000)
+    assert sol.success, sol.message
+    return sol.sol(z)[:n]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n, gamma", [(50, 200.0), (10, 200.0), (50, 10.0)])
+def test_default_resolution_accuracy_bar(n, gamma):
+    """The issue's bar: L1 distance between distributions < 0.01 at every depth, default cells."""
+    c = bin_distribution(distribution("lognormal", sigma=0.3), n, 0.5, 2.0)
+    r = solve_steady(c, None, gamma, "mass")
+    ref = _bvp_reference(c, gamma, r.z)
+    l1 = np.abs(r.phi - ref).sum(axis=0).max()
+    assert l1 < 0.01
+    assert l1 < 2e-3                  # the margin it actually has
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(diameters=[1.0, -2.0]), "diameters must be finite and > 0"),
+    (dict(diameters=[1.0, np.nan]), "diameters must be finite and > 0"),
+    (dict(diameters=[1.0]), "at least 2 size classes"),
+    (dict(fractions=[0.5, -0.5]), "fractions must be finite and >= 0"),
+    (dict(fractions=[0.5, np.inf]), "fractions must be finite and >= 0"),
+    (dict(fractions=[0.5, 0.6]), "fractions must sum to 1"),
+    (dict(fractions=[0.2, 0.3, 0.5]), "fractions must have one entry per class"),
+    (dict(Gamma=-1.0), "Gamma must be a finite number >= 0"),
+    (dict(Gamma=np.nan), "Gamma must be a finite number >= 0"),
+    (dict(cells=4), "cells must be an integer >= 8"),
+    (dict(cells=20.5), "cells must be an integer >= 8"),
+    (dict(constraint="volume"), "constraint must be one of"),
+    (dict(profile="parabolic"), "profile must be one of"),
+])
+def test_bad_input_is_rejected_before_solving(kwargs, match):
+    args = dict(diameters=[1.0, 2.0], fractions=[0.5, 0.5], Gamma=10.0)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        solve_steady(**args)
+
+
+def test_fractions_within_tolerance_are_renormalised():
+    with pytest.warns(UserWarning, match="renormalised"):
+        r = solve_steady([1.0, 2.0], [0.5, 0.5 + 1e-9], 10.0)
+    np.testing.assert_allclose(r.phi.mean(axis=1), [0.5, 0.5], atol=1e-9)

@@ -1,0 +1,61 @@
+import numpy as np
+
+from fipy_seg.pairflux import PairFlux, fitted_weight
+from fipy_seg.percolation import s_matrix
+
+
+def _random_case(n=6, faces=9, seed=3):
+    rng = np.random.default_rng(seed)
+    s = s_matrix(np.sort(rng.uniform(0.6, 1.8, n)))
+    shear = rng.uniform(1.0, 300.0, faces)
+    lower = rng.dirichlet(np.ones(n), faces).T
+    upper = rng.dirichlet(np.ones(n), faces).T
+    return s, shear, lower, upper
+
+
+def test_weight_limits_and_series_continuity():
+    assert fitted_weight(0.0) == 0.5
+    assert abs(fitted_weight(1e3) - (1 - 1e-3)) < 1e-12
+    p = np.array([0.999e-3, 1.001e-3])
+    w = fitted_weight(p)
+    assert abs(w[1] - w[0]) < 1e-6
+    np.testing.assert_allclose(fitted_weight(np.array([2.0])),
+                               1 / (1 - np.exp(-2.0)) - 0.5, rtol=1e-14)
+
+
+def test_pair_fluxes_cancel_across_classes():
+    s, shear, lower, upper = _random_case()
+    for fitted in (True, False):
+        j = PairFlux(s, shear, np.full(9, 0.01), 1.0, fitted).flux(lower, upper)
+        np.testing.assert_allclose(j.sum(axis=0), 0.0, atol=1e-13 * np.abs(j).max())
+
+
+def test_flux_equals_pair_sum_definition():
+    s, shear, lower, upper = _random_case(n=3, faces=1)
+    h, w = 0.05, None
+    j = PairFlux(s, shear, np.array([h]), 1.0).flux(lower, upper)
+    expect = np.zeros(3)
+    for i in range(3):
+        for k in range(3):
+            if s[i, k] == 0:
+                continue
+            w = fitted_weight(abs(s[i, k]) * shear[0] * h)
+            up_i = w if s[i, k] > 0 else 1 - w       # rising member: weight w from below
+            ci = up_i * lower[i, 0] + (1 - up_i) * upper[i, 0]
+            ck = (1 - up_i) * lower[k, 0] + up_i * upper[k, 0]
+            expect[i] += shear[0] * s[i, k] * ci * ck
+    np.testing.assert_allclose(j[:, 0], expect, rtol=1e-13)
+
+
+def test_jacobian_matches_finite_differences():
+    s, shear, lower, upper = _random_case(n=4, faces=3)
+    pf = PairFlux(s, shear, np.full(3, 0.02), 1.0)
+    d_lower, d_upper = pf.jacobian(lower, upper)
+    eps = 1e-7
+    for j in range(4):
+        dl = np.zeros_like(lower)
+        dl[j] = eps
+        fd = (pf.flux(lower + dl, upper) - pf.flux(lower - dl, upper)) / (2 * eps)
+        np.testing.assert_allclose(d_lower[:, j, :], fd, rtol=1e-6, atol=1e-8)
+        fd = (pf.flux(lower, upper + dl) - pf.flux(lower, upper - dl)) / (2 * eps)
+        np.testing.assert_allclose(d_upper[:, j, :], fd, rtol=1e-6, atol=1e-8)

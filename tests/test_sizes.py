@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+from scipy import integrate
+
+from fipy_seg.sizes import (DISTRIBUTIONS, TabulatedDistribution, bin_distribution, check_fractions,
+                            discrete, distribution)
+
+
+@pytest.mark.parametrize("name", sorted(DISTRIBUTIONS))
+def test_table1_density_and_cdf_agree(name):
+    # The bins use the cdf; the figures plot the pdf: they must describe the same f(a).
+    dist = distribution(name)
+    total, _ = integrate.quad(lambda x: float(dist.pdf(x)), 0, 40, limit=200, points=[1, 3, 5])
+    assert total == pytest.approx(float(dist.cdf(40) - dist.cdf(0)), abs=1e-8)
+    assert float(dist.cdf(40) - dist.cdf(0)) > 0.9999
+
+
+def test_bin_fractions_are_exact_integrals_renormalised():
+    dist = distribution("lognormal", sigma=0.3)
+    c = bin_distribution(dist, 10, 0.5, 2.0)
+    mass = np.array([integrate.quad(lambda x: float(dist.pdf(x)), lo, hi)[0]
+                     for lo, hi in zip(c.edges[:-1], c.edges[1:])])
+    np.testing.assert_allclose(c.fractions, mass / mass.sum(), rtol=1e-10)
+    np.testing.assert_allclose(c.diameters, 0.5 * (c.edges[1:] + c.edges[:-1]))
+    assert c.fractions.sum() == pytest.approx(1.0, abs=1e-15)
+
+
+def test_diameter_rules_and_log_spacing():
+    dist = distribution("uniform", low=1.0, high=5.0)
+    c = bin_distribution(dist, 4, 1.0, 5.0, spacing="log", diameter="geometric")
+    np.testing.assert_allclose(np.diff(np.log(c.edges)), np.log(5.0) / 4)
+    np.testing.assert_allclose(c.diameters, np.sqrt(c.edges[1:] * c.edges[:-1]))
+    m = bin_distribution(dist, 4, 1.0, 5.0, diameter="mean")
+    np.testing.assert_allclose(m.diameters, [1.5, 2.5, 3.5, 4.5], rtol=1e-10)  # uniform density
+    np.testing.assert_allclose(m.fractions, 0.25)
+
+
+def test_tabulated_sieve_data_from_arrays_and_csv(tmp_path):
+    edges = [0.5, 1.0, 2.0, 4.0]
+    frac = [0.2, 0.5, 0.3]
+    tab = TabulatedDistribution(edges, frac)
+    c = bin_distribution(tab, [0.5, 1.0, 1.5, 2.0, 4.0], None, None)
+    np.testing.assert_allclose(c.fractions, [0.2, 0.25, 0.25, 0.3], rtol=1e-14)
+    path = tmp_path / "sieve.csv"
+    path.write_text("size_low,size_high,fraction\n0.5,1.0,0.2\n1.0,2.0,0.5\n2.0,4.0,0.3\n")
+    again = TabulatedDistribution.from_csv(path)
+    np.testing.assert_array_equal(again.cdf([0.75, 3.0]), tab.cdf([0.75, 3.0]))
+
+
+def test_fraction_checks():
+    with pytest.warns(UserWarning, match="renormalised"):
+        f = check_fractions([0.5, 0.5 + 1e-8])
+    assert f.sum() == pytest.approx(1.0, abs=1e-15)
+    with pytest.raises(ValueError, match="fractions must sum to 1"):
+        check_fractions([0.5, 0.6])
+    with pytest.raises(ValueError, match="fractions must be finite and >= 0"):
+        check_fractions([1.5, -0.5])
+    with pytest.raises(ValueError, match="fractions must be finite"):
+        check_fractions([np.nan, 1.0])
+
+
+@pytest.mark.parametrize("diameters, match", [
+    ([1.0], "at least 2"), ([1.0, -2.0], "> 0"), ([1.0, np.inf], "finite"), ([1.0, 1.0], "distinct")])
+def test_bad_diameters(diameters, match):
+    with pytest.raises(ValueError, match=match):
+        discrete(diameters, np.ones(len(diameters)) / len(diameters))
+
+
+def test_bad_distribution_requests():
+    with pytest.raises(ValueError, match="unknown distribution 'weibull'"):
+        distribution("weibull")
+    with pytest.raises(ValueError, match="bins must be an integer >= 2"):
+        bin_distribution(distribution("normal"), 1, 1.0, 5.0)
+    with pytest.raises(ValueError, match="a_max must exceed a_min"):
+        bin_distribution(distribution("normal"), 5, 3.0, 2.0)
+    with pytest.raises(ValueError, match="a_min must be finite and > 0"):
+        bin_distribution(distribution("normal"), 5, 0.0, 2.0)
+    with pytest.raises(ValueError, match="spacing"):
+        bin_distribution(distribution("normal"), 5, 1.0, 2.0, spacing="cubic")
+    with pytest.raises(ValueError, match="no mass"):
+        bin_distribution(distribution("uniform"), 5, 6.0, 7.0)
