@@ -1,0 +1,59 @@
+"""The command-line shell shared by the case scripts in ``cases/``.
+
+A case module defines ``DEFAULTS`` (its physical and numerical inputs), ``QUICK`` (coarse
+overrides for smoke tests) and ``run(out_dir, **params)``, which solves, writes its files into
+``out_dir`` and returns a dict of headline numbers. :func:`main` parses
+``--quick``, ``--out`` and ``--set name=value`` overrides, checks the names, and runs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+
+def parse_overrides(items: Sequence[str], defaults: dict[str, Any]) -> dict[str, Any]:
+    """``["Gamma=100", "bins=20"]`` -> ``{"Gamma": 100, "bins": 20}``, names checked."""
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise ValueError(f"override {item!r} must look like name=value")
+        if name not in defaults:
+            raise ValueError(f"unknown parameter {name!r}; this case takes {sorted(defaults)}")
+        try:
+            out[name] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            out[name] = text
+    return out
+
+
+def main(run: Callable[..., dict], defaults: dict[str, Any], quick: dict[str, Any], name: str,
+         doc: str | None, argv: Sequence[str] | None = None) -> dict:
+    """Parse the command line of a case script and run it; returns ``run``'s summary."""
+    parser = argparse.ArgumentParser(prog=name, description=doc,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("out") / name,
+                        help="output folder (default: out/<case>)")
+    parser.add_argument("--quick", action="store_true", help="coarse settings for a smoke test")
+    parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
+                        help=f"override a parameter; defaults: {defaults}")
+    args = parser.parse_args(argv)
+    params = dict(defaults)
+    if args.quick:
+        params.update(quick)
+    try:
+        params.update(parse_overrides(args.set, defaults))
+    except ValueError as err:
+        parser.error(str(err))
+    start = time.perf_counter()
+    summary = run(args.out, **params)
+    summary["wall_time_s"] = round(time.perf_counter() - start, 3)
+    print(f"{name}: wrote {args.out}/ in {summary['wall_time_s']} s")
+    print(json.dumps(summary, indent=1, default=str))
+    return summary
