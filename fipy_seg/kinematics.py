@@ -73,3 +73,53 @@ def gamma_number(d0: float, shear_rate: float, depth: float, diffusivity: float)
             raise ValueError(f"{name} must be finite and > 0, got {v!r}")
     return d0 * shear_rate * depth / diffusivity
 
+
+
+def _heap_checks(q: float, L: float, delta: float, k: float) -> None:
+    for name, v in (("q", q), ("L", L), ("delta", delta), ("k", k)):
+        if isinstance(v, bool) or not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+
+
+def heap_stream_function(x: NDArray, z: NDArray, q: float, L: float, delta: float,
+                         k: float = 2.3) -> NDArray:
+    """Stream function psi [m^2/s] of the bounded-heap flowing layer (frame rising with the heap).
+
+    psi = q [(1 - x/L) e^{k z/delta} + x/L] / (1 - e^{-k}), so that u = dpsi/dz and
+    w = -dpsi/dx reproduce (physics.md 3; Fan et al. 2014)
+
+        u = k q / (delta (1 - e^{-k})) (1 - x/L) e^{k z/delta},
+        w = (q/L) (e^{k z/delta} - 1) / (1 - e^{-k}).
+
+    Differences of psi between the ends of a face give its exact integrated flux, so a
+    velocity field built from them is divergence-free cell by cell.
+    """
+    _heap_checks(q, L, delta, k)
+    x = np.asarray(x, dtype=float)
+    e = np.exp(k * np.asarray(z, dtype=float) / delta)
+    return q * ((1.0 - x / L) * e + x / L) / -np.expm1(-k)
+
+
+def heap_velocity(x: NDArray, z: NDArray, q: float, L: float, delta: float,
+                  k: float = 2.3) -> tuple[NDArray, NDArray]:
+    """Point velocities (u, w) [m/s] of the heap flowing layer; see :func:`heap_stream_function`."""
+    _heap_checks(q, L, delta, k)
+    e = np.exp(k * np.asarray(z, dtype=float) / delta)
+    u = k * q / (delta * -np.expm1(-k)) * (1.0 - np.asarray(x, dtype=float) / L) * e
+    w = (q / L) * (e - 1.0) / -np.expm1(-k)
+    return u, w
+
+
+def heap_shear_rate(x: NDArray, z: NDArray, q: float, L: float, delta: float,
+                    k: float = 2.3) -> NDArray:
+    """gammadot = du/dz = (k/delta) u [1/s]."""
+    return (k / delta) * heap_velocity(x, z, q, L, delta, k)[0]
+
+
+def heap_feed_rate(mdot: float, gap: float, bulk_density: float = 0.6 * 2500.0) -> float:
+    """q = mdot / (rho_b T) [m^2/s] from a mass feed rate mdot [kg/s], the gap T [m] and the
+    bulk density rho_b [kg/m^3] (default 0.6 x 2500, glass at packing fraction 0.6)."""
+    for name, v in (("mdot", mdot), ("gap", gap), ("bulk_density", bulk_density)):
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+    return mdot / (bulk_density * gap)

@@ -39,26 +39,59 @@ def fipy_version() -> str:
 
 
 @dataclass(frozen=True)
-class ZFaces:
-    """The interior faces whose normal is the z direction, with their lower and upper cells."""
+class AxisFaces:
+    """Interior faces normal to one coordinate axis, with the cells on either side.
+
+    ``lower``/``upper`` are the cells at smaller/larger coordinate; ``far_lower``/``far_upper``
+    the next cells beyond them along the axis (-1 at a boundary), for upwind-biased stencils.
+    """
 
     ids: NDArray
     lower: NDArray
     upper: NDArray
+    far_lower: NDArray
+    far_upper: NDArray
     distance: NDArray
 
     @classmethod
-    def of(cls, mesh: fp.meshes.mesh.Mesh) -> "ZFaces":
+    def of(cls, mesh, axis: int) -> "AxisFaces":
         normals = np.asarray(mesh.faceNormals)
         cells = np.asarray(mesh.faceCellIDs.filled(-1))
         interior = cells[1] >= 0
-        ids = np.nonzero(interior & (np.abs(np.abs(normals[-1]) - 1.0) < 1e-12))[0]
+        ids = np.nonzero(interior & (np.abs(np.abs(normals[axis]) - 1.0) < 1e-12))[0]
         c0, c1 = cells[0, ids], cells[1, ids]
-        zc = np.asarray(mesh.cellCenters)[-1]
-        swap = zc[c0] > zc[c1]
+        coord = np.asarray(mesh.cellCenters)[axis]
+        swap = coord[c0] > coord[c1]
         lower = np.where(swap, c1, c0)
         upper = np.where(swap, c0, c1)
-        return cls(ids, lower, upper, np.abs(zc[upper] - zc[lower]))
+        below = np.full(mesh.numberOfCells, -1)
+        above = np.full(mesh.numberOfCells, -1)
+        below[upper] = lower
+        above[lower] = upper
+        return cls(ids, lower, upper, below[lower], above[upper],
+                   np.abs(coord[upper] - coord[lower]))
+
+
+def shared_van_leer(phi: NDArray, faces: AxisFaces, velocity: NDArray) -> NDArray:
+    """Van Leer limiter per face, shared by all classes (the minimum over them).
+
+    For flow from the lower cell (velocity > 0) the ratio of class i is
+    r_i = (c_L - c_LL) / (c_U - c_L), mirrored for flow the other way. Taking the smallest
+    limiter keeps every class inside the TVD region (bounded) while the face values remain
+    one linear combination of cell values for all classes, so sum_i c_i = 1 is kept.
+    Faces without a far upwind cell get 0 (upwind).
+    """
+    forward = velocity >= 0
+    up = np.where(forward, faces.lower, faces.upper)
+    down = np.where(forward, faces.upper, faces.lower)
+    far = np.where(forward, faces.far_lower, faces.far_upper)
+    num = phi[:, up] - phi[:, np.maximum(far, 0)]
+    den = phi[:, down] - phi[:, up]
+    prod = num * den
+    denom = den**2 + np.abs(prod)
+    limiter = np.where(denom > 0, (prod + np.abs(prod)) / np.where(denom > 0, denom, 1.0), 2.0)
+    shared = limiter.min(axis=0)
+    return np.where(far >= 0, shared, 0.0)
 
 
 class SegregationProblem:
@@ -67,7 +100,7 @@ class SegregationProblem:
     Parameters
     ----------
     mesh : fipy mesh
-        z is the last coordinate.
+        Structured grid; z is the last coordinate.
     s : ndarray (n, n)
         S matrix, in the mesh's length unit.
     initial : ndarray (n, cells)
@@ -77,7 +110,11 @@ class SegregationProblem:
     diffusivity : float
         D, in mesh length^2 per time unit.
     velocity : ndarray (dim, faces), optional
-        Mean face velocity (divergence-free in the discrete sense where it matters).
+        Mean face velocity; its normal components should come from face-integrated fluxes so
+        that it is divergence-free cell by cell. On z faces it is convected with central
+        weights (the layer-normal cell Peclet number is small); on the other faces with
+        upwinding plus, if ``tvd``, a deferred van Leer correction with a limiter shared by
+        all classes (second order where smooth, bounded, sum-preserving).
     transient : float or ndarray (cells,)
         Coefficient of the transient term.
     sink : ndarray (cells,), optional
@@ -86,40 +123,81 @@ class SegregationProblem:
         Explicit gain per class [1/time] (flux-form inflow).
     fitted : bool
         Exponentially fitted (default) or upwinded pair fluxes.
+    tvd : bool
+        Deferred-correction van Leer along the non-z faces (default) or plain upwinding.
     """
 
     def __init__(self, mesh, s: NDArray, initial: NDArray, shear: NDArray, diffusivity: float,
                  velocity: NDArray | None = None, transient: float | NDArray = 1.0,
                  sink: NDArray | None = None, source: NDArray | None = None,
-                 fitted: bool = True) -> None:
+                 fitted: bool = True, tvd: bool = True) -> None:
         self.mesh = mesh
         self.n = s.shape[0]
-        self.zf = ZFaces.of(mesh)
-        shear = np.asarray(shear, dtype=float)
-        self.pairs = PairFlux(s, shear[self.zf.ids], self.zf.distance, diffusivity, fitted)
+        self.zf = AxisFaces.of(mesh, -1)
         self.diffusivity = float(diffusivity)
+        self._s, self._fitted = s, fitted
+        self.set_shear(shear, update=False)
         self.vars = [fp.CellVariable(mesh=mesh, name=f"c{i}", value=initial[i], hasOld=True)
                      for i in range(self.n)]
         self._conv = [fp.FaceVariable(mesh=mesh, rank=1, value=0.0) for _ in range(self.n)]
         self._diff = [fp.FaceVariable(mesh=mesh, value=self.diffusivity) for _ in range(self.n)]
+        self._sink = fp.CellVariable(mesh=mesh, value=0.0 if sink is None else sink)
+        self._source = [fp.CellVariable(mesh=mesh, value=0.0) for _ in range(self.n)]
+        self._correction = [fp.CellVariable(mesh=mesh, value=0.0) for _ in range(self.n)]
+        self._normal_flow = fp.FaceVariable(mesh=mesh, rank=1, value=0.0)
+        self._layer_flow = fp.FaceVariable(mesh=mesh, rank=1, value=0.0)
+        self._along = [AxisFaces.of(mesh, axis) for axis in range(mesh.dim - 1)]
+        self.tvd = tvd
         self.solver = fp.LinearLUSolver(tolerance=1e-15, iterations=2)
         if np.ndim(transient):
             transient = fp.CellVariable(mesh=mesh, value=transient)
+        # Terms a problem does not use are left out: each costs FiPy time on every sweep.
         self.equations = []
         for i, c in enumerate(self.vars):
             lhs = (fp.TransientTerm(coeff=transient, var=c)
                    + fp.CentralDifferenceConvectionTerm(coeff=self._conv[i], var=c))
-            if velocity is not None:
-                lhs = lhs + fp.ExponentialConvectionTerm(
-                    coeff=fp.FaceVariable(mesh=mesh, rank=1, value=velocity), var=c)
-            if sink is not None:
-                lhs = lhs + fp.ImplicitSourceTerm(coeff=fp.CellVariable(mesh=mesh, value=sink),
-                                                  var=c)
             rhs = fp.DiffusionTerm(coeff=self._diff[i], var=c)
+            if sink is not None:
+                lhs = lhs + fp.ImplicitSourceTerm(coeff=self._sink, var=c)
+            if velocity is not None:
+                lhs = (lhs + fp.CentralDifferenceConvectionTerm(coeff=self._normal_flow, var=c)
+                       + fp.UpwindConvectionTerm(coeff=self._layer_flow, var=c))
+                if tvd:
+                    rhs = rhs + self._correction[i]
             if source is not None:
-                rhs = rhs + fp.CellVariable(mesh=mesh, value=source[i])
+                rhs = rhs + self._source[i]
             self.equations.append(lhs == rhs)
+        if velocity is not None:
+            self.set_velocity(velocity)
+        if source is not None:
+            self.set_source(source)
         self.update_coefficients()
+
+    def set_shear(self, shear: NDArray, update: bool = True) -> None:
+        """Replace the shear rate at the faces (faces,) [1/time]."""
+        shear = np.asarray(shear, dtype=float)
+        self.pairs = PairFlux(self._s, shear[self.zf.ids], self.zf.distance, self.diffusivity,
+                              self._fitted)
+        if update:
+            self.update_coefficients()
+
+    def set_velocity(self, velocity: NDArray) -> None:
+        """Replace the mean face velocity (dim, faces)."""
+        velocity = np.asarray(velocity, dtype=float)
+        normal = np.zeros_like(velocity)
+        normal[-1, self.zf.ids] = velocity[-1, self.zf.ids]
+        self._normal_flow.setValue(normal)
+        self._layer_flow.setValue(velocity - normal)
+        self._velocity = velocity
+
+    def set_source(self, source: NDArray) -> None:
+        """Replace the explicit per-class source (n, cells) [1/time]."""
+        for var, value in zip(self._source, np.asarray(source, dtype=float)):
+            var.setValue(value)
+
+    def set_sink(self, sink: NDArray) -> None:
+        """Replace the implicit loss rate (cells,) [1/time]."""
+        self._sink.setValue(np.asarray(sink, dtype=float))
 
     @property
     def values(self) -> NDArray:
@@ -144,6 +222,26 @@ class SegregationProblem:
             diff = np.full(self.mesh.numberOfFaces, self.diffusivity)
             diff[self.zf.ids] += extra[i]
             self._diff[i].setValue(diff)
+        if self.tvd and hasattr(self, "_velocity"):
+            self._update_correction(phi)
+
+    def _update_correction(self, phi: NDArray) -> None:
+        """Deferred correction: the difference between the limited second-order and the
+        upwind flux along each non-z axis, as an explicit source per class."""
+        volumes = np.asarray(self.mesh.cellVolumes)
+        areas = np.asarray(self.mesh._faceAreas)
+        correction = np.zeros_like(phi)
+        for axis, faces in enumerate(self._along):
+            u = self._velocity[axis, faces.ids]
+            limiter = shared_van_leer(phi, faces, u)
+            # Face value minus upwind value is limiter/2 (c_down - c_up); times the signed
+            # velocity this is |u| limiter/2 (c_U - c_L) for either flow direction.
+            flux = 0.5 * limiter * np.abs(u) * areas[faces.ids] * (phi[:, faces.upper] - phi[:, faces.lower])
+            np.add.at(correction, (slice(None), faces.lower), -flux)
+            np.add.at(correction, (slice(None), faces.upper), flux)
+        correction /= volumes
+        for var, value in zip(self._correction, correction):
+            var.setValue(value)
 
     def step(self, dt: float, tol: float, max_sweeps: int) -> tuple[int, float]:
         """Advance by dt, sweeping until max |change| < tol; returns (sweeps, last change).

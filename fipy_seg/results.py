@@ -106,3 +106,47 @@ class ChuteResult:
     def density_at(self, z: float) -> NDArray:
         """c(z, a_i) = phi_i(z) / bin width: the paper's probability density per unit a/d0."""
         return self.classes.density(self.at_depth(z))
+
+
+@dataclass
+class HeapResult:
+    """A bounded-heap (or other 2D layer) concentration field and its deposit.
+
+    Attributes
+    ----------
+    x : ndarray (nx,)
+        Cell-centre positions along the layer [m].
+    z : ndarray (nz,)
+        Cell-centre positions across it [m], -delta (base) .. 0 (surface).
+    L : float
+        Layer length [m].
+    phi : ndarray (n, nz, nx)
+        Volume fraction of each class.
+    classes : SizeClasses
+        Diameters [m] and feed fractions.
+    parameters, diagnostics, versions : dict
+        Inputs; steps, sweeps, rates, per-class mass balance and invariants; versions.
+    history : ndarray (steps, n, nz, nx) or None
+        Saved states of a transient run, at ``history_axis`` [s].
+    """
+
+    x: NDArray
+    z: NDArray
+    L: float
+    phi: NDArray
+    classes: SizeClasses
+    parameters: dict[str, Any]
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    versions: dict[str, str] = field(default_factory=_versions)
+    history: NDArray | None = None
+    history_axis: NDArray | None = None
+
+    @property
+    def x_over_L(self) -> NDArray:
+        """Scaled position of the bottom cells along the layer, shape (nx,)."""
+        return self.x / self.L
+
+    @property
+    def deposit(self) -> NDArray:
+        """Composition leaving into the static bed, c_i(x, -delta), shape (n, nx)."""
+        return self.phi[:, 0, :]

@@ -10,6 +10,7 @@ Steady state is declared when the largest rate of change max |c - c_old| / dt fa
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +40,7 @@ def march(problem: SegregationProblem, t_end: float | None = None,
           steady_tol: float | None = None, dt0: float = 1e-4, dt_max: float = 0.1,
           dt_min: float = 1e-12, tol: float = 1e-12, max_sweeps: int = 30,
           max_steps: int = 100_000, record: bool = False, progress: bool | None = None,
-          ) -> MarchReport:
+          forcing: Callable[[float], None] | None = None) -> MarchReport:
     """March until ``t_end`` or until steady (at least one of them must be given).
 
     Parameters
@@ -56,6 +57,9 @@ def march(problem: SegregationProblem, t_end: float | None = None,
         Keep the state after every step in ``report.frames`` (with ``report.times``).
     progress : bool or None
         Progress bar; None shows it only on a terminal.
+    forcing : callable, optional
+        ``forcing(t)`` is called before each step with the time at its end, to update
+        time-dependent boundary data (implicit in time).
     """
     if t_end is None and steady_tol is None:
         raise ValueError("march needs t_end or steady_tol")
@@ -72,6 +76,8 @@ def march(problem: SegregationProblem, t_end: float | None = None,
     try:
         while rep.steps < max_steps:
             old = problem.values
+            if forcing is not None:
+                forcing(rep.time + dt)
             sweeps, change = problem.step(dt, tol, max_sweeps)
             rep.sweeps += sweeps
             if not change < tol:
