@@ -34,6 +34,7 @@ from fipy_seg.problem import SegregationProblem, fipy_version, solver_suite
 from fipy_seg.results import HeapResult, mixture_diagnostics
 from fipy_seg.sizes import SizeClasses, check_diameters, check_fractions
 from fipy_seg.solvers import march
+from fipy_seg.steady2d import LayerFluxes, march_steady
 
 __all__ = ["HeapGeometry", "solve_steady", "solve_transient"]
 
@@ -121,6 +122,18 @@ class HeapGeometry:
         out[self.base_cells] = self.outflow(rate)
         return out
 
+    def layer_fluxes(self) -> LayerFluxes:
+        """The same flow as face-integrated fluxes per column and row, for the steady marcher."""
+        xe = np.arange(self.nx + 1) * self.dx
+        ze = -self.delta + np.arange(self.nz + 1) * self.dz
+        psi = self.psi(xe[:, None], ze[None, :])                          # (nx+1, nz+1)
+        zf = ze[1:-1]
+        return LayerFluxes(qx=psi[:, 1:] - psi[:, :-1], qz=-(psi[1:, :] - psi[:-1, :]),
+                           area_z=np.full(self.nx, self.dx),
+                           volume=np.full((self.nx, self.nz), self.dx * self.dz), dz=self.dz,
+                           shear=heap_shear_rate(self.x[:, None], zf[None, :], self.q, self.L,
+                                                 self.delta, self.k))
+
 
 def _prepare(diameters, feed_fractions, D, B, law):
     a = check_diameters(diameters)
@@ -138,32 +151,38 @@ def _prepare(diameters, feed_fractions, D, B, law):
 
 
 def _build(classes: SizeClasses, s: NDArray, geom: HeapGeometry, D: float, fitted: bool,
-           tvd: bool, initial: NDArray | None) -> SegregationProblem:
+           along: str, initial: NDArray | None) -> SegregationProblem:
     cells = geom.mesh.numberOfCells
     if initial is None:
         initial = np.repeat(classes.fractions[:, None], cells, axis=1)
     return SegregationProblem(geom.mesh, s, initial, geom.shear(), D,
                               velocity=geom.face_velocity(), sink=geom.sink(),
-                              source=geom.source(classes.fractions), fitted=fitted, tvd=tvd)
+                              source=geom.source(classes.fractions), fitted=fitted,
+                              along=along, streamwise_diffusion=False)
 
 
-def _result(problem: SegregationProblem, classes: SizeClasses, geom: HeapGeometry,
-            params: dict, rep, feed_now: NDArray, rate_now: float) -> HeapResult:
-    phi = problem.values.reshape(classes.n, geom.nz, geom.nx)
+def _result(phi: NDArray, classes: SizeClasses, geom: HeapGeometry, params: dict,
+            diagnostics: dict, feed_now: NDArray, rate_now: float, versions: dict | None = None,
+            ) -> HeapResult:
+    phi = phi.reshape(classes.n, geom.nz, geom.nx)
     deposit = phi[:, 0, :]
     inflow = rate_now * geom.q * feed_now
     outflow = deposit @ (geom.outflow(rate_now) * geom.dx * geom.dz)
-    diagnostics = {
-        "steps": rep.steps, "rejected_steps": rep.rejected, "sweeps": rep.sweeps,
-        "max_sweeps_per_step": rep.max_sweeps_used, "final_rate": rep.rate,
-        "steady": rep.steady, "time": rep.time,
-        "mass_balance": ((outflow - inflow) / inflow).tolist(),
-        "solver_suite": solver_suite(),
-        **mixture_diagnostics(phi),
-    }
+    diagnostics = {**diagnostics, "mass_balance": ((outflow - inflow) / inflow).tolist(),
+                   **mixture_diagnostics(phi)}
     res = HeapResult(x=geom.x, z=geom.z, L=geom.L, phi=phi, classes=classes, parameters=params,
                      diagnostics=diagnostics)
-    res.versions["fipy"] = fipy_version()
+    res.versions.update(versions or {})
+    return res
+
+
+def _march_result(problem: SegregationProblem, classes, geom, params, rep, feed_now,
+                  rate_now) -> HeapResult:
+    diagnostics = {"steps": rep.steps, "rejected_steps": rep.rejected, "sweeps": rep.sweeps,
+                   "max_sweeps_per_step": rep.max_sweeps_used, "final_rate": rep.rate,
+                   "steady": rep.steady, "time": rep.time, "solver_suite": solver_suite()}
+    res = _result(problem.values, classes, geom, params, diagnostics, feed_now, rate_now,
+                  {"fipy": fipy_version()})
     if rep.frames:
         res.history = np.array(rep.frames).reshape(-1, classes.n, geom.nz, geom.nx)
         res.history_axis = np.array(rep.times)
@@ -173,10 +192,12 @@ def _result(problem: SegregationProblem, classes: SizeClasses, geom: HeapGeometr
 def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike, L: float, delta: float,
                  q: float, D: float, k: float = 2.3, B: float = 0.26, nx: int = 200,
                  nz: int = 40, law: PercolationLaw | None = None, fitted: bool = True,
-                 tvd: bool = True, steady_tol: float = 1e-8, tol: float = 1e-10,
-                 dt0: float = 1e-3, dt_max: float | None = None,
-                 progress: bool | None = None) -> HeapResult:
-    """Steady segregation in the flowing layer of a bounded heap, by marching to steady state.
+                 second_order: bool = True, tol: float = 1e-12) -> HeapResult:
+    """Steady segregation in the flowing layer of a bounded heap (direct solve).
+
+    Marches the steady balance along the flow column by column with Newton's method
+    (:mod:`fipy_seg.steady2d`); :func:`solve_transient` run to steady state on FiPy reaches
+    the same discrete solution.
 
     Parameters
     ----------
@@ -187,63 +208,67 @@ def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike, L: float, delt
     L, delta : float
         Flowing-layer length [m] (the heap width W for figure 1) and depth [m].
     q : float
-        Feed rate per unit gap width [m^2/s]: mdot / (rho_b T).
+        Feed rate per unit gap width [m^2/s]: mdot / (rho_b T)
+        (:func:`fipy_seg.kinematics.heap_feed_rate`).
     D : float
         Diffusion coefficient [m^2/s].
     k : float
-        Velocity-profile decay constant (dimensionless).
+        Velocity-profile decay constant (dimensionless; 2.3).
     B : float
         Prefactor of S = B min(a_i, a_j) ln(a_i/a_j); ``law`` overrides it (S in metres).
     nx, nz : int
         Cells along and across the layer.
-    fitted, tvd : bool
-        Exponential fitting of the pair fluxes across the layer; shared-limiter van Leer
+    fitted, second_order : bool
+        Exponential fitting of the pair fluxes across the layer; linear upwind extrapolation
         along it. Either off gives first order in that direction.
-    steady_tol : float
-        Steady when max |dc/dt| < steady_tol [1/s].
     tol : float
-        Sweep tolerance on max |change of c| per sweep.
-    dt0, dt_max : float
-        First and largest time step [s] (``dt_max`` defaults to the residence time L delta / q).
+        Bound on the last Newton update in each column.
 
     Returns
     -------
     HeapResult
-        ``.x_over_L`` (nx,), ``.deposit`` (n, nx), ``.phi`` (n, nz, nx), diagnostics (steps,
-        sweeps, final rate, per-class mass balance, max |sum c - 1|).
+        ``.x_over_L`` (nx,), ``.deposit`` (n, nx), ``.phi`` (n, nz, nx), diagnostics
+        (Newton iterations, final residual, per-class mass balance, max |sum c - 1|).
     """
     classes, s, law = _prepare(diameters, feed_fractions, D, B, law)
     geom = HeapGeometry(L, delta, q, k, nx, nz)
-    problem = _build(classes, s, geom, D, fitted, tvd, None)
-    dt_max = L * delta / q if dt_max is None else dt_max
-    rep = march(problem, steady_tol=steady_tol, dt0=dt0, dt_max=dt_max, tol=tol,
-                progress=progress)
+    phi, rep = march_steady(s, classes.fractions, geom.layer_fluxes(), float(D),
+                            second_order=second_order, fitted=fitted, tol=tol)
     params = dict(L=L, delta=delta, q=q, D=D, k=k, law=repr(law), nx=nx, nz=nz, fitted=fitted,
-                  tvd=tvd, steady_tol=steady_tol, tol=tol, method="heap-march-to-steady")
-    return _result(problem, classes, geom, params, rep, classes.fractions, 1.0)
+                  second_order=second_order, tol=tol, method="heap-steady-march")
+    diagnostics = {"newton_iterations": rep.iterations,
+                   "max_newton_iterations_per_column": rep.max_iterations,
+                   "residual": rep.residual, "limited_columns": rep.limited_columns}
+    return _result(phi, classes, geom, params, diagnostics, classes.fractions, 1.0)
 
 
 def solve_transient(diameters: ArrayLike,
                     feed_fractions: ArrayLike | Callable[[float], ArrayLike], L: float,
-                    delta: float, q: float, D: float, t_end: float, k: float = 2.3,
+                    delta: float, q: float, D: float, t_end: float | None, k: float = 2.3,
                     B: float = 0.26, rate: Callable[[float], float] | None = None,
                     nx: int = 200, nz: int = 40, law: PercolationLaw | None = None,
-                    initial: NDArray | None = None, fitted: bool = True, tvd: bool = True,
+                    initial: NDArray | None = None, fitted: bool = True,
+                    along: str = "linear", steady_tol: float | None = None,
                     tol: float = 1e-10, dt0: float = 1e-3, dt_max: float = 0.5,
                     record: bool = False, progress: bool | None = None) -> HeapResult:
-    """Transient heap from ``initial`` (default: the feed everywhere) to ``t_end`` [s].
+    """Transient heap on FiPy from ``initial`` (default: the feed everywhere).
 
+    Runs to ``t_end`` [s], or with ``t_end=None`` until max |dc/dt| < ``steady_tol`` [1/s].
     ``feed_fractions`` may be a function of time t [s] returning the feed composition, and
-    ``rate(t)`` a factor on q (the kinematics follow the feed quasi-steadily). Other
-    arguments as in :func:`solve_steady`; ``record`` keeps every step in ``history``.
+    ``rate(t)`` a factor on q (the kinematics follow the feed quasi-steadily). ``along``
+    picks the scheme along the layer (:data:`fipy_seg.problem.ALONG_SCHEMES`; "linear" is
+    the scheme of :func:`solve_steady`). Other arguments as in :func:`solve_steady`;
+    ``record`` keeps every step in ``history``.
     """
-    if not np.isfinite(t_end) or t_end <= 0:
+    if t_end is None and steady_tol is None:
+        raise ValueError("give t_end (seconds) or steady_tol (1/s)")
+    if t_end is not None and (not np.isfinite(t_end) or t_end <= 0):
         raise ValueError(f"t_end must be finite and > 0, got {t_end!r}")
     classes, s, law = _prepare(diameters, feed_fractions, D, B, law)
     geom = HeapGeometry(L, delta, q, k, nx, nz)
     if initial is not None:
         initial = np.asarray(initial, dtype=float).reshape(classes.n, -1)
-    problem = _build(classes, s, geom, D, fitted, tvd, initial)
+    problem = _build(classes, s, geom, D, fitted, along, initial)
     state = {"feed": classes.fractions, "rate": 1.0}
 
     def forcing(t: float) -> None:
@@ -261,9 +286,10 @@ def solve_transient(diameters: ArrayLike,
         state.update(feed=feed, rate=r)
 
     time_dependent = callable(feed_fractions) or rate is not None
-    rep = march(problem, t_end=t_end, dt0=dt0, dt_max=dt_max, tol=tol, record=record,
-                progress=progress, forcing=forcing if time_dependent else None)
+    rep = march(problem, t_end=t_end, steady_tol=steady_tol, dt0=dt0, dt_max=dt_max, tol=tol,
+                record=record, progress=progress,
+                forcing=forcing if time_dependent else None)
     params = dict(L=L, delta=delta, q=q, D=D, k=k, law=repr(law), nx=nx, nz=nz, fitted=fitted,
-                  tvd=tvd, tol=tol, t_end=t_end, method="heap-transient",
-                  time_dependent_feed=time_dependent)
-    return _result(problem, classes, geom, params, rep, state["feed"], state["rate"])
+                  along=along, tol=tol, t_end=t_end, steady_tol=steady_tol,
+                  method="heap-transient", time_dependent_feed=time_dependent)
+    return _march_result(problem, classes, geom, params, rep, state["feed"], state["rate"])

@@ -72,6 +72,37 @@ class AxisFaces:
                    np.abs(coord[upper] - coord[lower]))
 
 
+def _upwind_cells(faces: AxisFaces, velocity: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    forward = velocity >= 0
+    return (np.where(forward, faces.lower, faces.upper),
+            np.where(forward, faces.upper, faces.lower),
+            np.where(forward, faces.far_lower, faces.far_upper))
+
+
+def linear_upwind_correction(phi: NDArray, faces: AxisFaces, velocity: NDArray) -> NDArray:
+    """Face value minus upwind value of the linear upwind extrapolation, (c_up - c_far)/2.
+
+    Second order and linear (the same weights for every class, so sum_i c_i = 1 is kept),
+    not bounded in general. Zero where the face has no far upwind cell.
+    """
+    up, _, far = _upwind_cells(faces, velocity)
+    return np.where(far >= 0, 0.5 * (phi[:, up] - phi[:, np.maximum(far, 0)]), 0.0)
+
+
+def van_leer_correction(phi: NDArray, faces: AxisFaces, velocity: NDArray) -> NDArray:
+    """Face value minus upwind value of van Leer's scheme with a limiter shared by all classes.
+
+    See :func:`shared_van_leer`: bounded (TVD for every class) and sum-preserving.
+    """
+    up, down, _ = _upwind_cells(faces, velocity)
+    return 0.5 * shared_van_leer(phi, faces, velocity) * (phi[:, down] - phi[:, up])
+
+
+ALONG_SCHEMES = {"upwind": None, "linear": linear_upwind_correction,
+                 "van_leer": van_leer_correction}
+"""Convection schemes along the layer (the non-z faces)."""
+
+
 def shared_van_leer(phi: NDArray, faces: AxisFaces, velocity: NDArray) -> NDArray:
     """Van Leer limiter per face, shared by all classes (the minimum over them).
 
@@ -81,10 +112,7 @@ def shared_van_leer(phi: NDArray, faces: AxisFaces, velocity: NDArray) -> NDArra
     one linear combination of cell values for all classes, so sum_i c_i = 1 is kept.
     Faces without a far upwind cell get 0 (upwind).
     """
-    forward = velocity >= 0
-    up = np.where(forward, faces.lower, faces.upper)
-    down = np.where(forward, faces.upper, faces.lower)
-    far = np.where(forward, faces.far_lower, faces.far_upper)
+    up, down, far = _upwind_cells(faces, velocity)
     num = phi[:, up] - phi[:, np.maximum(far, 0)]
     den = phi[:, down] - phi[:, up]
     prod = num * den
@@ -113,8 +141,7 @@ class SegregationProblem:
         Mean face velocity; its normal components should come from face-integrated fluxes so
         that it is divergence-free cell by cell. On z faces it is convected with central
         weights (the layer-normal cell Peclet number is small); on the other faces with
-        upwinding plus, if ``tvd``, a deferred van Leer correction with a limiter shared by
-        all classes (second order where smooth, bounded, sum-preserving).
+        upwinding plus the deferred correction of ``along`` (:data:`ALONG_SCHEMES`).
     transient : float or ndarray (cells,)
         Coefficient of the transient term.
     sink : ndarray (cells,), optional
@@ -123,14 +150,21 @@ class SegregationProblem:
         Explicit gain per class [1/time] (flux-form inflow).
     fitted : bool
         Exponentially fitted (default) or upwinded pair fluxes.
-    tvd : bool
-        Deferred-correction van Leer along the non-z faces (default) or plain upwinding.
+    along : {"linear", "van_leer", "upwind"}
+        Scheme along the layer: linear upwind extrapolation (second order, the scheme of
+        :mod:`fipy_seg.steady2d`), van Leer with a shared limiter (second order where smooth,
+        bounded), or first-order upwinding. Every one keeps sum_i c_i = 1.
+    streamwise_diffusion : bool
+        Diffusion through the non-z faces (off to match :mod:`fipy_seg.steady2d`).
     """
 
     def __init__(self, mesh, s: NDArray, initial: NDArray, shear: NDArray, diffusivity: float,
                  velocity: NDArray | None = None, transient: float | NDArray = 1.0,
                  sink: NDArray | None = None, source: NDArray | None = None,
-                 fitted: bool = True, tvd: bool = True) -> None:
+                 fitted: bool = True, along: str = "linear",
+                 streamwise_diffusion: bool = True) -> None:
+        if along not in ALONG_SCHEMES:
+            raise ValueError(f"along must be one of {sorted(ALONG_SCHEMES)}, got {along!r}")
         self.mesh = mesh
         self.n = s.shape[0]
         self.zf = AxisFaces.of(mesh, -1)
@@ -147,7 +181,9 @@ class SegregationProblem:
         self._normal_flow = fp.FaceVariable(mesh=mesh, rank=1, value=0.0)
         self._layer_flow = fp.FaceVariable(mesh=mesh, rank=1, value=0.0)
         self._along = [AxisFaces.of(mesh, axis) for axis in range(mesh.dim - 1)]
-        self.tvd = tvd
+        self._along_correction = ALONG_SCHEMES[along]
+        self._diff_along = self.diffusivity if streamwise_diffusion else 0.0
+        self._along_ids = np.concatenate([f.ids for f in self._along] + [np.array([], int)])
         self.solver = fp.LinearLUSolver(tolerance=1e-15, iterations=2)
         if np.ndim(transient):
             transient = fp.CellVariable(mesh=mesh, value=transient)
@@ -162,7 +198,7 @@ class SegregationProblem:
             if velocity is not None:
                 lhs = (lhs + fp.CentralDifferenceConvectionTerm(coeff=self._normal_flow, var=c)
                        + fp.UpwindConvectionTerm(coeff=self._layer_flow, var=c))
-                if tvd:
+                if self._along_correction is not None:
                     rhs = rhs + self._correction[i]
             if source is not None:
                 rhs = rhs + self._source[i]
@@ -220,23 +256,21 @@ class SegregationProblem:
             conv[-1, self.zf.ids] = velocity[i]
             self._conv[i].setValue(conv)
             diff = np.full(self.mesh.numberOfFaces, self.diffusivity)
+            diff[self._along_ids] = self._diff_along
             diff[self.zf.ids] += extra[i]
             self._diff[i].setValue(diff)
-        if self.tvd and hasattr(self, "_velocity"):
+        if self._along_correction is not None and hasattr(self, "_velocity"):
             self._update_correction(phi)
 
     def _update_correction(self, phi: NDArray) -> None:
-        """Deferred correction: the difference between the limited second-order and the
-        upwind flux along each non-z axis, as an explicit source per class."""
+        """Deferred correction: the difference between the second-order and the upwind flux
+        along each non-z axis, as an explicit source per class."""
         volumes = np.asarray(self.mesh.cellVolumes)
         areas = np.asarray(self.mesh._faceAreas)
         correction = np.zeros_like(phi)
         for axis, faces in enumerate(self._along):
             u = self._velocity[axis, faces.ids]
-            limiter = shared_van_leer(phi, faces, u)
-            # Face value minus upwind value is limiter/2 (c_down - c_up); times the signed
-            # velocity this is |u| limiter/2 (c_U - c_L) for either flow direction.
-            flux = 0.5 * limiter * np.abs(u) * areas[faces.ids] * (phi[:, faces.upper] - phi[:, faces.lower])
+            flux = u * areas[faces.ids] * self._along_correction(phi, faces, u)
             np.add.at(correction, (slice(None), faces.lower), -flux)
             np.add.at(correction, (slice(None), faces.upper), flux)
         correction /= volumes

@@ -32,6 +32,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 from fipy_seg.pairflux import PairFlux
+from fipy_seg.sparse import SparsePattern
 
 
 class ConvergenceError(RuntimeError):
@@ -97,7 +98,7 @@ class ZeroFluxSystem:
         self._pattern()
 
     def _pattern(self) -> None:
-        """Fix the sparsity pattern once: COO positions and their order in CSC storage."""
+        """Fix the sparsity pattern once."""
         n, faces = self.n, self.cells - 1
         # Unknowns ordered cell by cell (index k n + i); face rows likewise (f n + i);
         # the n constraint rows come last.
@@ -106,13 +107,8 @@ class ZeroFluxSystem:
         cols = np.broadcast_to(base[:, None, :], (faces, n, n)).ravel()
         con_rows = faces * n + np.repeat(np.arange(n), self.cells)
         con_cols = (np.arange(self.cells)[None, :] * n + np.arange(n)[:, None]).ravel()
-        all_rows = np.concatenate([rows, rows, con_rows])
-        all_cols = np.concatenate([cols, cols + n, con_cols])
-        size = n * self.cells
-        order = sp.csc_matrix((np.arange(1.0, all_rows.size + 1), (all_rows, all_cols)),
-                              shape=(size, size))
-        self._indices, self._indptr = order.indices, order.indptr
-        self._perm = order.data.astype(np.int64) - 1
+        self.pattern = SparsePattern(np.concatenate([rows, rows, con_rows]),
+                                     np.concatenate([cols, cols + n, con_cols]), n * self.cells)
         self._con_vals = np.tile(self.h * self.weights, n)
 
     def residual(self, phi: NDArray) -> NDArray:
@@ -127,10 +123,9 @@ class ZeroFluxSystem:
         idx = np.arange(self.n)
         d_lower[idx, idx, :] += 1.0 / self.h
         d_upper[idx, idx, :] -= 1.0 / self.h
-        vals = np.concatenate([np.moveaxis(d_lower, 2, 0).ravel(),
-                               np.moveaxis(d_upper, 2, 0).ravel(), self._con_vals])
-        size = self.n * self.cells
-        return sp.csc_matrix((vals[self._perm], self._indices, self._indptr), shape=(size, size))
+        return self.pattern.matrix(np.concatenate([np.moveaxis(d_lower, 2, 0).ravel(),
+                                                   np.moveaxis(d_upper, 2, 0).ravel(),
+                                                   self._con_vals]))
 
     def newton(self, phi0: NDArray, tol: float, max_iter: int) -> tuple[NDArray, int, float]:
         """Damped Newton from phi0; returns (phi, iterations, max |residual|) or raises."""

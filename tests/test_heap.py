@@ -1,8 +1,9 @@
-"""Bounded heap: kinematics, boundary budget and invariants of the FiPy transient solver."""
+"""Bounded heap: kinematics, boundaries, the steady solver and the FiPy transient solver."""
 
 import numpy as np
 import pytest
 
+from conftest import observed_order
 from fipy_seg import heap
 from fipy_seg.kinematics import heap_feed_rate, heap_velocity
 
@@ -95,3 +96,87 @@ def test_bad_input(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         heap.solve_transient(**args)
+
+
+@pytest.fixture(scope="module")
+def default_steady():
+    return heap.solve_steady(A, [1 / 3] * 3, **FIG1)
+
+
+def test_steady_outputs_and_invariants(default_steady):
+    r = default_steady
+    assert r.x_over_L.shape == (200,) and r.deposit.shape == (3, 200)
+    assert r.phi.shape == (3, 40, 200)
+    # at steady state the deposit averaged along x is the feed (uniform base outflow q/L)
+    np.testing.assert_allclose(r.deposit.mean(axis=1), 1 / 3, atol=1e-6)
+    assert max(abs(m) for m in r.diagnostics["mass_balance"]) < 1e-12
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, atol=1e-12)
+    assert r.phi.min() >= 0 and r.phi.max() <= 1
+    assert r.diagnostics["limited_columns"] == 0
+
+
+def _centroids(r):
+    return (r.deposit * r.x_over_L).sum(axis=1) / r.deposit.sum(axis=1)
+
+
+def test_small_upstream_large_downstream_and_sharper_with_less_diffusion(default_steady):
+    xc = _centroids(default_steady)
+    assert xc[0] < xc[1] < xc[2]
+    spreads = []
+    for d in (2.8e-6, 1.4e-6, 0.7e-6):
+        r = heap.solve_steady(A, [1 / 3] * 3, **{**FIG1, "D": d}, nx=100, nz=20)
+        c = _centroids(r)
+        spreads.append(c[2] - c[0])
+    assert spreads[0] < spreads[1] < spreads[2]
+
+
+def test_no_percolation_steady_is_the_feed():
+    r = heap.solve_steady(A, [0.2, 0.3, 0.5], **FIG1, B=0.0, nx=50, nz=10)
+    np.testing.assert_allclose(r.phi, np.array([0.2, 0.3, 0.5])[:, None, None] * np.ones((10, 50)),
+                               atol=1e-13)
+
+
+def test_grid_convergence_and_default_error_estimate():
+    """Deposit profiles on 3 grids against a 4x finer reference; observed order, and the error
+    at the default 200 x 40 from Richardson extrapolation, below the issue's 0.01."""
+    xs = np.linspace(0.02, 0.98, 97)
+
+    def deposit(nx, nz):
+        r = heap.solve_steady(A, [1 / 3] * 3, **FIG1, nx=nx, nz=nz)
+        return np.array([np.interp(xs, r.x_over_L, d) for d in r.deposit])
+
+    grids = [(50, 10), (100, 20), (200, 40), (400, 80)]
+    sols = [deposit(*g) for g in grids]
+    ref = deposit(800, 160)
+    errors = [np.abs(d - ref).max() for d in sols]
+    order = observed_order([g[0] for g in grids], errors)
+    assert order > 1.4, (errors, order)
+    p = np.log2(errors[1] / errors[2])                    # local order between 100 and 200
+    richardson = np.abs(sols[2] - sols[3]).max() / (1 - 2.0 ** -p)
+    assert richardson < 0.01
+    assert errors[2] < 0.01
+
+
+def test_first_order_along_the_flow_is_worse():
+    fine = heap.solve_steady(A, [1 / 3] * 3, **FIG1, nx=800, nz=40)
+    xs = np.linspace(0.02, 0.98, 97)
+
+    def err(r):
+        return max(np.abs(np.interp(xs, r.x_over_L, d) - np.interp(xs, fine.x_over_L, f)).max()
+                   for d, f in zip(r.deposit, fine.deposit))
+
+    second = heap.solve_steady(A, [1 / 3] * 3, **FIG1, nx=200, nz=40)
+    first = heap.solve_steady(A, [1 / 3] * 3, **FIG1, nx=200, nz=40, second_order=False)
+    assert err(first) > 3 * err(second)
+
+
+@pytest.mark.slow
+def test_transient_reaches_the_direct_steady_solution():
+    f = [0.2, 0.3, 0.5]
+    grid = dict(nx=16, nz=5)
+    steady = heap.solve_steady(A, f, **FIG1, **grid)
+    tr = heap.solve_transient(A, f, **FIG1, **grid, t_end=None, steady_tol=1e-7, dt_max=2.0,
+                              progress=False)
+    assert tr.diagnostics["steady"]
+    np.testing.assert_allclose(tr.phi, steady.phi, atol=2e-6)
+    np.testing.assert_allclose(tr.deposit.mean(axis=1), f, atol=1e-6)
