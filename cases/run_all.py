@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-CASES = ["chute_fig3", "chute_fig4", "chute_fig5", "chute_fig6"]
+CASES = ["chute_fig3", "chute_fig4", "chute_fig5", "chute_fig6", "heap_tridisperse",
+         "heap_bidisperse_fan2014"]
 
 
 def load(name: str):

@@ -5,7 +5,7 @@ equation per size class with the percolation velocity w_p,i = gammadot sum_j S_i
 
 Physics modules (no FiPy): :mod:`~fipy_seg.percolation`, :mod:`~fipy_seg.sizes`,
 :mod:`~fipy_seg.kinematics`, :mod:`~fipy_seg.pairflux`, :mod:`~fipy_seg.steady1d`.
-Geometries (FiPy): :mod:`~fipy_seg.chute`.
+Geometries (FiPy): :mod:`~fipy_seg.chute`, :mod:`~fipy_seg.heap`.
 """
 
 __version__ = "0.1.0"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fipy_seg.results import ChuteResult
+from fipy_seg.results import ChuteResult, HeapResult
 
 
 @contextlib.contextmanager
@@ -50,9 +50,13 @@ def write_chute_npz(result: ChuteResult, path: str | PathLike) -> None:
     }
     if result.classes.edges is not None:
         arrays["edges"] = result.classes.edges
+    _write_npz(path, arrays, result)
+
+
+def _write_npz(path: str | PathLike, arrays: dict, result) -> None:
     meta = {"parameters": result.parameters, "diagnostics": result.diagnostics,
             "versions": result.versions}
-    arrays["meta_json"] = np.array(json.dumps(meta, default=_jsonable))
+    arrays = {**arrays, "meta_json": np.array(json.dumps(meta, default=_jsonable))}
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
@@ -64,3 +68,18 @@ def _jsonable(value):
     if isinstance(value, np.ndarray):
         return value.tolist()
     return repr(value)
+
+
+def write_heap_csv(result: HeapResult, path: str | PathLike) -> None:
+    """Deposit profile: one row per column, x/L then c_i(x, -delta) per class (named by a_i [m])."""
+    header = ["x_over_L"] + [f"deposit_a{a:.6g}" for a in result.classes.diameters]
+    table = np.column_stack([result.x_over_L, result.deposit.T])
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, table, delimiter=",", header=",".join(header), comments="")
+
+
+def write_heap_npz(result: HeapResult, path: str | PathLike) -> None:
+    """Fields (n, nz, nx), coordinates, deposit, classes, parameters, diagnostics, versions."""
+    _write_npz(path, {"x": result.x, "z": result.z, "L": np.array(result.L), "phi": result.phi,
+                      "deposit": result.deposit, "diameters": result.classes.diameters,
+                      "fractions": result.classes.fractions}, result)

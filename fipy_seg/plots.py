@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from fipy_seg.output import atomic_path
-from fipy_seg.results import ChuteResult
+from fipy_seg.results import ChuteResult, HeapResult
 
 DEPTHS = (-0.9, -0.5, -0.1)
 """Depths z/delta of the paper's figures 4-6."""
@@ -54,6 +54,40 @@ def chute_layer_averages(result: ChuteResult, ax=None):
     inset.set_xlabel(r"$\langle a\rangle$", fontsize="small")
     inset.set_ylabel("z", fontsize="small")
     inset.tick_params(labelsize="x-small")
+    return ax
+
+
+def _class_label(a: float) -> str:
+    return f"{a * 1e3:.3g} mm" if a < 0.1 else f"a = {a:.3g}"
+
+
+def heap_deposit(result: HeapResult, ax=None, reference: dict | None = None):
+    """Deposit composition c_i(x, -delta) against x/L, one curve per class: the paper's fig. 1b.
+
+    ``reference`` may map a class index to (x/L, c) points to overlay (e.g. DEM data).
+    """
+    ax = ax or plt.subplots(figsize=(5.0, 3.6))[1]
+    for i, a in enumerate(result.classes.diameters):
+        line, = ax.plot(result.x_over_L, result.deposit[i], label=_class_label(a))
+        if reference and i in reference:
+            ax.plot(*reference[i], "o", mfc="none", color=line.get_color())
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("c at z = -delta")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.legend(frameon=False, fontsize="small")
+    return ax
+
+
+def heap_field(result: HeapResult, index: int, ax=None):
+    """The field c_i(x, z) of one class over the flowing layer (z stretched for legibility)."""
+    ax = ax or plt.subplots(figsize=(6.0, 2.2))[1]
+    mesh = ax.pcolormesh(result.x_over_L, result.z * 1e3, result.phi[index], vmin=0, vmax=1,
+                         cmap="viridis", shading="nearest")
+    ax.figure.colorbar(mesh, ax=ax, label="c")
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("z [mm]")
+    ax.set_title(f"class {_class_label(result.classes.diameters[index])}")
     return ax
 
 

@@ -1,0 +1,40 @@
+"""Quasi-2D bounded heap, paper figure 1: tridisperse 1, 2, 3 mm glass, equal feed.
+
+Heap width W = 46.7 cm (L = W), gap T = 15 mm, feed 11.7 g/s, bulk density 0.6 x 2500 kg/m^3
+(so q = 5.2e-4 m^2/s), flowing layer delta = 1.0 cm, D = 1.4e-6 m^2/s, B = 0.26, k = 2.3.
+Writes the deposit profile c_i(x, -delta) against x/L (figure 1b) and the fields c_i(x, z).
+Runtime: about a second.   Run: python cases/heap_tridisperse.py   (writes out/heap_tridisperse/)
+"""
+
+from pathlib import Path
+
+from fipy_seg import heap, plots
+from fipy_seg.casekit import main as case_main
+from fipy_seg.kinematics import heap_feed_rate
+from fipy_seg.output import write_heap_csv, write_heap_npz
+
+DEFAULTS = dict(diameters_mm=(1.0, 2.0, 3.0), feed=(1 / 3, 1 / 3, 1 / 3), width_m=0.467,
+                gap_m=0.015, feed_rate_kg_s=11.7e-3, bulk_density=0.6 * 2500.0,
+                delta_m=0.01, D=1.4e-6, B=0.26, k=2.3, nx=200, nz=40)
+QUICK = dict(nx=50, nz=10)
+
+
+def run(out: Path, diameters_mm, feed, width_m, gap_m, feed_rate_kg_s, bulk_density, delta_m,
+        D, B, k, nx, nz) -> dict:
+    q = heap_feed_rate(feed_rate_kg_s, gap_m, bulk_density)
+    result = heap.solve_steady([a * 1e-3 for a in diameters_mm], feed, L=width_m, delta=delta_m,
+                               q=q, D=D, k=k, B=B, nx=nx, nz=nz)
+    write_heap_npz(result, out / "heap.npz")
+    write_heap_csv(result, out / "deposit.csv")
+    plots.save(plots.heap_deposit(result).figure, out / "fig1b.png")
+    fig, axes = plots.grid(result.classes.n, ncols=1, size=(6.0, 2.0))
+    for i, ax in enumerate(axes):
+        plots.heap_field(result, i, ax=ax)
+    plots.save(fig, out / "fields.png")
+    return {"q_m2_s": q, "deposit_mean": result.deposit.mean(axis=1).tolist(),
+            **{key: result.diagnostics[key] for key in ("max_sum_error", "mass_balance",
+                                                         "newton_iterations")}}
+
+
+if __name__ == "__main__":
+    case_main(run, DEFAULTS, QUICK, "heap_tridisperse", __doc__)
