@@ -45,14 +45,27 @@ CONSTRAINTS = ("mass", "flux")
 MIN_CELLS = 8
 """Fewest cells across the layer any chute solver accepts."""
 
+DEFAULT_CELLS = 100
+"""Fewest cells of the automatic default (see :func:`default_cells`)."""
+
+
+def default_cells(s: np.ndarray, Gamma: float, profile: ChuteProfile) -> int:
+    """Cells for a given problem: at least :data:`DEFAULT_CELLS`, and enough that the largest
+    pair Peclet number per cell, Gamma max|S_ij| max g / cells, is at most 1 (rounded up to a
+    multiple of 8 so the grid sequence of the steady solver has several levels)."""
+    g_max = float(np.max(profile.shear(np.linspace(-1.0, 0.0, 201))))
+    need = int(np.ceil(Gamma * np.abs(s).max() * g_max))
+    return max(DEFAULT_CELLS, -(-need // 8) * 8)
+
 
 def prepare(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None, Gamma: float,
-            cells: int, constraint: str = "mass", profile: str | ChuteProfile = "linear",
+            cells: int | None, constraint: str = "mass", profile: str | ChuteProfile = "linear",
             B: float = 0.26, law: PercolationLaw | None = None
             ) -> tuple[SizeClasses, np.ndarray, ChuteProfile, dict]:
     """Validate chute inputs before any work; return (classes, S matrix, profile, parameters).
 
-    ``diameters`` may be a :class:`SizeClasses` (then ``fractions`` must be None). Raises
+    ``diameters`` may be a :class:`SizeClasses` (then ``fractions`` must be None); ``cells``
+    None picks :func:`default_cells`, stored in ``parameters["cells"]``. Raises
     ``ValueError`` naming the argument and the expected range.
     """
     if isinstance(diameters, SizeClasses):
@@ -65,8 +78,9 @@ def prepare(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None, Gam
         classes = SizeClasses(a, check_fractions(fractions, n=a.size))
     if isinstance(Gamma, bool) or not np.isfinite(Gamma) or Gamma < 0:
         raise ValueError(f"Gamma must be a finite number >= 0, got {Gamma!r}")
-    if isinstance(cells, bool) or int(cells) != cells or cells < MIN_CELLS:
-        raise ValueError(f"cells must be an integer >= {MIN_CELLS}, got {cells!r}")
+    if cells is not None and (isinstance(cells, bool) or int(cells) != cells
+                              or cells < MIN_CELLS):
+        raise ValueError(f"cells must be an integer >= {MIN_CELLS} or None, got {cells!r}")
     if constraint not in CONSTRAINTS:
         raise ValueError(f"constraint must be one of {CONSTRAINTS}, got {constraint!r}")
     prof = chute_profile(profile)
@@ -75,13 +89,14 @@ def prepare(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None, Gam
         check_fit_range(classes.diameters)
     s = s_matrix(classes.diameters, law)
     check_monotonic(classes.diameters, s)
-    params = {"Gamma": float(Gamma), "cells": int(cells), "constraint": constraint,
+    cells = default_cells(s, float(Gamma), prof) if cells is None else int(cells)
+    params = {"Gamma": float(Gamma), "cells": cells, "constraint": constraint,
               "profile": prof.name, "law": repr(law)}
     return classes, s, prof, params
 
 
 def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None,
-                 Gamma: float = 10.0, constraint: str = "mass", cells: int = 100,
+                 Gamma: float = 10.0, constraint: str = "mass", cells: int | None = None,
                  profile: str | ChuteProfile = "linear", B: float = 0.26,
                  law: PercolationLaw | None = None, fitted: bool = True,
                  tol: float = 1e-12) -> ChuteResult:
@@ -98,11 +113,12 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
         d0 gammadot delta / D, >= 0.
     constraint : {"mass", "flux"}
         Mass of each class fixed (periodic chute, eq. 3.9) or its flux (long chute, eq. 3.7).
-    cells : int
-        Cells across the layer. The scheme is second order: at the default 100 cells the
-        L1 distance between distributions, max over depth of sum_i |phi_i - phi_i,exact|,
-        stays below 1e-3 for 50 log-normal classes at Gamma = 200 (tests hold 0.01 over
-        Gamma <= 200 and n <= 50).
+    cells : int or None
+        Cells across the layer; None (default) picks :func:`default_cells`: 100, or more
+        where Gamma max|S| exceeds 100. The scheme is second order; at the default the L1
+        distance between distributions, max over depth of sum_i |phi_i - phi_i,exact|,
+        is about 1e-3 for 50 log-normal classes at Gamma = 200 and below 0.01 for every
+        distribution of Table 1 at Gamma <= 200, n <= 50 (tested).
     profile : {"linear", "bagnold"} or ChuteProfile
         Velocity profile: sets the shear factor and the flux-constraint weight.
     B : float
@@ -122,9 +138,10 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
     """
     classes, s, prof, params = prepare(diameters, fractions, Gamma, cells, constraint,
                                        profile, B, law)
+    cells = params["cells"]
     weight = prof.velocity if constraint == "flux" else np.ones_like
     phi, report = solve_zero_flux(s, classes.fractions, float(Gamma), prof.shear, weight,
-                                  int(cells), fitted=fitted, tol=tol)
+                                  cells, fitted=fitted, tol=tol)
     params.update(method="steady-newton", fitted=fitted, tol=tol)
     z = -1.0 + (np.arange(cells) + 0.5) / cells
     return _result(z, phi, classes, params, weight, newton_iterations=report.iterations,
@@ -150,7 +167,8 @@ def _fipy_problem(classes: SizeClasses, s: np.ndarray, prof: ChuteProfile, Gamma
 
 
 def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None,
-                   Gamma: float = 10.0, cells: int = 100, profile: str | ChuteProfile = "linear",
+                   Gamma: float = 10.0, cells: int | None = None,
+                   profile: str | ChuteProfile = "linear",
                    B: float = 0.26, law: PercolationLaw | None = None, fitted: bool = True,
                    t_end: float | None = None, steady_tol: float | None = 1e-9,
                    dt0: float = 1e-4, dt_max: float = 0.05, tol: float = 1e-12,
@@ -165,7 +183,7 @@ def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
     """
     classes, s, prof, params = prepare(diameters, fractions, Gamma, cells, "mass", profile, B,
                                        law)
-    problem = _fipy_problem(classes, s, prof, float(Gamma), int(cells), fitted, 1.0)
+    problem = _fipy_problem(classes, s, prof, float(Gamma), params["cells"], fitted, 1.0)
     rep = march(problem, t_end=t_end, steady_tol=steady_tol, dt0=dt0, dt_max=dt_max, tol=tol,
                 record=record, progress=progress)
     phi = problem.values
@@ -179,7 +197,8 @@ def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
 
 
 def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None,
-                   Gamma: float = 10.0, cells: int = 100, profile: str | ChuteProfile = "linear",
+                   Gamma: float = 10.0, cells: int | None = None,
+                   profile: str | ChuteProfile = "linear",
                    B: float = 0.26, law: PercolationLaw | None = None, fitted: bool = True,
                    x_end: float | None = None, steady_tol: float | None = 1e-9,
                    development: float = 0.95, dx0: float = 1e-4, dx_max: float = 0.05,
@@ -198,8 +217,9 @@ def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
         raise ValueError(f"development must lie in (0, 1), got {development!r}")
     classes, s, prof, params = prepare(diameters, fractions, Gamma, cells, "flux", profile, B,
                                        law)
+    cells = params["cells"]
     z = -1.0 + (np.arange(cells) + 0.5) / cells
-    problem = _fipy_problem(classes, s, prof, float(Gamma), int(cells), fitted, prof.velocity(z))
+    problem = _fipy_problem(classes, s, prof, float(Gamma), cells, fitted, prof.velocity(z))
     rep = march(problem, t_end=x_end, steady_tol=steady_tol, dt0=dx0, dt_max=dx_max, tol=tol,
                 record=True, progress=progress)
     limit = solve_steady(classes, None, Gamma, "flux", cells, prof, law=_law(B, law),

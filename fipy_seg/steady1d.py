@@ -13,7 +13,7 @@ with J the pair-split, exponentially fitted percolation flux of :mod:`fipy_seg.p
 u = 1 for the mass constraint (eq. 3.9) and the velocity profile for the flux constraint
 (eq. 3.7). The n N equations are solved together by Newton's method with the analytic
 sparse Jacobian (block bidiagonal with dense n x n blocks, plus n constraint rows), a step
-limited to keep phi > 0 and backtracking on the residual. The starting guess comes from the
+limited component-wise to keep phi > 0 and backtracking on the residual. The starting guess comes from the
 same problem on a grid half as fine (grid sequencing); on the coarsest grid (at most
 ``COARSEST`` cells), from continuation in Gamma starting at the well-mixed state.
 Summing R over i gives sum_i phi constant in z, so sum_i phi = 1 holds to round-off.
@@ -95,6 +95,8 @@ class ZeroFluxSystem:
         faces_z = -1.0 + np.arange(1, cells) * self.h
         g = np.asarray(shear(faces_z), dtype=float) * np.ones(cells - 1)
         self.flux = PairFlux(s, gamma * g, np.full(cells - 1, self.h), 1.0, fitted=fitted)
+        # Face residuals are differences of O(1) values divided by h.
+        self.round_off = 1e-13 / self.h
         self._pattern()
 
     def _pattern(self) -> None:
@@ -131,7 +133,7 @@ class ZeroFluxSystem:
         """Damped Newton from phi0; returns (phi, iterations, max |residual|) or raises."""
         phi = phi0.copy()
         res = self.residual(phi)
-        norm = np.abs(res).max()
+        norm = np.linalg.norm(res)
         for it in range(1, max_iter + 1):
             # Natural ordering keeps the block-banded structure: far less fill than COLAMD.
             step = spla.splu(self.jacobian(phi), permc_spec="NATURAL").solve(-res)
@@ -139,14 +141,18 @@ class ZeroFluxSystem:
             if np.abs(dphi).max() < tol and np.all(phi + dphi > 0):
                 phi = phi + dphi
                 return phi, it, np.abs(self.residual(phi)).max()
-            # Never move more than 90 % of the way to zero, then backtrack until the
-            # residual falls.
-            neg = dphi < 0
-            lam = min(1.0, 0.9 * np.min(-phi[neg] / dphi[neg])) if np.any(neg) else 1.0
+            if np.abs(res).max() < self.round_off:
+                # The update is rounding noise of an ill-conditioned Jacobian (classes spanning
+                # many decades): the residual cannot fall further.
+                return phi, it, np.abs(res).max()
+            # No component falls by more than 90 % in one step (component-wise, so that a
+            # class that is nearly absent somewhere cannot stall the whole step); then
+            # backtrack until the residual falls.
+            lam = 1.0
             while True:
-                trial = phi + lam * dphi
+                trial = np.maximum(phi + lam * dphi, 0.1 * phi)
                 res_t = self.residual(trial)
-                norm_t = np.abs(res_t).max()
+                norm_t = np.linalg.norm(res_t)
                 if norm_t < norm or lam < 1e-4:
                     break
                 lam *= 0.5
@@ -178,27 +184,42 @@ def solve_zero_flux(s: NDArray, fractions: NDArray, gamma: float,
     while levels[-1] // 2 >= COARSEST and levels[-1] % 2 == 0:
         levels.append(levels[-1] // 2)
     levels.reverse()
-    phi = np.repeat(fractions[:, None], levels[0], axis=1)
-    total_iter, steps = 0, 0
-    # Continuation in Gamma on the coarsest grid: try the target directly, on failure halve
-    # the step from the last converged Gamma, doubling it again after each success.
-    done, step = 0.0, gamma
+
+    def system(g: float, cells_l: int) -> ZeroFluxSystem:
+        return ZeroFluxSystem(s, fractions, g, shear, weight, cells_l, fitted)
+
+    phi, total_iter, steps, res = _continuation(system, fractions, gamma, levels[0], tol,
+                                                max_iter)
+    for cells_l in levels[1:]:
+        try:
+            phi, it, res = system(gamma, cells_l).newton(_prolong(phi, cells_l), tol, max_iter)
+        except ConvergenceError:
+            # A poor prolonged guess (steep, nearly empty classes): redo this grid from scratch.
+            phi, it, more, res = _continuation(system, fractions, gamma, cells_l, tol, max_iter)
+            steps += more
+        total_iter += it
+    return phi, NewtonReport(total_iter, res, steps, len(levels))
+
+
+def _continuation(system: Callable[[float, int], ZeroFluxSystem], fractions: NDArray,
+                  gamma: float, cells: int, tol: float, max_iter: int
+                  ) -> tuple[NDArray, int, int, float]:
+    """Continuation in Gamma from the well-mixed state: try the target directly, on failure
+    halve the step from the last converged Gamma, doubling it again after each success.
+    Returns (phi, Newton iterations, extra Gamma steps, final max |residual|)."""
+    phi = np.repeat(fractions[:, None], cells, axis=1)
+    done, step, total, steps, res = 0.0, gamma, 0, 0, 0.0
     while done < gamma:
         g_try = min(gamma, done + step)
-        system = ZeroFluxSystem(s, fractions, g_try, shear, weight, levels[0], fitted)
         try:
-            phi_try, it, res = system.newton(phi, tol, max_iter)
+            phi_try, it, res = system(g_try, cells).newton(phi, tol, max_iter)
         except ConvergenceError:
             if step < gamma * 1e-4:
                 raise
             step *= 0.5
             continue
-        total_iter += it
+        total += it
         steps += 1
         phi, done = phi_try, g_try
         step *= 2.0
-    for cells_l in levels[1:]:
-        system = ZeroFluxSystem(s, fractions, gamma, shear, weight, cells_l, fitted)
-        phi, it, res = system.newton(_prolong(phi, cells_l), tol, max_iter)
-        total_iter += it
-    return phi, NewtonReport(total_iter, res, steps - 1, len(levels))
+    return phi, total, max(steps - 1, 0), res

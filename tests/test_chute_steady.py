@@ -140,8 +140,8 @@ def test_default_resolution_accuracy_bar(n, gamma):
     (dict(fractions=[0.2, 0.3, 0.5]), "fractions must have one entry per class"),
     (dict(Gamma=-1.0), "Gamma must be a finite number >= 0"),
     (dict(Gamma=np.nan), "Gamma must be a finite number >= 0"),
-    (dict(cells=4), "cells must be an integer >= 8"),
-    (dict(cells=20.5), "cells must be an integer >= 8"),
+    (dict(cells=4), "cells must be an integer >= 8 or None"),
+    (dict(cells=20.5), "cells must be an integer >= 8 or None"),
     (dict(constraint="volume"), "constraint must be one of"),
     (dict(profile="parabolic"), "profile must be one of"),
 ])
@@ -156,3 +156,24 @@ def test_fractions_within_tolerance_are_renormalised():
     with pytest.warns(UserWarning, match="renormalised"):
         r = solve_steady([1.0, 2.0], [0.5, 0.5 + 1e-9], 10.0)
     np.testing.assert_allclose(r.phi.mean(axis=1), [0.5, 0.5], atol=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["lognormal", "normal", "uniform", "exponential", "triangle",
+                                  "gamma"])
+def test_default_resolution_accuracy_bar_table1(name):
+    """The bar for every Table 1 distribution (ranges of the figure 6 case, size ratios up to
+    80), 50 classes, Gamma = 200, against the same scheme on 8x finer cells (second order, so
+    the reference error is 1/64 of the error measured)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "chute_fig6", Path(__file__).resolve().parents[1] / "cases" / "chute_fig6.py")
+    fig6 = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fig6)
+    c = bin_distribution(distribution(name), 50, *fig6.RANGES[name])
+    r = solve_steady(c, None, 200.0, "flux")
+    cells = r.z.size
+    ref = solve_steady(c, None, 200.0, "flux", cells=8 * cells).phi.reshape(50, cells, 8).mean(2)
+    assert np.abs(r.phi - ref).sum(axis=0).max() < 0.01

@@ -173,9 +173,10 @@ def test_first_order_along_the_flow_is_worse():
 @pytest.mark.slow
 def test_transient_reaches_the_direct_steady_solution():
     f = [0.2, 0.3, 0.5]
-    grid = dict(nx=16, nz=5)
+    grid = dict(nx=40, nz=8)               # fine enough that no column needs limiting
     steady = heap.solve_steady(A, f, **FIG1, **grid)
-    tr = heap.solve_transient(A, f, **FIG1, **grid, t_end=None, steady_tol=1e-7, dt_max=2.0,
+    assert steady.diagnostics["limited_columns"] == 0
+    tr = heap.solve_transient(A, f, **FIG1, **grid, t_end=None, steady_tol=1e-7, dt_max=5.0,
                               progress=False)
     assert tr.diagnostics["steady"]
     np.testing.assert_allclose(tr.phi, steady.phi, atol=2e-6)
