@@ -15,7 +15,7 @@ from fipy_seg.chute import solve_steady
 from fipy_seg.output import write_chute_csv, write_chute_npz
 from fipy_seg import plots
 
-DEFAULTS = dict(sigma=0.3, a_min=0.5, a_max=2.0, bins=50, Gamma=175.0, cells=100,
+DEFAULTS = dict(sigma=0.3, a_min=0.5, a_max=2.0, bins=50, Gamma=175.0, cells=None,
                 constraint="mass", profile="linear")
 QUICK = dict(bins=12, cells=40)
 

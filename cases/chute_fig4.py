@@ -10,12 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from fipy_seg import bin_distribution, distribution, plots
+from fipy_seg import bin_distribution, distribution
+from fipy_seg.casekit import chute_panels
 from fipy_seg.casekit import main as case_main
-from fipy_seg.chute import solve_steady
-from fipy_seg.output import write_chute_npz
 
-DEFAULTS = dict(sigma=0.4, gammas=(3.0, 10.0, 30.0, 100.0), bins=50, cells=100,
+DEFAULTS = dict(sigma=0.4, gammas=(3.0, 10.0, 30.0, 100.0), bins=50, cells=None,
                 constraint="flux")
 QUICK = dict(bins=12, cells=40)
 
@@ -23,16 +22,8 @@ QUICK = dict(bins=12, cells=40)
 def run(out: Path, sigma, gammas, bins, cells, constraint) -> dict:
     classes = bin_distribution(distribution("lognormal", sigma=sigma), bins,
                                np.exp(-3 * sigma), np.exp(3 * sigma))
-    fig, axes = plots.grid(len(gammas))
-    summary = {}
-    for gamma, ax in zip(gammas, axes):
-        result = solve_steady(classes, None, gamma, constraint, cells=cells)
-        write_chute_npz(result, out / f"gamma_{gamma:g}.npz")
-        plots.chute_distributions(result, ax=ax, title=f"Gamma = {gamma:g}")
-        summary[f"Gamma={gamma:g}"] = {"mean_diameter_base": float(result.mean_diameter[0]),
-                                       "mean_diameter_surface": float(result.mean_diameter[-1])}
-    plots.save(fig, out / "fig4.png")
-    return summary
+    runs = {f"Gamma = {g:g}": (classes, g) for g in gammas}
+    return chute_panels(out, runs, constraint, cells, "fig4.png")
 
 
 if __name__ == "__main__":

@@ -9,28 +9,20 @@ from pathlib import Path
 
 import numpy as np
 
-from fipy_seg import bin_distribution, distribution, plots
+from fipy_seg import bin_distribution, distribution
+from fipy_seg.casekit import chute_panels
 from fipy_seg.casekit import main as case_main
-from fipy_seg.chute import solve_steady
-from fipy_seg.output import write_chute_npz
 
-DEFAULTS = dict(sigmas=(0.1, 0.2, 0.4, 0.6), Gamma=100.0, bins=50, cells=100, constraint="flux")
+DEFAULTS = dict(sigmas=(0.1, 0.2, 0.4, 0.6), Gamma=100.0, bins=50, cells=None,
+                constraint="flux")
 QUICK = dict(bins=12, cells=40)
 
 
 def run(out: Path, sigmas, Gamma, bins, cells, constraint) -> dict:
-    fig, axes = plots.grid(len(sigmas))
-    summary = {}
-    for sigma, ax in zip(sigmas, axes):
-        classes = bin_distribution(distribution("lognormal", sigma=sigma), bins,
-                                   np.exp(-3 * sigma), np.exp(3 * sigma))
-        result = solve_steady(classes, None, Gamma, constraint, cells=cells)
-        write_chute_npz(result, out / f"sigma_{sigma:g}.npz")
-        plots.chute_distributions(result, ax=ax, title=f"sigma = {sigma:g}")
-        summary[f"sigma={sigma:g}"] = {"mean_diameter_base": float(result.mean_diameter[0]),
-                                       "mean_diameter_surface": float(result.mean_diameter[-1])}
-    plots.save(fig, out / "fig5.png")
-    return summary
+    runs = {f"sigma = {s:g}": (bin_distribution(distribution("lognormal", sigma=s), bins,
+                                                np.exp(-3 * s), np.exp(3 * s)), Gamma)
+            for s in sigmas}
+    return chute_panels(out, runs, constraint, cells, "fig5.png")
 
 
 if __name__ == "__main__":

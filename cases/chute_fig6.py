@@ -8,10 +8,9 @@ Run: python cases/chute_fig6.py   (writes out/chute_fig6/)
 
 from pathlib import Path
 
-from fipy_seg import bin_distribution, distribution, plots
+from fipy_seg import bin_distribution, distribution
+from fipy_seg.casekit import chute_panels
 from fipy_seg.casekit import main as case_main
-from fipy_seg.chute import solve_steady
-from fipy_seg.output import write_chute_npz
 
 RANGES = {
     "lognormal": (0.3, 3.3),     # exp(-/+ 3 sigma), sigma = 0.4
@@ -21,22 +20,14 @@ RANGES = {
     "triangle": (1.0, 5.0),
     "gamma": (0.1, 8.0),         # k = 2, theta = 1: 99.5 % of the mass
 }
-DEFAULTS = dict(Gamma=100.0, bins=50, cells=100, constraint="flux")
+DEFAULTS = dict(Gamma=100.0, bins=50, cells=None, constraint="flux")
 QUICK = dict(bins=12, cells=40)
 
 
 def run(out: Path, Gamma, bins, cells, constraint) -> dict:
-    fig, axes = plots.grid(len(RANGES), ncols=3)
-    summary = {}
-    for (name, (lo, hi)), ax in zip(RANGES.items(), axes):
-        classes = bin_distribution(distribution(name), bins, lo, hi)
-        result = solve_steady(classes, None, Gamma, constraint, cells=cells)
-        write_chute_npz(result, out / f"{name}.npz")
-        plots.chute_distributions(result, ax=ax, title=name)
-        summary[name] = {"mean_diameter_base": float(result.mean_diameter[0]),
-                         "mean_diameter_surface": float(result.mean_diameter[-1])}
-    plots.save(fig, out / "fig6.png")
-    return summary
+    runs = {name: (bin_distribution(distribution(name), bins, lo, hi), Gamma)
+            for name, (lo, hi) in RANGES.items()}
+    return chute_panels(out, runs, constraint, cells, "fig6.png", ncols=3)
 
 
 if __name__ == "__main__":

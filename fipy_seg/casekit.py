@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import ast
 import json
+import re
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -56,4 +57,29 @@ def main(run: Callable[..., dict], defaults: dict[str, Any], quick: dict[str, An
     summary["wall_time_s"] = round(time.perf_counter() - start, 3)
     print(f"{name}: wrote {args.out}/ in {summary['wall_time_s']} s")
     print(json.dumps(summary, indent=1, default=str))
+    return summary
+
+
+def chute_panels(out: Path, runs: dict[str, tuple], constraint: str, cells: int | None,
+                 figure: str, ncols: int = 2) -> dict:
+    """Solve a set of steady chute problems and draw one c(z, a) panel each (figures 4-6).
+
+    ``runs`` maps a label to ``(classes, Gamma)``. Writes an NPZ per run (named after the
+    label, e.g. ``Gamma_10.npz``) and
+    ``figure`` into ``out``; returns the mean diameter at the base and surface of each run.
+    """
+    from fipy_seg import plots
+    from fipy_seg.chute import solve_steady
+    from fipy_seg.output import write_chute_npz
+
+    fig, axes = plots.grid(len(runs), ncols=ncols)
+    summary = {}
+    for (label, (classes, gamma)), ax in zip(runs.items(), axes):
+        result = solve_steady(classes, None, gamma, constraint, cells=cells)
+        stem = re.sub(r"[^\w.]+", "_", label)
+        write_chute_npz(result, out / f"{stem}.npz")
+        plots.chute_distributions(result, ax=ax, title=label)
+        summary[label] = {"mean_diameter_base": float(result.mean_diameter[0]),
+                          "mean_diameter_surface": float(result.mean_diameter[-1])}
+    plots.save(fig, out / figure)
     return summary
