@@ -91,11 +91,15 @@ def test_time_varying_feed_enters_through_the_inlet():
     (dict(feed_fractions=[0.5, 0.6, 0.1]), "feed_fractions must sum to 1"),
     (dict(feed_fractions=[0.5, 0.5]), "one entry per class"),
 ])
-def test_bad_input(kwargs, match):
-    args = dict(diameters=A, feed_fractions=[1 / 3] * 3, **FIG1, t_end=1.0)
+@pytest.mark.parametrize("solver", ["steady", "transient"])
+def test_bad_input(kwargs, match, solver):
+    args = dict(diameters=A, feed_fractions=[1 / 3] * 3, **FIG1)
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
-        heap.solve_transient(**args)
+        if solver == "steady":
+            heap.solve_steady(**args)
+        else:
+            heap.solve_transient(**args, t_end=1.0)
 
 
 @pytest.fixture(scope="module")
