@@ -12,7 +12,7 @@ from pathlib import Path
 from fipy_seg import bin_distribution, distribution
 from fipy_seg.casekit import main as case_main
 from fipy_seg.chute import solve_steady
-from fipy_seg.output import write_chute_csv, write_chute_npz
+from fipy_seg.output import save_result, write_chute_csv
 from fipy_seg import plots
 
 DEFAULTS = dict(sigma=0.3, a_min=0.5, a_max=2.0, bins=50, Gamma=175.0, cells=None,
@@ -23,7 +23,7 @@ QUICK = dict(bins=12, cells=40)
 def run(out: Path, sigma, a_min, a_max, bins, Gamma, cells, constraint, profile) -> dict:
     classes = bin_distribution(distribution("lognormal", sigma=sigma), bins, a_min, a_max)
     result = solve_steady(classes, None, Gamma, constraint, cells=cells, profile=profile)
-    write_chute_npz(result, out / "profile.npz")
+    save_result(result, out / "profile.npz")
     write_chute_csv(result, out / "profile.csv")
     ax = plots.chute_layer_averages(result)
     ax.set_title(f"log-normal sigma = {sigma:g}, Gamma = {Gamma:g}")

@@ -12,7 +12,7 @@ import numpy as np
 
 from fipy_seg import TabulatedLaw, heap, plots
 from fipy_seg.casekit import main as case_main
-from fipy_seg.output import write_heap_csv, write_heap_npz
+from fipy_seg.output import save_result, write_heap_csv
 
 MM = 1e-3
 CASES = {
@@ -32,7 +32,7 @@ def run(out: Path, cases, k, nx, nz) -> dict:
         law = TabulatedLaw(diameters, [[0.0, -p["S"]], [p["S"], 0.0]])
         result = heap.solve_steady(diameters, [0.5, 0.5], L=p["L"], delta=p["delta"], q=p["q"],
                                    D=p["D"], k=k, law=law, nx=nx, nz=nz)
-        write_heap_npz(result, out / f"{name}.npz")
+        save_result(result, out / f"{name}.npz")
         write_heap_csv(result, out / f"{name}_deposit.csv")
         plots.heap_deposit(result, ax=ax).set_title(name)
         pe = 2 * p["q"] * p["delta"] / (p["D"] * p["L"])

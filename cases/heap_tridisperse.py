@@ -11,7 +11,7 @@ from pathlib import Path
 from fipy_seg import heap, plots
 from fipy_seg.casekit import main as case_main
 from fipy_seg.kinematics import heap_feed_rate
-from fipy_seg.output import write_heap_csv, write_heap_npz
+from fipy_seg.output import save_result, write_heap_csv
 
 DEFAULTS = dict(diameters_mm=(1.0, 2.0, 3.0), feed=(1 / 3, 1 / 3, 1 / 3), width_m=0.467,
                 gap_m=0.015, feed_rate_kg_s=11.7e-3, bulk_density=0.6 * 2500.0,
@@ -24,7 +24,7 @@ def run(out: Path, diameters_mm, feed, width_m, gap_m, feed_rate_kg_s, bulk_dens
     q = heap_feed_rate(feed_rate_kg_s, gap_m, bulk_density)
     result = heap.solve_steady([a * 1e-3 for a in diameters_mm], feed, L=width_m, delta=delta_m,
                                q=q, D=D, k=k, B=B, nx=nx, nz=nz)
-    write_heap_npz(result, out / "heap.npz")
+    save_result(result, out / "heap.npz")
     write_heap_csv(result, out / "deposit.csv")
     plots.save(plots.heap_deposit(result).figure, out / "fig1b.png")
     fig, axes = plots.grid(result.classes.n, ncols=1, size=(6.0, 2.0))

@@ -70,14 +70,14 @@ def chute_panels(out: Path, runs: dict[str, tuple], constraint: str, cells: int 
     """
     from fipy_seg import plots
     from fipy_seg.chute import solve_steady
-    from fipy_seg.output import write_chute_npz
+    from fipy_seg.output import save_result
 
     fig, axes = plots.grid(len(runs), ncols=ncols)
     summary = {}
     for (label, (classes, gamma)), ax in zip(runs.items(), axes):
         result = solve_steady(classes, None, gamma, constraint, cells=cells)
         stem = re.sub(r"[^\w.]+", "_", label)
-        write_chute_npz(result, out / f"{stem}.npz")
+        save_result(result, out / f"{stem}.npz")
         plots.chute_distributions(result, ax=ax, title=label)
         summary[label] = {"mean_diameter_base": float(result.mean_diameter[0]),
                           "mean_diameter_surface": float(result.mean_diameter[-1])}

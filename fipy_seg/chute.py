@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike
 from fipy_seg.kinematics import ChuteProfile, chute_profile, gamma_number
 from fipy_seg.percolation import (LogRatioLaw, PercolationLaw, check_fit_range, check_monotonic,
                                   s_matrix)
-from fipy_seg.problem import SegregationProblem, fipy_version, solver_suite
+from fipy_seg.problem import SegregationProblem, solver_suite
 from fipy_seg.results import ChuteResult, mixture_diagnostics
 from fipy_seg.sizes import SizeClasses, check_diameters, check_fractions
 from fipy_seg.solvers import MarchReport, march
@@ -144,18 +144,18 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
                                   cells, fitted=fitted, tol=tol)
     params.update(method="steady-newton", fitted=fitted, tol=tol)
     z = -1.0 + (np.arange(cells) + 0.5) / cells
-    return _result(z, phi, classes, params, weight, newton_iterations=report.iterations,
+    return _result(z, phi, classes, s, params, weight, newton_iterations=report.iterations,
                    residual=report.residual, continuation_steps=report.continuation_steps,
                    grids=report.grids)
 
 
-def _result(z: np.ndarray, phi: np.ndarray, classes: SizeClasses, params: dict, weight,
-            **diagnostics) -> ChuteResult:
+def _result(z: np.ndarray, phi: np.ndarray, classes: SizeClasses, s: np.ndarray,
+            params: dict, weight, **diagnostics) -> ChuteResult:
     w = np.asarray(weight(z), dtype=float) * np.ones_like(z)
     constraint_error = phi @ w / w.sum() - classes.fractions
     diagnostics.update(mixture_diagnostics(phi),
                        constraint_error=float(np.abs(constraint_error).max()))
-    return ChuteResult(z, phi, classes, params, diagnostics)
+    return ChuteResult(z, phi, classes, params, diagnostics, s=s)
 
 
 def _fipy_problem(classes: SizeClasses, s: np.ndarray, prof: ChuteProfile, Gamma: float,
@@ -172,25 +172,28 @@ def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
                    B: float = 0.26, law: PercolationLaw | None = None, fitted: bool = True,
                    t_end: float | None = None, steady_tol: float | None = 1e-9,
                    dt0: float = 1e-4, dt_max: float = 0.05, tol: float = 1e-12,
-                   record: bool = False, progress: bool | None = None) -> ChuteResult:
+                   record: bool = False, progress: bool | None = None,
+                   checkpoint: str | None = None, checkpoint_every: int = 20,
+                   resume: bool = False) -> ChuteResult:
     """Transient periodic chute on FiPy: well mixed at t = 0, no-flux base and surface.
 
     Time is in units of delta^2 / D. Runs to ``t_end`` or until max |dphi/dt| < ``steady_tol``
     (the default: steady state, which satisfies the mass constraint eq. 3.9). Other
-    arguments as in :func:`solve_steady`; marching settings as in
-    :func:`fipy_seg.solvers.march`. The mass of each class is conserved to round-off;
+    arguments as in :func:`solve_steady`; marching settings, ``checkpoint`` and ``resume``
+    as in :func:`fipy_seg.solvers.march`. The mass of each class is conserved to round-off;
     ``diagnostics["mass_error"]`` reports the largest relative change.
     """
     classes, s, prof, params = prepare(diameters, fractions, Gamma, cells, "mass", profile, B,
                                        law)
     problem = _fipy_problem(classes, s, prof, float(Gamma), params["cells"], fitted, 1.0)
     rep = march(problem, t_end=t_end, steady_tol=steady_tol, dt0=dt0, dt_max=dt_max, tol=tol,
-                record=record, progress=progress)
+                record=record, progress=progress, checkpoint=checkpoint,
+                checkpoint_every=checkpoint_every, resume=resume)
     phi = problem.values
     params.update(method="periodic-transient", fitted=fitted, tol=tol, steady_tol=steady_tol,
                   t_end=t_end)
     mass = phi.mean(axis=1)
-    res = _result(problem.mesh.cellCenters.value[0], phi, classes, params, np.ones_like,
+    res = _result(problem.mesh.cellCenters.value[0], phi, classes, s, params, np.ones_like,
                   mass_error=float(np.abs(mass / classes.fractions - 1.0).max()),
                   **_march_diagnostics(rep))
     return _with_history(res, rep, "t")
@@ -229,7 +232,7 @@ def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
                   x_end=x_end, development=development)
     weight = prof.velocity
     flux = np.array([f @ weight(z) for f in rep.frames])
-    res = _result(z, problem.values, classes, params, weight,
+    res = _result(z, problem.values, classes, s, params, weight,
                   flux_error=float(np.abs(flux / flux[0] - 1.0).max()),
                   development_length=_crossing(np.array(rep.times), distance / distance[0],
                                                1.0 - development),
@@ -263,5 +266,4 @@ def _with_history(res: ChuteResult, rep: MarchReport, name: str) -> ChuteResult:
         res.history = np.array(rep.frames)
         res.history_axis = np.array(rep.times)
         res.history_name = name
-    res.versions["fipy"] = fipy_version()
     return res

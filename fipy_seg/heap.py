@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from fipy_seg.kinematics import heap_shear_rate, heap_stream_function
 from fipy_seg.percolation import (LogRatioLaw, PercolationLaw, check_fit_range, check_monotonic,
                                   s_matrix)
-from fipy_seg.problem import SegregationProblem, fipy_version, solver_suite
+from fipy_seg.problem import SegregationProblem, solver_suite
 from fipy_seg.results import HeapResult, mixture_diagnostics
 from fipy_seg.sizes import SizeClasses, check_diameters, check_fractions
 from fipy_seg.solvers import march
@@ -161,8 +161,8 @@ def _build(classes: SizeClasses, s: NDArray, geom: HeapGeometry, D: float, fitte
                               along=along, streamwise_diffusion=False)
 
 
-def _result(phi: NDArray, classes: SizeClasses, geom: HeapGeometry, params: dict,
-            diagnostics: dict, feed_now: NDArray, rate_now: float, versions: dict | None = None,
+def _result(phi: NDArray, classes: SizeClasses, s: NDArray, geom: HeapGeometry,
+            params: dict, diagnostics: dict, feed_now: NDArray, rate_now: float
             ) -> HeapResult:
     phi = phi.reshape(classes.n, geom.nz, geom.nx)
     deposit = phi[:, 0, :]
@@ -170,19 +170,16 @@ def _result(phi: NDArray, classes: SizeClasses, geom: HeapGeometry, params: dict
     outflow = deposit @ (geom.outflow(rate_now) * geom.dx * geom.dz)
     diagnostics = {**diagnostics, "mass_balance": ((outflow - inflow) / inflow).tolist(),
                    **mixture_diagnostics(phi)}
-    res = HeapResult(x=geom.x, z=geom.z, L=geom.L, phi=phi, classes=classes, parameters=params,
-                     diagnostics=diagnostics)
-    res.versions.update(versions or {})
-    return res
+    return HeapResult(x=geom.x, z=geom.z, L=geom.L, phi=phi, classes=classes,
+                      parameters=params, diagnostics=diagnostics, s=s)
 
 
-def _march_result(problem: SegregationProblem, classes, geom, params, rep, feed_now,
+def _march_result(problem: SegregationProblem, classes, s, geom, params, rep, feed_now,
                   rate_now) -> HeapResult:
     diagnostics = {"steps": rep.steps, "rejected_steps": rep.rejected, "sweeps": rep.sweeps,
                    "max_sweeps_per_step": rep.max_sweeps_used, "final_rate": rep.rate,
                    "steady": rep.steady, "time": rep.time, "solver_suite": solver_suite()}
-    res = _result(problem.values, classes, geom, params, diagnostics, feed_now, rate_now,
-                  {"fipy": fipy_version()})
+    res = _result(problem.values, classes, s, geom, params, diagnostics, feed_now, rate_now)
     if rep.frames:
         res.history = np.array(rep.frames).reshape(-1, classes.n, geom.nz, geom.nx)
         res.history_axis = np.array(rep.times)
@@ -239,7 +236,7 @@ def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike, L: float, delt
     diagnostics = {"newton_iterations": rep.iterations,
                    "max_newton_iterations_per_column": rep.max_iterations,
                    "residual": rep.residual, "limited_columns": rep.limited_columns}
-    return _result(phi, classes, geom, params, diagnostics, classes.fractions, 1.0)
+    return _result(phi, classes, s, geom, params, diagnostics, classes.fractions, 1.0)
 
 
 def solve_transient(diameters: ArrayLike,
@@ -250,7 +247,9 @@ def solve_transient(diameters: ArrayLike,
                     initial: NDArray | None = None, fitted: bool = True,
                     along: str = "linear", steady_tol: float | None = None,
                     tol: float = 1e-10, dt0: float = 1e-3, dt_max: float = 0.5,
-                    record: bool = False, progress: bool | None = None) -> HeapResult:
+                    record: bool = False, progress: bool | None = None,
+                    checkpoint: str | None = None, checkpoint_every: int = 20,
+                    resume: bool = False) -> HeapResult:
     """Transient heap on FiPy from ``initial`` (default: the feed everywhere).
 
     Runs to ``t_end`` [s], or with ``t_end=None`` until max |dc/dt| < ``steady_tol`` [1/s].
@@ -258,7 +257,8 @@ def solve_transient(diameters: ArrayLike,
     ``rate(t)`` a factor on q (the kinematics follow the feed quasi-steadily). ``along``
     picks the scheme along the layer (:data:`fipy_seg.problem.ALONG_SCHEMES`; "linear" is
     the scheme of :func:`solve_steady`). Other arguments as in :func:`solve_steady`;
-    ``record`` keeps every step in ``history``.
+    ``record`` keeps every step in ``history``; ``checkpoint`` and ``resume`` save the state
+    on a schedule and continue from it (:func:`fipy_seg.solvers.march`).
     """
     if t_end is None and steady_tol is None:
         raise ValueError("give t_end (seconds) or steady_tol (1/s)")
@@ -288,8 +288,9 @@ def solve_transient(diameters: ArrayLike,
     time_dependent = callable(feed_fractions) or rate is not None
     rep = march(problem, t_end=t_end, steady_tol=steady_tol, dt0=dt0, dt_max=dt_max, tol=tol,
                 record=record, progress=progress,
-                forcing=forcing if time_dependent else None)
+                forcing=forcing if time_dependent else None, checkpoint=checkpoint,
+                checkpoint_every=checkpoint_every, resume=resume)
     params = dict(L=L, delta=delta, q=q, D=D, k=k, law=repr(law), nx=nx, nz=nz, fitted=fitted,
                   along=along, tol=tol, t_end=t_end, steady_tol=steady_tol,
                   method="heap-transient", time_dependent_feed=time_dependent)
-    return _march_result(problem, classes, geom, params, rep, state["feed"], state["rate"])
+    return _march_result(problem, classes, s, geom, params, rep, state["feed"], state["rate"])

@@ -1,4 +1,4 @@
-"""Writing results to files: atomic writes and plain tables (CSV, NPZ)."""
+"""Writing results to files: atomic writes, plain tables (CSV), and saved results (NPZ + JSON)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from fipy_seg.results import ChuteResult, HeapResult
+from fipy_seg.sizes import SizeClasses
 
 
 @contextlib.contextmanager
@@ -45,25 +46,68 @@ def write_chute_csv(result: ChuteResult, path: str | PathLike) -> None:
         np.savetxt(tmp, table, delimiter=",", header=",".join(header), comments="")
 
 
-def write_chute_npz(result: ChuteResult, path: str | PathLike) -> None:
-    """Fields, classes, layer averages, parameters, diagnostics and versions in one NPZ."""
-    arrays = {
-        "z": result.z, "phi": result.phi, "diameters": result.classes.diameters,
-        "fractions": result.classes.fractions, "mean_diameter": result.mean_diameter,
-        "top_average": result.top_average, "bottom_average": result.bottom_average,
-    }
+_KINDS = {"chute": ChuteResult, "heap": HeapResult}
+_ARRAYS = {"chute": ("z", "phi"), "heap": ("x", "z", "phi")}
+_OPTIONAL = ("history", "history_axis", "s")
+
+
+def _kind(result) -> str:
+    for kind, cls in _KINDS.items():
+        if isinstance(result, cls):
+            return kind
+    raise TypeError(f"cannot save a {type(result).__name__}")
+
+
+def save_result(result: ChuteResult | HeapResult, path: str | PathLike) -> Path:
+    """Save a result as NPZ (arrays and an embedded JSON header) plus a readable JSON sidecar.
+
+    The NPZ holds the fields, coordinates, size classes (diameters, fractions, bin edges), the
+    S matrix, any history, and ``meta_json``: kind, parameters, diagnostics and versions
+    (fipy_seg, FiPy, its solver suite, numpy, scipy). :func:`load_result` reads it back.
+    Returns the NPZ path (``.npz`` is appended if missing).
+    """
+    path = Path(path)
+    if path.suffix != ".npz":
+        path = path.with_name(path.name + ".npz")
+    kind = _kind(result)
+    arrays = {name: getattr(result, name) for name in _ARRAYS[kind]}
+    arrays.update({name: getattr(result, name) for name in _OPTIONAL
+                   if getattr(result, name) is not None})
+    arrays["diameters"] = result.classes.diameters
+    arrays["fractions"] = result.classes.fractions
     if result.classes.edges is not None:
         arrays["edges"] = result.classes.edges
-    _write_npz(path, arrays, result)
-
-
-def _write_npz(path: str | PathLike, arrays: dict, result) -> None:
-    meta = {"parameters": result.parameters, "diagnostics": result.diagnostics,
+    meta = {"kind": kind, "parameters": result.parameters, "diagnostics": result.diagnostics,
             "versions": result.versions}
-    arrays = {**arrays, "meta_json": np.array(json.dumps(meta, default=_jsonable))}
+    if kind == "heap":
+        meta["L"] = result.L
+    if kind == "chute":
+        meta["history_name"] = result.history_name
+    text = json.dumps(meta, default=_jsonable, indent=1)
+    arrays["meta_json"] = np.array(text)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
+    with atomic_path(path.with_suffix(".json")) as tmp:
+        Path(tmp).write_text(text)
+    return path
+
+
+def load_result(path: str | PathLike) -> ChuteResult | HeapResult:
+    """Read a result written by :func:`save_result` back into its Result object."""
+    with np.load(path, allow_pickle=False) as data:
+        meta = json.loads(str(data["meta_json"]))
+        kind = meta.get("kind")
+        if kind not in _KINDS:
+            raise ValueError(f"{path}: not a fipy_seg result (kind {kind!r})")
+        classes = SizeClasses(data["diameters"], data["fractions"],
+                              data["edges"] if "edges" in data else None)
+        fields = {name: data[name] for name in _ARRAYS[kind]}
+        optional = {name: data[name] for name in _OPTIONAL if name in data}
+    extra = {"L": meta["L"]} if kind == "heap" else {"history_name": meta["history_name"]}
+    return _KINDS[kind](classes=classes, parameters=meta["parameters"],
+                        diagnostics=meta["diagnostics"], versions=meta["versions"],
+                        **fields, **optional, **extra)
 
 
 def _jsonable(value):
@@ -80,10 +124,3 @@ def write_heap_csv(result: HeapResult, path: str | PathLike) -> None:
     table = np.column_stack([result.x_over_L, result.deposit.T])
     with atomic_path(path) as tmp:
         np.savetxt(tmp, table, delimiter=",", header=",".join(header), comments="")
-
-
-def write_heap_npz(result: HeapResult, path: str | PathLike) -> None:
-    """Fields (n, nz, nx), coordinates, deposit, classes, parameters, diagnostics, versions."""
-    _write_npz(path, {"x": result.x, "z": result.z, "L": np.array(result.L), "phi": result.phi,
-                      "deposit": result.deposit, "diameters": result.classes.diameters,
-                      "fractions": result.classes.fractions}, result)

@@ -34,10 +34,6 @@ def solver_suite() -> str:
     return str(fp.solvers.solver_suite)
 
 
-def fipy_version() -> str:
-    return str(fp.__version__)
-
-
 @dataclass(frozen=True)
 class AxisFaces:
     """Interior faces normal to one coordinate axis, with the cells on either side.

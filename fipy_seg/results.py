@@ -21,13 +21,15 @@ def mixture_diagnostics(phi: NDArray) -> dict[str, float]:
 
 
 def _versions() -> dict[str, str]:
-    import fipy_seg
-
-    out = {"fipy_seg": fipy_seg.__version__, "numpy": np.__version__}
+    """fipy_seg, FiPy and its solver suite, numpy, scipy."""
+    import fipy
     import scipy
 
-    out["scipy"] = scipy.__version__
-    return out
+    import fipy_seg
+
+    return {"fipy_seg": fipy_seg.__version__, "fipy": str(fipy.__version__),
+            "solver_suite": str(fipy.solvers.solver_suite), "numpy": np.__version__,
+            "scipy": scipy.__version__}
 
 
 @dataclass
@@ -48,13 +50,15 @@ class ChuteResult:
         Iterations, residuals, invariants (``max_sum_error``, ``min_concentration``), the
         per-class constraint error and, for FiPy runs, the solver suite.
     versions : dict
-        fipy_seg, numpy, scipy (and FiPy where it was used).
+        fipy_seg, FiPy and its solver suite, numpy, scipy.
     history : ndarray (steps, n, cells) or None
         Saved states of a transient (over time t) or marching (over distance x) solve.
     history_axis : ndarray (steps,) or None
         Times or distances of ``history``.
     history_name : str
         ``"t"`` (units delta^2/D) or ``"x"`` (units u_s delta^2/D).
+    s : ndarray (n, n) or None
+        The S matrix used (units of d0).
     """
 
     z: NDArray
@@ -66,6 +70,7 @@ class ChuteResult:
     history: NDArray | None = None
     history_axis: NDArray | None = None
     history_name: str = ""
+    s: NDArray | None = None
 
     @property
     def mean_diameter(self) -> NDArray:
@@ -128,6 +133,8 @@ class HeapResult:
         Inputs; steps, sweeps, rates, per-class mass balance and invariants; versions.
     history : ndarray (steps, n, nz, nx) or None
         Saved states of a transient run, at ``history_axis`` [s].
+    s : ndarray (n, n) or None
+        The S matrix used [m].
     """
 
     x: NDArray
@@ -140,6 +147,7 @@ class HeapResult:
     versions: dict[str, str] = field(default_factory=_versions)
     history: NDArray | None = None
     history_axis: NDArray | None = None
+    s: NDArray | None = None
 
     @property
     def x_over_L(self) -> NDArray:

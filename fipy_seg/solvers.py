@@ -12,11 +12,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
+from fipy_seg.output import atomic_path
 from fipy_seg.problem import SegregationProblem
 from fipy_seg.steady1d import ConvergenceError
 
@@ -40,7 +43,9 @@ def march(problem: SegregationProblem, t_end: float | None = None,
           steady_tol: float | None = None, dt0: float = 1e-4, dt_max: float = 0.1,
           dt_min: float = 1e-12, tol: float = 1e-12, max_sweeps: int = 30,
           max_steps: int = 100_000, record: bool = False, progress: bool | None = None,
-          forcing: Callable[[float], None] | None = None) -> MarchReport:
+          forcing: Callable[[float], None] | None = None,
+          checkpoint: str | PathLike | None = None, checkpoint_every: int = 20,
+          resume: bool = False) -> MarchReport:
     """March until ``t_end`` or until steady (at least one of them must be given).
 
     Parameters
@@ -60,6 +65,12 @@ def march(problem: SegregationProblem, t_end: float | None = None,
     forcing : callable, optional
         ``forcing(t)`` is called before each step with the time at its end, to update
         time-dependent boundary data (implicit in time).
+    checkpoint : path, optional
+        NPZ file the state is saved to (atomically) every ``checkpoint_every`` accepted steps
+        and at the end: concentrations, time, next step size, counters and saved frames.
+    resume : bool
+        Start from ``checkpoint`` if it exists; the run then continues exactly as the
+        uninterrupted run would have.
     """
     if t_end is None and steady_tol is None:
         raise ValueError("march needs t_end or steady_tol")
@@ -71,6 +82,8 @@ def march(problem: SegregationProblem, t_end: float | None = None,
         rep.times.append(0.0)
         rep.frames.append(problem.values)
     dt = min(dt0, dt_max) if t_end is None else min(dt0, dt_max, t_end)
+    if resume and checkpoint is not None and Path(checkpoint).exists():
+        dt = _restore(problem, rep, checkpoint)
     bar = tqdm(total=None if t_end is None else t_end, disable=None if progress is None
                else not progress, unit="t", leave=False)
     try:
@@ -106,8 +119,40 @@ def march(problem: SegregationProblem, t_end: float | None = None,
                 dt = min(2.0 * dt, dt_max)
             if t_end is not None:
                 dt = min(dt, t_end - rep.time)
+            if checkpoint is not None and rep.steps % checkpoint_every == 0:
+                _save(problem, rep, dt, checkpoint)
         else:
             raise ConvergenceError(f"march reached max_steps = {max_steps} at t = {rep.time:.6g}")
     finally:
         bar.close()
+    if checkpoint is not None:
+        _save(problem, rep, dt, checkpoint)
     return rep
+
+
+_COUNTERS = ("steps", "rejected", "sweeps", "max_sweeps_used", "time", "rate")
+
+
+def _save(problem: SegregationProblem, rep: MarchReport, dt: float,
+          path: str | PathLike) -> None:
+    arrays = {"values": problem.values, "dt": np.array(dt),
+              "times": np.array(rep.times), "frames": np.array(rep.frames)}
+    arrays.update({name: np.array(getattr(rep, name)) for name in _COUNTERS})
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+
+def _restore(problem: SegregationProblem, rep: MarchReport, path: str | PathLike) -> float:
+    with np.load(path) as data:
+        values = data["values"]
+        if values.shape != problem.values.shape:
+            raise ValueError(f"checkpoint {path} holds shape {values.shape}, the problem "
+                             f"{problem.values.shape}")
+        problem.set_values(values)
+        problem.update_coefficients()
+        for name in _COUNTERS:
+            setattr(rep, name, type(getattr(rep, name))(data[name]))
+        rep.times = list(data["times"])
+        rep.frames = list(data["frames"])
+        return float(data["dt"])
