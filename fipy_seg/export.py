@@ -141,8 +141,9 @@ def revolve(mesh: meshio.Mesh, cell_data: Mapping[str, NDArray], segments: int =
     hexes = []
     for k in range(segments):
         a, b = k * npts, ((k + 1) % rings) * npts
-        # quad (p0, p1, p2, p3) at angle k and k+1: bottom face at k, top face at k+1
-        hexes.append(np.column_stack([quads + a, quads + b]))
+        # The (r, z) quads run counter-clockwise, so their right-hand normal is -theta: the
+        # copy at angle k+1 is the hexahedron's first face, the copy at k its opposite face.
+        hexes.append(np.column_stack([quads + b, quads + a]))
     cells = np.concatenate(hexes)
     data = {}
     for name, values in cell_data.items():

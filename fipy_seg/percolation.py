@@ -57,15 +57,15 @@ class LogRatioLaw:
 class TabulatedLaw:
     """A measured S table for a fixed set of diameters.
 
+    Calling the law with diameters outside ``diameters`` raises ``ValueError``: a measured
+    table does not extrapolate.
+
     Parameters
     ----------
     diameters : array_like, shape (n,)
         Diameters the table was measured for (same units as S).
     table : array_like, shape (n, n)
         ``table[i, j] = S(a_i, a_j)``; must be antisymmetric.
-
-    Calling the law with diameters outside ``diameters`` raises ``ValueError``: a
-    measured table does not extrapolate.
     """
 
     def __init__(self, diameters: ArrayLike, table: ArrayLike) -> None:

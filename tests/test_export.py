@@ -71,7 +71,8 @@ def test_revolved_volume_is_two_pi_r_da():
         rev, data = export.revolve(m, {"c": np.ones(cells), "u": np.ones((cells, 2))},
                                    segments=segments, angle=angle)
         grid = pv.UnstructuredGrid({pv.CellType.HEXAHEDRON: rev.cells[0].data}, rev.points)
-        volume = np.abs(grid.compute_cell_sizes(length=False, area=False).cell_data["Volume"])
+        volume = grid.compute_cell_sizes(length=False, area=False).cell_data["Volume"]
+        assert volume.min() > 0                                 # hexahedra not inverted
         exact = angle * np.asarray(mesh.cellVolumes).sum()      # FiPy volumes are per radian
         assert volume.sum() == pytest.approx(exact, rel=1e-6)
         assert data["c"].shape == (cells * segments,)
