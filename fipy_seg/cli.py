@@ -129,6 +129,13 @@ def _cmd_versions(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    from fipy_seg.bench import run
+
+    run(args.tiny, not args.skip_transient, args.csv)
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fipy-seg", description=(
         "Size segregation of flowing granular mixtures (Schlick et al. 2016) on FiPy."))
@@ -151,6 +158,11 @@ def parser() -> argparse.ArgumentParser:
     plot.set_defaults(func=_cmd_plot)
     sub.add_parser("versions", help="versions and FiPy solver suite").set_defaults(
         func=_cmd_versions)
+    bench = sub.add_parser("bench", help="benchmark table (wall time, memory, errors)")
+    bench.add_argument("--tiny", action="store_true", help="a few small cases (seconds)")
+    bench.add_argument("--skip-transient", action="store_true", help="leave out FiPy transients")
+    bench.add_argument("--csv", default="out/bench.csv", help="CSV output")
+    bench.set_defaults(func=_cmd_bench)
     return p
 
 
