@@ -12,6 +12,8 @@ nav:
   - Cases:
       - Chute (figures 3-6): cases/chute.md
       - Bounded heap (figure 1): cases/heap.md
+      - Conical heap: cases/cone.md
+  - Performance: performance.md
   - API reference: api.md
 plugins:
   - search

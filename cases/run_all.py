@@ -9,7 +9,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 CASES = ["chute_fig3", "chute_fig4", "chute_fig5", "chute_fig6", "heap_tridisperse",
-         "heap_bidisperse_fan2014"]
+         "heap_bidisperse_fan2014", "cone_tridisperse", "cone_polydisperse"]
 
 
 def load(name: str):

@@ -25,10 +25,11 @@ import meshio
 import numpy as np
 from numpy.typing import NDArray
 
-from fipy_seg.kinematics import chute_profile, heap_shear_rate, heap_velocity
+from fipy_seg.kinematics import (chute_profile, cone_shear_rate, cone_velocity, heap_shear_rate,
+                                 heap_velocity)
 from fipy_seg.output import atomic_path
 from fipy_seg.percolation import percolation_velocities
-from fipy_seg.results import ChuteResult, HeapResult
+from fipy_seg.results import ChuteResult, ConeResult, HeapResult
 
 _VTK_HEX_ORDER = {(-1, -1, -1): 0, (1, -1, -1): 1, (1, 1, -1): 2, (-1, 1, -1): 3,
                   (-1, -1, 1): 4, (1, -1, 1): 5, (1, 1, 1): 6, (-1, 1, 1): 7}
@@ -178,6 +179,10 @@ def result_mesh(result: ChuteResult | HeapResult):
         return fp.Grid1D(nx=cells, dx=1.0 / cells) + ((-1.0,),)
     nx, nz = result.x.size, result.z.size
     delta = float(result.parameters["delta"])
+    if isinstance(result, ConeResult):
+        r0 = float(result.parameters["r_feed"])
+        return (fp.CylindricalGrid2D(nr=nx, nz=nz, dr=(result.L - r0) / nx, dz=delta / nz)
+                + ((r0,), (-delta,)))
     return fp.Grid2D(nx=nx, ny=nz, dx=result.L / nx, dy=delta / nz) + ((0.0,), (-delta,))
 
 
@@ -212,8 +217,14 @@ def result_cell_data(result: ChuteResult | HeapResult, phi: NDArray | None = Non
         p = result.parameters
         xc = np.tile(result.x, result.z.size)
         zc = np.repeat(result.z, result.x.size)
-        u, w = heap_velocity(xc, zc, p["q"], p["L"], p["delta"], p["k"])
-        shear = heap_shear_rate(xc, zc, p["q"], p["L"], p["delta"], p["k"])
+        if isinstance(result, ConeResult):
+            args = (p["Q"], p["R"], p["delta"], p["k"])
+            u, w = cone_velocity(xc, zc, *args)
+            shear = cone_shear_rate(xc, zc, *args)
+        else:
+            args = (p["q"], p["L"], p["delta"], p["k"])
+            u, w = heap_velocity(xc, zc, *args)
+            shear = heap_shear_rate(xc, zc, *args)
         velocity = np.column_stack([u, w, np.zeros(cells)])
         axis = 1
     data["velocity"] = velocity
@@ -237,3 +248,33 @@ def export_result(result: ChuteResult | HeapResult, path: str | PathLike) -> lis
     frames = [result_cell_data(result, f) for f in result.history]
     pvd = path.with_suffix(".pvd")
     return write_series(pvd, mesh, list(result.history_axis), frames) + [pvd]
+
+
+def export_cone_3d(result: ConeResult, path: str | PathLike, segments: int = 48,
+                   angle: float = 2 * np.pi, bed_depth: float | None = None) -> list[Path]:
+    """Revolved 3D views of a cone result: ``<path>_layer3d.vtu`` (the flowing layer, every
+    cell array of :func:`result_cell_data`) and ``<path>_bed3d.vtu`` (the deposited bed below
+    it, to ``bed_depth`` [m], default 5 delta: at steady state each radius of the bed holds the
+    deposit composition laid down there). ``angle`` < 2 pi gives a cut-away."""
+    import fipy as fp
+
+    path = Path(path)
+    layer, data = revolve(meshio_mesh(result_mesh(result)), result_cell_data(result),
+                          segments, angle)
+    delta = float(result.parameters["delta"])
+    depth = 5.0 * delta if bed_depth is None else float(bed_depth)
+    if not np.isfinite(depth) or depth <= 0:
+        raise ValueError(f"bed_depth must be finite and > 0, got {bed_depth!r}")
+    nr, r0 = result.x.size, float(result.parameters["r_feed"])
+    rows = 2        # the bed is uniform along z at steady state: no need for more rows
+    bed_mesh = (fp.CylindricalGrid2D(nr=nr, nz=rows, dr=(result.L - r0) / nr, dz=depth / rows)
+                + ((r0,), (-delta - depth,)))
+    bed_data = {class_array_name(result, i): np.tile(result.deposit[i], rows)
+                for i in range(result.classes.n)}
+    flat = np.tile(result.deposit, rows)
+    bed_data["mean_diameter"] = result.classes.diameters @ flat
+    bed, bed_data = revolve(meshio_mesh(bed_mesh), bed_data, segments, angle)
+    files = [path.with_name(path.name + "_layer3d.vtu"), path.with_name(path.name + "_bed3d.vtu")]
+    write_vtu(files[0], layer, data)
+    write_vtu(files[1], bed, bed_data)
+    return files

@@ -24,26 +24,19 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import fipy as fp
-import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fipy_seg.kinematics import heap_shear_rate, heap_stream_function
-from fipy_seg.percolation import (LogRatioLaw, PercolationLaw, check_fit_range, check_monotonic,
-                                  s_matrix)
-from fipy_seg.problem import SegregationProblem, solver_suite
-from fipy_seg.results import HeapResult, mixture_diagnostics
-from fipy_seg.sizes import SizeClasses, check_diameters, check_fractions
-from fipy_seg.solvers import march
-from fipy_seg.steady2d import LayerFluxes, march_steady
+from fipy_seg.layer import (LayerGeometry, check_cells, check_positive, prepare,
+                            solve_layer_steady, solve_layer_transient)
+from fipy_seg.percolation import PercolationLaw
+from fipy_seg.results import HeapResult
 
 __all__ = ["HeapGeometry", "solve_steady", "solve_transient"]
 
-MIN_CELLS = 4
-"""Fewest cells accepted along each axis."""
 
-
-class HeapGeometry:
-    """Mesh, face velocity, shear rate and boundary terms of the bounded-heap flowing layer.
+class HeapGeometry(LayerGeometry):
+    """Mesh and kinematics of the bounded-heap flowing layer (Grid2D, per unit gap width).
 
     Parameters
     ----------
@@ -59,131 +52,20 @@ class HeapGeometry:
     """
 
     def __init__(self, L: float, delta: float, q: float, k: float, nx: int, nz: int) -> None:
-        for name, v in (("L", L), ("delta", delta), ("q", q), ("k", k)):
-            if isinstance(v, bool) or not np.isfinite(v) or v <= 0:
-                raise ValueError(f"{name} must be finite and > 0, got {v!r}")
-        for name, v in (("nx", nx), ("nz", nz)):
-            if isinstance(v, bool) or int(v) != v or v < MIN_CELLS:
-                raise ValueError(f"{name} must be an integer >= {MIN_CELLS}, got {v!r}")
+        check_positive(L=L, delta=delta, q=q, k=k)
+        check_cells(nx=nx, nz=nz)
         self.L, self.delta, self.q, self.k = float(L), float(delta), float(q), float(k)
+        self.start, self.length = 0.0, self.L
         self.nx, self.nz = int(nx), int(nz)
-        self.dx, self.dz = self.L / self.nx, self.delta / self.nz
-        self.mesh = fp.Grid2D(nx=self.nx, ny=self.nz, dx=self.dx, dy=self.dz) + ((0.0,), (-self.delta,))
-        xc, zc = np.asarray(self.mesh.cellCenters)
-        self.x = xc[: self.nx]
-        self.z = zc[:: self.nx]
-        self.inlet_cells = np.nonzero(np.isclose(xc, self.dx / 2))[0]
-        self.base_cells = np.nonzero(np.isclose(zc, -self.delta + self.dz / 2))[0]
+        self.dx = self.ds
+        self.mesh = (fp.Grid2D(nx=self.nx, ny=self.nz, dx=self.ds, dy=self.dz)
+                     + ((0.0,), (-self.delta,)))
 
     def psi(self, x: NDArray, z: NDArray, rate: float = 1.0) -> NDArray:
         return heap_stream_function(x, z, rate * self.q, self.L, self.delta, self.k)
 
-    def face_velocity(self, rate: float = 1.0) -> NDArray:
-        """Face-normal velocities (2, faces) from stream-function differences [m/s]."""
-        xf, zf = np.asarray(self.mesh.faceCenters)
-        normals = np.asarray(self.mesh.faceNormals)
-        vel = np.zeros((2, self.mesh.numberOfFaces))
-        vertical = np.abs(normals[0]) > 0.5
-        h = 0.5 * self.dz
-        vel[0, vertical] = (self.psi(xf[vertical], zf[vertical] + h, rate)
-                            - self.psi(xf[vertical], zf[vertical] - h, rate)) / self.dz
-        h = 0.5 * self.dx
-        horiz = ~vertical
-        vel[1, horiz] = -(self.psi(xf[horiz] + h, zf[horiz], rate)
-                          - self.psi(xf[horiz] - h, zf[horiz], rate)) / self.dx
-        return vel
-
-    def shear(self, rate: float = 1.0) -> NDArray:
-        """gammadot = du/dz at every face centre [1/s]."""
-        xf, zf = np.asarray(self.mesh.faceCenters)
-        return heap_shear_rate(xf, zf, rate * self.q, self.L, self.delta, self.k)
-
-    def inflow(self, rate: float = 1.0) -> NDArray:
-        """Volume inflow rate per unit volume of each inlet cell [1/s] (sums to q over the inlet)."""
-        z = np.asarray(self.mesh.cellCenters)[1][self.inlet_cells]
-        flux = self.psi(0.0, z + 0.5 * self.dz, rate) - self.psi(0.0, z - 0.5 * self.dz, rate)
-        return flux / (self.dx * self.dz)
-
-    def outflow(self, rate: float = 1.0) -> NDArray:
-        """Outflow rate per unit volume of each base cell [1/s], q/(L dz)."""
-        x = np.asarray(self.mesh.cellCenters)[0][self.base_cells]
-        z = -self.delta
-        flux = self.psi(x + 0.5 * self.dx, z, rate) - self.psi(x - 0.5 * self.dx, z, rate)
-        return flux / (self.dx * self.dz)
-
-    def source(self, feed: NDArray, rate: float = 1.0) -> NDArray:
-        """Inlet source per class (n, cells) [1/s] for feed fractions ``feed``."""
-        out = np.zeros((len(feed), self.mesh.numberOfCells))
-        out[:, self.inlet_cells] = np.outer(feed, self.inflow(rate))
-        return out
-
-    def sink(self, rate: float = 1.0) -> NDArray:
-        out = np.zeros(self.mesh.numberOfCells)
-        out[self.base_cells] = self.outflow(rate)
-        return out
-
-    def layer_fluxes(self) -> LayerFluxes:
-        """The same flow as face-integrated fluxes per column and row, for the steady marcher."""
-        xe = np.arange(self.nx + 1) * self.dx
-        ze = -self.delta + np.arange(self.nz + 1) * self.dz
-        psi = self.psi(xe[:, None], ze[None, :])                          # (nx+1, nz+1)
-        zf = ze[1:-1]
-        return LayerFluxes(qx=psi[:, 1:] - psi[:, :-1], qz=-(psi[1:, :] - psi[:-1, :]),
-                           area_z=np.full(self.nx, self.dx),
-                           volume=np.full((self.nx, self.nz), self.dx * self.dz), dz=self.dz,
-                           shear=heap_shear_rate(self.x[:, None], zf[None, :], self.q, self.L,
-                                                 self.delta, self.k))
-
-
-def _prepare(diameters, feed_fractions, D, B, law):
-    a = check_diameters(diameters)
-    if isinstance(D, bool) or not np.isfinite(D) or D <= 0:
-        raise ValueError(f"D must be finite and > 0, got {D!r}")
-    law = LogRatioLaw(B) if law is None else law
-    if isinstance(law, LogRatioLaw):
-        check_fit_range(a)
-    s = s_matrix(a, law)
-    check_monotonic(a, s)
-    if callable(feed_fractions):
-        first = check_fractions(feed_fractions(0.0), "feed_fractions(0)", n=a.size)
-        return SizeClasses(a, first), s, law
-    return SizeClasses(a, check_fractions(feed_fractions, "feed_fractions", n=a.size)), s, law
-
-
-def _build(classes: SizeClasses, s: NDArray, geom: HeapGeometry, D: float, fitted: bool,
-           along: str, initial: NDArray | None) -> SegregationProblem:
-    cells = geom.mesh.numberOfCells
-    if initial is None:
-        initial = np.repeat(classes.fractions[:, None], cells, axis=1)
-    return SegregationProblem(geom.mesh, s, initial, geom.shear(), D,
-                              velocity=geom.face_velocity(), sink=geom.sink(),
-                              source=geom.source(classes.fractions), fitted=fitted,
-                              along=along, streamwise_diffusion=False)
-
-
-def _result(phi: NDArray, classes: SizeClasses, s: NDArray, geom: HeapGeometry,
-            params: dict, diagnostics: dict, feed_now: NDArray, rate_now: float
-            ) -> HeapResult:
-    phi = phi.reshape(classes.n, geom.nz, geom.nx)
-    deposit = phi[:, 0, :]
-    inflow = rate_now * geom.q * feed_now
-    outflow = deposit @ (geom.outflow(rate_now) * geom.dx * geom.dz)
-    diagnostics = {**diagnostics, "mass_balance": ((outflow - inflow) / inflow).tolist(),
-                   **mixture_diagnostics(phi)}
-    return HeapResult(x=geom.x, z=geom.z, L=geom.L, phi=phi, classes=classes,
-                      parameters=params, diagnostics=diagnostics, s=s)
-
-
-def _march_result(problem: SegregationProblem, classes, s, geom, params, rep, feed_now,
-                  rate_now) -> HeapResult:
-    diagnostics = {"steps": rep.steps, "rejected_steps": rep.rejected, "sweeps": rep.sweeps,
-                   "max_sweeps_per_step": rep.max_sweeps_used, "final_rate": rep.rate,
-                   "steady": rep.steady, "time": rep.time, "solver_suite": solver_suite()}
-    res = _result(problem.values, classes, s, geom, params, diagnostics, feed_now, rate_now)
-    if rep.frames:
-        res.history = np.array(rep.frames).reshape(-1, classes.n, geom.nz, geom.nx)
-        res.history_axis = np.array(rep.times)
-    return res
+    def shear_at(self, x: NDArray, z: NDArray, rate: float = 1.0) -> NDArray:
+        return heap_shear_rate(x, z, rate * self.q, self.L, self.delta, self.k)
 
 
 def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike, L: float, delta: float,
@@ -227,16 +109,12 @@ def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike, L: float, delt
         ``.x_over_L`` (nx,), ``.deposit`` (n, nx), ``.phi`` (n, nz, nx), diagnostics
         (Newton iterations, final residual, per-class mass balance, max |sum c - 1|).
     """
-    classes, s, law = _prepare(diameters, feed_fractions, D, B, law)
+    classes, s, law = prepare(diameters, feed_fractions, D, B, law)
     geom = HeapGeometry(L, delta, q, k, nx, nz)
-    phi, rep = march_steady(s, classes.fractions, geom.layer_fluxes(), float(D),
-                            second_order=second_order, fitted=fitted, tol=tol)
-    params = dict(L=L, delta=delta, q=q, D=D, k=k, law=repr(law), nx=nx, nz=nz, fitted=fitted,
-                  second_order=second_order, tol=tol, method="heap-steady-march")
-    diagnostics = {"newton_iterations": rep.iterations,
-                   "max_newton_iterations_per_column": rep.max_iterations,
-                   "residual": rep.residual, "limited_columns": rep.limited_columns}
-    return _result(phi, classes, s, geom, params, diagnostics, classes.fractions, 1.0)
+    params = dict(L=L, delta=delta, q=q, D=D, k=k, law=repr(law), nx=nx, nz=nz,
+                  method="heap-steady-march")
+    return solve_layer_steady(geom, classes, s, D, params, HeapResult, fitted, second_order,
+                              tol)
 
 
 def solve_transient(diameters: ArrayLike,
@@ -260,37 +138,10 @@ def solve_transient(diameters: ArrayLike,
     ``record`` keeps every step in ``history``; ``checkpoint`` and ``resume`` save the state
     on a schedule and continue from it (:func:`fipy_seg.solvers.march`).
     """
-    if t_end is None and steady_tol is None:
-        raise ValueError("give t_end (seconds) or steady_tol (1/s)")
-    if t_end is not None and (not np.isfinite(t_end) or t_end <= 0):
-        raise ValueError(f"t_end must be finite and > 0, got {t_end!r}")
-    classes, s, law = _prepare(diameters, feed_fractions, D, B, law)
+    classes, s, law = prepare(diameters, feed_fractions, D, B, law)
     geom = HeapGeometry(L, delta, q, k, nx, nz)
-    if initial is not None:
-        initial = np.asarray(initial, dtype=float).reshape(classes.n, -1)
-    problem = _build(classes, s, geom, D, fitted, along, initial)
-    state = {"feed": classes.fractions, "rate": 1.0}
-
-    def forcing(t: float) -> None:
-        feed = (check_fractions(feed_fractions(t), "feed_fractions(t)", n=classes.n)
-                if callable(feed_fractions) else classes.fractions)
-        r = 1.0 if rate is None else float(rate(t))
-        if not np.isfinite(r) or r <= 0:
-            raise ValueError(f"rate(t) must be finite and > 0, got {r!r} at t = {t:g}")
-        if r != state["rate"]:
-            problem.set_velocity(geom.face_velocity(r))
-            problem.set_sink(geom.sink(r))
-            problem.set_shear(geom.shear(r), update=False)
-        if r != state["rate"] or not np.array_equal(feed, state["feed"]):
-            problem.set_source(geom.source(feed, r))
-        state.update(feed=feed, rate=r)
-
-    time_dependent = callable(feed_fractions) or rate is not None
-    rep = march(problem, t_end=t_end, steady_tol=steady_tol, dt0=dt0, dt_max=dt_max, tol=tol,
-                record=record, progress=progress,
-                forcing=forcing if time_dependent else None, checkpoint=checkpoint,
-                checkpoint_every=checkpoint_every, resume=resume)
-    params = dict(L=L, delta=delta, q=q, D=D, k=k, law=repr(law), nx=nx, nz=nz, fitted=fitted,
-                  along=along, tol=tol, t_end=t_end, steady_tol=steady_tol,
-                  method="heap-transient", time_dependent_feed=time_dependent)
-    return _march_result(problem, classes, s, geom, params, rep, state["feed"], state["rate"])
+    params = dict(L=L, delta=delta, q=q, D=D, k=k, law=repr(law), nx=nx, nz=nz,
+                  method="heap-transient")
+    return solve_layer_transient(geom, classes, s, D, params, HeapResult, feed_fractions,
+                                 t_end, rate, initial, fitted, along, steady_tol, tol, dt0,
+                                 dt_max, record, progress, checkpoint, checkpoint_every, resume)

@@ -123,3 +123,39 @@ def heap_feed_rate(mdot: float, gap: float, bulk_density: float = 0.6 * 2500.0) 
         if not np.isfinite(v) or v <= 0:
             raise ValueError(f"{name} must be finite and > 0, got {v!r}")
     return mdot / (bulk_density * gap)
+
+
+def cone_stream_function(r: NDArray, z: NDArray, Q: float, R: float, delta: float,
+                         k: float = 2.3) -> NDArray:
+    """Stokes stream function of the conical-heap flowing layer, per radian [m^3/s/rad].
+
+    Psi = Q [(1 - r^2/R^2) e^{k z/delta} + r^2/R^2] / (2 pi (1 - e^{-k})): differences between
+    the ends of a face give its volumetric flux per radian, for (physics.md 4, derived)
+
+        q(r) = Q (1 - r^2/R^2) / (2 pi r),   u = k q(r) / (delta (1 - e^{-k})) e^{k z/delta},
+        w = (Q / (pi R^2)) (e^{k z/delta} - 1) / (1 - e^{-k}),
+
+    which satisfy (1/r) d(r u)/dr + dw/dz = 0.
+    """
+    _heap_checks(Q, R, delta, k)
+    r2 = (np.asarray(r, dtype=float) / R) ** 2
+    e = np.exp(k * np.asarray(z, dtype=float) / delta)
+    return Q * ((1.0 - r2) * e + r2) / (2.0 * np.pi * -np.expm1(-k))
+
+
+def cone_velocity(r: NDArray, z: NDArray, Q: float, R: float, delta: float,
+                  k: float = 2.3) -> tuple[NDArray, NDArray]:
+    """Point velocities (u, w) [m/s] of the conical-heap flowing layer (r > 0)."""
+    _heap_checks(Q, R, delta, k)
+    r = np.asarray(r, dtype=float)
+    e = np.exp(k * np.asarray(z, dtype=float) / delta)
+    q = Q * (1.0 - (r / R) ** 2) / (2.0 * np.pi * r)
+    u = k * q / (delta * -np.expm1(-k)) * e
+    w = Q / (np.pi * R**2) * (e - 1.0) / -np.expm1(-k)
+    return u, w
+
+
+def cone_shear_rate(r: NDArray, z: NDArray, Q: float, R: float, delta: float,
+                    k: float = 2.3) -> NDArray:
+    """gammadot = du/dz = (k/delta) u [1/s]."""
+    return (k / delta) * cone_velocity(r, z, Q, R, delta, k)[0]

@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from fipy_seg.output import atomic_path
-from fipy_seg.results import ChuteResult, HeapResult
+from fipy_seg.results import ChuteResult, ConeResult, HeapResult
 
 DEPTHS = (-0.9, -0.5, -0.1)
 """Depths z/delta of the paper's figures 4-6."""
@@ -57,12 +57,17 @@ def chute_layer_averages(result: ChuteResult, ax=None):
     return ax
 
 
+def _axis_label(result: HeapResult) -> str:
+    return "r / R" if isinstance(result, ConeResult) else "x / L"
+
+
 def _class_label(a: float) -> str:
     return f"{a * 1e3:.3g} mm" if a < 0.1 else f"a = {a:.3g}"
 
 
 def heap_deposit(result: HeapResult, ax=None, reference: dict | None = None):
-    """Deposit composition c_i(x, -delta) against x/L, one curve per class: the paper's fig. 1b.
+    """Deposit composition c_i(x, -delta) against x/L (r/R for a cone), one curve per class:
+    the paper's figure 1b.
 
     ``reference`` may map a class index to (x/L, c) points to overlay (e.g. DEM data).
     """
@@ -71,9 +76,9 @@ def heap_deposit(result: HeapResult, ax=None, reference: dict | None = None):
         line, = ax.plot(result.x_over_L, result.deposit[i], label=_class_label(a))
         if reference and i in reference:
             ax.plot(*reference[i], "o", mfc="none", color=line.get_color())
-    ax.set_xlabel("x / L")
+    ax.set_xlabel(_axis_label(result))
     ax.set_ylabel("c at z = -delta")
-    ax.set_xlim(0, 1)
+    ax.set_xlim(result.x_over_L[0] - 0.5 * (result.x_over_L[1] - result.x_over_L[0]), 1)
     ax.set_ylim(0, 1)
     ax.legend(frameon=False, fontsize="small")
     return ax
@@ -85,7 +90,7 @@ def heap_field(result: HeapResult, index: int, ax=None):
     mesh = ax.pcolormesh(result.x_over_L, result.z * 1e3, result.phi[index], vmin=0, vmax=1,
                          cmap="viridis", shading="nearest")
     ax.figure.colorbar(mesh, ax=ax, label="c")
-    ax.set_xlabel("x / L")
+    ax.set_xlabel(_axis_label(result))
     ax.set_ylabel("z [mm]")
     ax.set_title(f"class {_class_label(result.classes.diameters[index])}")
     return ax

@@ -158,3 +158,24 @@ class HeapResult:
     def deposit(self) -> NDArray:
         """Composition leaving into the static bed, c_i(x, -delta), shape (n, nx)."""
         return self.phi[:, 0, :]
+
+
+@dataclass
+class ConeResult(HeapResult):
+    """An axisymmetric conical-heap field: as :class:`HeapResult` with x = r [m] from the
+    feed-zone radius to the wall R (``L`` holds R), volumes per radian."""
+
+    @property
+    def r(self) -> NDArray:
+        """Cell-centre radii [m], shape (nr,)."""
+        return self.x
+
+    @property
+    def r_over_R(self) -> NDArray:
+        """Scaled radius of the bottom cells, shape (nr,)."""
+        return self.x / self.L
+
+    def deposit_average(self) -> NDArray:
+        """Deposit averaged over the base area (weights r dr), shape (n,)."""
+        w = self.x / self.x.sum()
+        return self.deposit @ w

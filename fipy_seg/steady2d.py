@@ -9,8 +9,8 @@ with volumetric fluxes Qx (through the faces normal to x, >= 0) and Qz (normal t
 layer-normal flux G = Az J_pair(c) + Qz (c_lower + c_upper)/2 - Az D dc/dz (J_pair from
 :mod:`fipy_seg.pairflux`, exponentially fitted). Along x the face value is upwind-biased,
 either first order (c_i) or second order (the linear upwind extrapolation
-c_i + (c_i - c_(i-1))/2, the finite-volume form of BDF2 in x); both are linear and the same
-for all classes, so sum_i c_i = 1 holds to round-off. Streamwise diffusion is neglected: the
+c_i + (c_i - c_(i-1))/2, the finite-volume form of BDF2 in x, limited per row where it would
+leave [0, 1]); both use the same weights for all classes, so sum_i c_i = 1 holds to round-off. Streamwise diffusion is neglected: the
 streamwise Peclet number u L / D is of order 10^4 in the heaps of interest.
 
 Because the x face values are upwind-biased, column i depends only on columns i-1 and i-2:
@@ -71,7 +71,7 @@ class LayerFluxes:
 @dataclass
 class MarchReport2D:
     """Newton iterations (all columns, and most in one), largest final residual [1/s], and
-    the number of columns whose outflow face fell back towards upwinding to stay bounded."""
+    the number of columns whose outflow face values were limited to stay in [0, 1]."""
 
     iterations: int
     max_iterations: int
@@ -104,13 +104,18 @@ class _Column:
                                                    diag.ravel()]))
 
 
-BLENDS = (1.0, 0.5, 0.25, 0.0)
-"""Weights of the second-order part of a column's outflow face value, tried in turn."""
+def bounded_blend(c: NDArray, previous: NDArray, theta: NDArray) -> NDArray:
+    """Largest theta_j <= theta (per row j, shared by all classes) keeping every class's face
+    value c + theta_j (c - previous)/2 inside [0, 1]."""
+    d = 0.5 * (c - previous)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(d < 0, c / -d, np.where(d > 0, (1.0 - c) / d, np.inf))
+    return np.minimum(theta, np.clip(room.min(axis=0), 0.0, 1.0))
 
 
 def march_steady(s: NDArray, feed: NDArray, geom: LayerFluxes, diffusivity: float,
                  second_order: bool = True, fitted: bool = True, tol: float = 1e-12,
-                 max_iter: int = 30, bound_tol: float = 1e-9) -> tuple[NDArray, MarchReport2D]:
+                 max_iter: int = 30, max_passes: int = 4) -> tuple[NDArray, MarchReport2D]:
     """Steady concentrations (n, nz, nx) of a fed layer; see the module docstring.
 
     Parameters
@@ -126,12 +131,14 @@ def march_steady(s: NDArray, feed: NDArray, geom: LayerFluxes, diffusivity: floa
         Linear upwind extrapolation along x (default) or first-order upwinding.
     tol : float
         Bound on the last Newton update of c in each column.
-    bound_tol : float
-        The linear extrapolation is not bounded: where a column's solution leaves
-        [-bound_tol, 1 + bound_tol], its outflow face value c_i + theta (c_i - c_(i-1))/2 is
-        recomputed with theta = 0.5, 0.25, then 0 (upwind, bounded). The same face value
-        feeds the next column, so conservation and sum_i c_i = 1 are kept.
-        ``report.limited_columns`` counts the columns where this happened.
+    max_passes : int
+        The linear extrapolation is not bounded by itself: each column's outflow face value
+        c_i + theta_j (c_i - c_(i-1))/2 uses, per row j, the largest theta_j <= 1 that keeps
+        every class inside [0, 1] (:func:`bounded_blend`, shared by all classes, so the sum
+        and conservation are kept; the next column then has non-negative inflow). Found by
+        re-solving the column with the reduced theta up to ``max_passes`` times, then with
+        theta = 0 (first order) if the column still leaves the bounds.
+        ``report.limited_columns`` counts the columns where some theta_j < 1.
     """
     n = s.shape[0]
     nx, nz = geom.volume.shape
@@ -142,33 +149,43 @@ def march_steady(s: NDArray, feed: NDArray, geom: LayerFluxes, diffusivity: floa
     for i in range(nx):
         pairs = PairFlux(s, geom.shear[i], np.full(nz - 1, geom.dz), diffusivity, fitted)
         guess = phi[:, :, i - 1] if i else inflow_face
-        blends = BLENDS if (second_order and i >= 1) else (0.0,)
-        for theta in blends:
+        previous = phi[:, :, i - 1] if i else None
+        theta = np.full(nz, 1.0 if (second_order and i >= 1) else 0.0)
+        for attempt in range(max_passes + 1):
             c, it, res = _solve_column(geom, i, pairs, column, diffusivity, guess, inflow_face,
-                                       phi[:, :, i - 1] if i else None, theta, tol, max_iter)
+                                       previous, theta, tol, max_iter)
             report.iterations += it
-            if theta == 0.0 or (c.min() >= -bound_tol and c.max() <= 1.0 + bound_tol):
+            if previous is None or not np.any(theta):
                 break
-        report.limited_columns += theta < blends[0]
+            reduced = bounded_blend(c, previous, theta)
+            if np.all(reduced >= theta - 1e-12):
+                break
+            # theta only changes before a re-solve: the face value a column was solved with
+            # is the one its neighbour receives, so conservation holds exactly. The last
+            # resort is first order (theta = 0), which is bounded.
+            theta = reduced if attempt < max_passes - 1 else np.zeros(nz)
+            guess = c
+        report.limited_columns += bool(np.any(theta < 1.0)) and previous is not None \
+            and second_order
         report.max_iterations = max(report.max_iterations, it)
         report.residual = max(report.residual, res)
         phi[:, :, i] = c
-        inflow_face = (c if i == 0 else c + 0.5 * theta * (c - phi[:, :, i - 1]))
+        inflow_face = c if previous is None else c + 0.5 * theta * (c - previous)
     return phi, report
 
 
 def _solve_column(geom: LayerFluxes, i: int, pairs: PairFlux, column: _Column,
                   diffusivity: float, guess: NDArray, inflow_face: NDArray,
-                  previous: NDArray | None, theta: float, tol: float, max_iter: int
+                  previous: NDArray | None, theta: NDArray, tol: float, max_iter: int
                   ) -> tuple[NDArray, int, float]:
-    """Newton solve of column i with outflow face value c + theta (c - previous)/2."""
+    """Newton solve of column i with outflow face value c + theta_j (c - previous)/2."""
     n, nz = guess.shape
     az, vol = geom.area_z[i], geom.volume[i]
     qz_in = geom.qz[i, 1:-1]                                         # interior z faces
     weight = 1.0 + 0.5 * theta
     diag_x = weight * geom.qx[i + 1] - np.minimum(geom.qz[i, 0], 0.0) * (np.arange(nz) == 0)
     known = -geom.qx[i] * inflow_face
-    if previous is not None and theta:
+    if previous is not None:
         known = known - 0.5 * theta * geom.qx[i + 1] * previous
     idx = np.arange(n)
 

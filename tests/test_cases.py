@@ -19,7 +19,9 @@ def load(name):
 @pytest.mark.parametrize("name, figure", [("chute_fig3", "fig3.png"), ("chute_fig4", "fig4.png"),
                                           ("chute_fig5", "fig5.png"), ("chute_fig6", "fig6.png"),
                                           ("heap_tridisperse", "fig1b.png"),
-                                          ("heap_bidisperse_fan2014", "deposit.png")])
+                                          ("heap_bidisperse_fan2014", "deposit.png"),
+                                          ("cone_tridisperse", "deposit.png"),
+                                          ("cone_polydisperse", "fields.png")])
 def test_case_runs_quick(tmp_path, name, figure):
     module = load(name)
     summary = module.case_main(module.run, module.DEFAULTS, module.QUICK, name, module.__doc__,

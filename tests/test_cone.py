@@ -1,0 +1,122 @@
+"""Conical heap: cylindrical kinematics, boundary budget, planar limit, convergence, FiPy."""
+
+import numpy as np
+import pytest
+
+from conftest import observed_order
+from fipy_seg import cone, heap
+from fipy_seg.export import export_cone_3d, export_result
+
+A = np.array([1e-3, 2e-3, 3e-3])
+GEOM = dict(R=0.5, r_feed=0.03, delta=0.01, Q=8.7e-4, D=1.4e-6)
+
+
+def test_flow_is_discretely_divergence_free_in_cylindrical_form():
+    g = cone.ConeGeometry(GEOM["R"], GEOM["r_feed"], GEOM["delta"], GEOM["Q"], 2.3, 24, 8)
+    mesh = g.mesh
+    vel = g.face_velocity()
+    flux = (vel * np.asarray(mesh.faceNormals)).sum(axis=0) * np.asarray(mesh._faceAreas)
+    cells = np.asarray(mesh.faceCellIDs.filled(-1))
+    interior = cells[1] >= 0
+    net = np.zeros(mesh.numberOfCells)
+    np.add.at(net, cells[0, interior], flux[interior])
+    np.add.at(net, cells[1, interior], -flux[interior])
+    volumes = np.asarray(mesh.cellVolumes)                      # per radian
+    net += volumes * (g.sink() - g.source(np.ones(1))[0])       # base outflow, inlet inflow
+    np.testing.assert_allclose(net, 0.0, atol=1e-14 * GEOM["Q"])
+    per_radian = GEOM["Q"] / (2 * np.pi) * (1 - (GEOM["r_feed"] / GEOM["R"]) ** 2)
+    assert (g.inflow() * volumes.reshape(8, 24)[:, 0]).sum() == pytest.approx(per_radian)
+    assert g.layer_fluxes().check() < 1e-13
+
+
+@pytest.fixture(scope="module")
+def steady():
+    return cone.solve_steady(A, [0.2, 0.3, 0.5], **GEOM)
+
+
+def test_deposit_over_the_base_area_is_the_feed(steady):
+    np.testing.assert_allclose(steady.deposit_average(), [0.2, 0.3, 0.5], atol=1e-10)
+    np.testing.assert_allclose(steady.phi.sum(axis=0), 1.0, atol=1e-12)
+    assert steady.phi.min() >= 0 and steady.phi.max() <= 1
+    assert steady.r_over_R.shape == (200,) and steady.deposit.shape == (3, 200)
+    c = (steady.deposit * steady.r).sum(axis=1) / steady.deposit.sum(axis=1)
+    assert c[0] < c[1] < c[2]                           # fines near the feed, coarse at the wall
+
+
+def test_no_percolation_gives_the_feed():
+    r = cone.solve_steady(A, [0.2, 0.3, 0.5], **GEOM, B=0.0, nr=30, nz=6)
+    np.testing.assert_allclose(r.phi, np.array([0.2, 0.3, 0.5])[:, None, None] * np.ones((6, 30)),
+                               atol=1e-13)
+
+
+def test_reduces_to_the_planar_heap_when_curvature_vanishes():
+    """R and r large with the radial extent L fixed and the same flow near the wall
+    (Q = q pi R^2 / L): the deviation from the planar heap falls like L/R."""
+    L, q = 0.467, 5.2e-4
+    planar = heap.solve_steady(A, [1 / 3] * 3, L=L, delta=0.01, q=q, D=1.4e-6, nx=100, nz=20)
+    dev = []
+    for R in (5.0, 50.0):
+        c = cone.solve_steady(A, [1 / 3] * 3, R=R, r_feed=R - L, delta=0.01,
+                              Q=q * np.pi * R**2 / L, D=1.4e-6, nr=100, nz=20)
+        dev.append(np.abs(c.deposit - planar.deposit).max())
+    assert dev[1] < 0.005
+    assert 7 < dev[0] / dev[1] < 13                     # first order in L/R
+
+
+def test_grid_convergence():
+    """Second order away from the feed zone; within 0.15 R of it an inlet layer (the flow per
+    unit circumference is largest there, so grains segregate within millimetres) converges
+    more slowly and needs finer cells than the default (measured 0.05 at r/R = 0.08)."""
+    rs = np.linspace(0.08, 0.98, 91)
+
+    def deposit(nr, nz):
+        r = cone.solve_steady(A, [1 / 3] * 3, **GEOM, nr=nr, nz=nz)
+        return np.array([np.interp(rs, r.r_over_R, d) for d in r.deposit])
+
+    grids = [(50, 10), (100, 20), (200, 40)]
+    ref = deposit(800, 160)
+    err = [np.abs(deposit(*g) - ref).max(axis=0) for g in grids]
+    outer = [e[rs >= 0.2].max() for e in err]
+    assert observed_order([g[0] for g in grids], outer) > 1.8, outer
+    assert outer[-1] < 0.01
+    inner = [e[rs < 0.2].max() for e in err]
+    assert inner[0] > inner[1] > inner[2]
+
+
+def test_export_and_revolved_bed(tmp_path, steady):
+    import pyvista as pv
+
+    vtu = export_result(steady, tmp_path / "cone")[0]
+    grid = pv.read(vtu)
+    np.testing.assert_array_equal(grid.cell_data["c_1mm"], steady.phi[0].ravel())
+    layer, bed = export_cone_3d(steady, tmp_path / "cone", segments=16)
+    vol = pv.read(layer).compute_cell_sizes(length=False, area=False).cell_data["Volume"]
+    exact = np.pi * (GEOM["R"] ** 2 - GEOM["r_feed"] ** 2) * GEOM["delta"]
+    assert vol.min() > 0 and vol.sum() == pytest.approx(exact, rel=1e-9)
+    bed_grid = pv.read(bed)
+    np.testing.assert_allclose(np.unique(bed_grid.cell_data["c_3mm"]),
+                               np.unique(steady.deposit[2]))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(r_feed=0.6), "r_feed must be smaller than R"), (dict(Q=0.0), "Q must be"),
+    (dict(R=-1.0), "R must be"), (dict(nr=1), "nr must be an integer"),
+    (dict(feed_fractions=[0.5, 0.5, 0.5]), "feed_fractions must sum to 1"),
+])
+def test_bad_input(kwargs, match):
+    args = dict(diameters=A, feed_fractions=[1 / 3] * 3, **GEOM)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        cone.solve_steady(**args)
+
+
+@pytest.mark.slow
+def test_transient_reaches_the_direct_steady_solution():
+    f = [0.2, 0.3, 0.5]
+    grid = dict(nr=40, nz=8)
+    st = cone.solve_steady(A, f, **GEOM, **grid)
+    assert st.diagnostics["limited_columns"] == 0
+    tr = cone.solve_transient(A, f, **GEOM, **grid, t_end=None, steady_tol=1e-7, dt_max=5.0,
+                              progress=False)
+    assert tr.diagnostics["steady"]
+    np.testing.assert_allclose(tr.phi, st.phi, atol=2e-6)
