@@ -113,10 +113,13 @@ def test_bad_input(kwargs, match):
 @pytest.mark.slow
 def test_transient_reaches_the_direct_steady_solution():
     f = [0.2, 0.3, 0.5]
+    # a wider feed zone keeps the inlet layer resolved on this coarse grid, so that no
+    # column of the direct solve needs limiting (the FiPy path does not limit)
+    geom = {**GEOM, "r_feed": 0.1}
     grid = dict(nr=40, nz=8)
-    st = cone.solve_steady(A, f, **GEOM, **grid)
+    st = cone.solve_steady(A, f, **geom, **grid)
     assert st.diagnostics["limited_columns"] == 0
-    tr = cone.solve_transient(A, f, **GEOM, **grid, t_end=None, steady_tol=1e-7, dt_max=5.0,
+    tr = cone.solve_transient(A, f, **geom, **grid, t_end=None, steady_tol=1e-7, dt_max=5.0,
                               progress=False)
     assert tr.diagnostics["steady"]
     np.testing.assert_allclose(tr.phi, st.phi, atol=2e-6)
