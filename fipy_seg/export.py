@@ -86,7 +86,7 @@ def write_series(path: str | PathLike, mesh: meshio.Mesh, times: Sequence[float]
     if len(times) != len(frames):
         raise ValueError(f"{len(times)} times for {len(frames)} frames")
     files = []
-    for k, (t, frame) in enumerate(zip(times, frames)):
+    for k, frame in enumerate(frames):
         vtu = path.with_name(f"{path.stem}_{k:04d}.vtu")
         write_vtu(vtu, mesh, frame)
         files.append(vtu)

@@ -67,5 +67,6 @@ def test_physics_modules_do_not_import_fipy():
     import sys
 
     code = ("import sys; import fipy_seg.percolation, fipy_seg.sizes, fipy_seg.kinematics, "
-            "fipy_seg.pairflux, fipy_seg.steady1d; assert 'fipy' not in sys.modules")
+            "fipy_seg.pairflux, fipy_seg.steady1d, fipy_seg.steady2d; "
+            "assert 'fipy' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -101,7 +101,9 @@ def test_pvd_lists_every_frame_with_its_time(tmp_path, chute_series):
     np.testing.assert_array_equal([t for t, _ in frames], chute_series.history_axis)
     reader = pv.get_reader(pvd)
     np.testing.assert_allclose(reader.time_values, chute_series.history_axis)
-    for (t, mesh), phi in zip(ins.load(pvd), chute_series.history):
+    for (t, mesh), t_saved, phi in zip(ins.load(pvd), chute_series.history_axis,
+                                       chute_series.history):
+        assert t == t_saved
         np.testing.assert_array_equal(mesh.cell_data["c_a1"], phi[0])
 
 
