@@ -69,8 +69,10 @@ def versions() -> dict[str, str]:
 
 def _cmd_run(args) -> int:
     from fipy_seg.casekit import main as case_main
+    from fipy_seg.casekit import parse_overrides
 
     module = _load(find_case(args.case))
+    parse_overrides(args.set, module.DEFAULTS)      # a bad name fails here, in one line
     argv = ["--out", str(args.out)] if args.out else []
     argv += ["--quick"] if args.quick else []
     for item in args.set:

@@ -180,6 +180,7 @@ def test_cli(tmp_path):
     assert "unknown case 'no_such_case'" in bad.stderr
     bad = _cli("run", "chute_fig3", "--set", "gama=3")
     assert bad.returncode == 2 and "unknown parameter 'gama'" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1
     bad = _cli("run", "chute_fig3", "--quick", "--set", "Gamma=-1", "--out", str(tmp_path / "x"))
     assert bad.returncode == 2 and "Gamma must be" in bad.stderr
     assert _cli("plot", str(tmp_path / "missing.npz")).returncode == 2
