@@ -53,14 +53,16 @@ def _chute_l1(phi: np.ndarray, ref: np.ndarray) -> float:
     return float(np.abs(phi - coarse).sum(axis=0).max())
 
 
-def chute_row(group: str, n: int, cells: int | None, gamma: float, constraint: str) -> dict:
+def chute_row(group: str, n: int, cells: int | None, gamma: float, constraint: str,
+              method: str = "direct") -> dict:
     from fipy_seg.chute import solve_steady
 
     c = _classes(n)
-    res, wall, peak = _measure(lambda: solve_steady(c, None, gamma, constraint, cells=cells))
+    res, wall, peak = _measure(lambda: solve_steady(c, None, gamma, constraint, cells=cells,
+                                                    method=method))
     cells = res.z.size                                     # None: the automatic default
-    ref = solve_steady(c, None, gamma, constraint, cells=8 * cells)
-    return dict(group=group, solver="chute steady (Newton)", n=n, cells=cells, Gamma=gamma,
+    ref = solve_steady(c, None, gamma, constraint, cells=8 * cells, method=method)
+    return dict(group=group, solver=f"chute steady ({method})", n=n, cells=cells, Gamma=gamma,
                 constraint=constraint, wall_s=wall, peak_MiB=peak,
                 iterations=res.diagnostics["newton_iterations"],
                 error_L1=_chute_l1(res.phi, ref.phi))
@@ -106,6 +108,7 @@ def plan(tiny: bool, transient: bool) -> list[tuple[Callable, tuple]]:
     if tiny:
         return [(chute_row, ("classes", 3, 40, 10.0, "mass")),
                 (chute_row, ("classes", 6, 40, 10.0, "mass")),
+                (chute_row, ("krylov classes", 6, 40, 10.0, "mass", "krylov")),
                 (chute_row, ("cells", 3, 80, 10.0, "flux")),
                 (heap_row, ("heap grid", 2, 20, 6))]
     rows: list[tuple[Callable, tuple]] = []
@@ -114,6 +117,9 @@ def plan(tiny: bool, transient: bool) -> list[tuple[Callable, tuple]]:
             rows += [(chute_row, ("classes", n, 200, gamma, constraint)) for n in (3, 10, 30, 100)]
             rows += [(chute_row, ("cells", 30, c, gamma, constraint)) for c in (100, 400, 800)]
     rows += [(chute_row, ("target", 50, None, 200.0, "mass"))]
+    rows += [(chute_row, ("krylov classes", n, 200, 175.0, "mass", "krylov"))
+             for n in (3, 10, 30, 100)]
+    rows += [(chute_row, ("krylov cells", 30, c, 175.0, "mass", "krylov")) for c in (100, 400)]
     if transient:
         rows += [(chute_transient_row, ("chute transient", n, 100, 30.0, kind))
                  for n in (10, 30) for kind in ("periodic", "marching")]
@@ -131,17 +137,20 @@ def fitted_exponents(rows: list[dict]) -> dict[str, float]:
     """Exponents of time against n (chute, cells 200) and against cells (chute, n 30), per
     Gamma and constraint, and against n for the heap at 200 x 40."""
     out = {}
-    for gamma in sorted({r["Gamma"] for r in rows if r["group"] in ("classes", "cells")}):
-        for constraint in ("mass", "flux"):
-            for group, key in (("classes", "n"), ("cells", "cells")):
-                sel = [r for r in rows if r["group"] == group and r["Gamma"] == gamma
-                       and r["constraint"] == constraint]
-                if group == "cells":
-                    sel += [r for r in rows if r["group"] == "classes" and r["n"] == 30
-                            and r["Gamma"] == gamma and r["constraint"] == constraint]
-                if len({r[key] for r in sel}) >= 2:
-                    out[f"chute {key}, Gamma {gamma:g}, {constraint}"] = exponent(
-                        [r[key] for r in sel], [r["wall_s"] for r in sel])
+    for prefix in ("", "krylov "):
+        gammas = {r["Gamma"] for r in rows if r["group"] in (prefix + "classes", prefix + "cells")}
+        for gamma in sorted(gammas):
+            for constraint in ("mass", "flux"):
+                for group, key in ((prefix + "classes", "n"), (prefix + "cells", "cells")):
+                    sel = [r for r in rows if r["group"] == group and r["Gamma"] == gamma
+                           and r["constraint"] == constraint]
+                    if key == "cells":
+                        sel += [r for r in rows if r["group"] == prefix + "classes"
+                                and r["n"] == 30 and r["Gamma"] == gamma
+                                and r["constraint"] == constraint]
+                    if len({r[key] for r in sel}) >= 2:
+                        out[f"chute {prefix}{key}, Gamma {gamma:g}, {constraint}"] = exponent(
+                            [r[key] for r in sel], [r["wall_s"] for r in sel])
     heap_n = [r for r in rows if r["group"] in ("heap classes", "heap grid")
               and r["constraint"] == "200x40"]
     if len({r["n"] for r in heap_n}) >= 2:

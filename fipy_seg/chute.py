@@ -99,7 +99,7 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
                  Gamma: float = 10.0, constraint: str = "mass", cells: int | None = None,
                  profile: str | ChuteProfile = "linear", B: float = 0.26,
                  law: PercolationLaw | None = None, fitted: bool = True,
-                 tol: float = 1e-12) -> ChuteResult:
+                 tol: float = 1e-12, method: str = "direct") -> ChuteResult:
     """Steady, fully developed chute profile (eq. 3.6 with eq. 3.9 or 3.7).
 
     Parameters
@@ -129,6 +129,12 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
         Exponentially fitted pair fluxes (second order) or pair upwinding (first order).
     tol : float
         Bound on the last Newton update of phi.
+    method : {"direct", "krylov"}
+        "direct": Newton with the sparse LU of the dense-block Jacobian (any law; cost grows
+        as n^2-n^3 in classes). "krylov": for the default law only, one fitted weight per face
+        (:class:`fipy_seg.pairflux.SharedWeightLogFlux`, still second order and identical for
+        two classes) and Newton-Krylov with O(n) flux and Jacobian products: the faster
+        choice from a few tens of classes up.
 
     Returns
     -------
@@ -140,9 +146,18 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
                                        profile, B, law)
     cells = params["cells"]
     weight = prof.velocity if constraint == "flux" else np.ones_like
+    if method not in ("direct", "krylov"):
+        raise ValueError(f"method must be 'direct' or 'krylov', got {method!r}")
+    krylov = None
+    if method == "krylov":
+        chosen = _law(B, law)
+        if not isinstance(chosen, LogRatioLaw) or not fitted:
+            raise ValueError("method='krylov' needs the default law S = B min ln (LogRatioLaw) "
+                             "and fitted=True")
+        krylov = (classes.diameters, chosen.B)
     phi, report = solve_zero_flux(s, classes.fractions, float(Gamma), prof.shear, weight,
-                                  cells, fitted=fitted, tol=tol)
-    params.update(method="steady-newton", fitted=fitted, tol=tol)
+                                  cells, fitted=fitted, tol=tol, krylov_law=krylov)
+    params.update(method=f"steady-newton-{method}", fitted=fitted, tol=tol)
     z = -1.0 + (np.arange(cells) + 0.5) / cells
     return _result(z, phi, classes, s, params, weight, newton_iterations=report.iterations,
                    residual=report.residual, continuation_steps=report.continuation_steps,

@@ -100,3 +100,88 @@ class PairFlux:
         d_lower[idx, idx, :] += a_lower
         d_upper[idx, idx, :] += a_upper
         return d_lower, d_upper
+
+
+class SharedWeightLogFlux:
+    """The pair-split flux of the log-ratio law with one fitted weight per face, in O(n F).
+
+    With a weight w_f shared by every pair of a face (from the largest pair Peclet number
+    P_f = gammadot_f max|S_ij| h_f / D), and classes sorted by size, the flux is
+
+        J_i = gammadot (p_i (S_< q)_i + q_i (S_> p)_i),
+        p = w c_L + (1 - w) c_U  (a rising member's face value),  q = (1 - w) c_L + w c_U,
+
+    where S_< and S_> are the strictly lower and upper triangles of S. For
+    S_ij = B min(a_i, a_j) ln(a_i/a_j) both triangular products are prefix sums:
+    (S_< x)_i = B (ln a_i sum_{j<i} a_j x_j - sum_{j<i} a_j ln a_j x_j) and
+    (S_> x)_i = B a_i (ln a_i sum_{j>i} x_j - sum_{j>i} ln a_j x_j). The pair fluxes still
+    cancel exactly, the scheme is still second order (w - 1/2 = O(h)), and a flux or a
+    Jacobian-vector product costs O(n F) instead of O(n^2 F).
+
+    Parameters
+    ----------
+    diameters : ndarray (n,)
+        Class diameters, any order (sorted internally).
+    B : float
+        Prefactor of the law.
+    shear, spacing, diffusivity
+        As for :class:`PairFlux`.
+    """
+
+    def __init__(self, diameters: NDArray, B: float, shear: NDArray, spacing: NDArray,
+                 diffusivity: float | NDArray) -> None:
+        a = np.asarray(diameters, dtype=float)
+        self.order = np.argsort(a)
+        self.inverse = np.argsort(self.order)
+        self.a = a[self.order][:, None]
+        self.ell = np.log(self.a)
+        self.B = float(B)
+        self.shear = np.asarray(shear, dtype=float)
+        s_max = self.B * float(np.max(np.minimum(a[:, None], a[None, :])
+                                      * np.abs(np.log(a[:, None] / a[None, :]))))
+        self.w = fitted_weight(self.shear * s_max * np.asarray(spacing, float)
+                               / np.asarray(diffusivity, float))
+
+    @staticmethod
+    def _exclusive_cumsum(x: NDArray) -> NDArray:
+        out = np.cumsum(x, axis=0)
+        return np.concatenate([np.zeros_like(x[:1]), out[:-1]], axis=0)
+
+    def _lower(self, x: NDArray) -> NDArray:
+        """(S_< x)_i over sorted classes, x shape (n, F)."""
+        ax = self.a * x
+        return self.B * (self.ell * self._exclusive_cumsum(ax)
+                         - self._exclusive_cumsum(self.ell * ax))
+
+    def _upper(self, x: NDArray) -> NDArray:
+        """(S_> x)_i over sorted classes."""
+        rev = lambda y: self._exclusive_cumsum(y[::-1])[::-1]  # noqa: E731  (sum over j > i)
+        return self.B * self.a * (self.ell * rev(x) - rev(self.ell * x))
+
+    def _pq(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
+        w = self.w
+        return w * lower + (1 - w) * upper, (1 - w) * lower + w * upper
+
+    def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
+        """(A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i (input order)."""
+        lo, up = lower[self.order], upper[self.order]
+        p, q = self._pq(lo, up)
+        lq, up_p = self._lower(q), self._upper(p)
+        w = self.w
+        a_lower = self.shear * (w * lq + (1 - w) * up_p)
+        a_upper = self.shear * ((1 - w) * lq + w * up_p)
+        return a_lower[self.inverse], a_upper[self.inverse]
+
+    def flux(self, lower: NDArray, upper: NDArray) -> NDArray:
+        a_lower, a_upper = self.coefficients(lower, upper)
+        return lower * a_lower + upper * a_upper
+
+    def jvp(self, lower: NDArray, upper: NDArray, d_lower: NDArray, d_upper: NDArray
+            ) -> NDArray:
+        """Directional derivative of the flux, (n, F), for changes d_lower, d_upper."""
+        o = self.order
+        p, q = self._pq(lower[o], upper[o])
+        dp, dq = self._pq(d_lower[o], d_upper[o])
+        out = self.shear * (dp * self._lower(q) + p * self._lower(dq)
+                            + dq * self._upper(p) + q * self._upper(dp))
+        return out[self.inverse]

@@ -31,7 +31,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from fipy_seg.pairflux import PairFlux
+from fipy_seg.pairflux import PairFlux, SharedWeightLogFlux
 from fipy_seg.sparse import SparsePattern
 
 
@@ -87,17 +87,19 @@ class ZeroFluxSystem:
     def __init__(self, s: NDArray, fractions: NDArray, gamma: float,
                  shear: Callable[[NDArray], NDArray], weight: Callable[[NDArray], NDArray],
                  cells: int, fitted: bool = True) -> None:
-        n = s.shape[0]
-        self.n, self.cells, self.h = n, cells, 1.0 / cells
+        self.n, self.cells, self.h = fractions.size, cells, 1.0 / cells
         self.z = -1.0 + (np.arange(cells) + 0.5) * self.h
         self.weights = np.asarray(weight(self.z), dtype=float) * np.ones(cells)
         self.targets = fractions * self.h * self.weights.sum()
         faces_z = -1.0 + np.arange(1, cells) * self.h
-        g = np.asarray(shear(faces_z), dtype=float) * np.ones(cells - 1)
-        self.flux = PairFlux(s, gamma * g, np.full(cells - 1, self.h), 1.0, fitted=fitted)
+        self.face_shear = gamma * np.asarray(shear(faces_z), dtype=float) * np.ones(cells - 1)
+        self.flux = self._make_flux(s, fitted)
         # Face residuals are differences of O(1) values divided by h.
         self.round_off = 1e-13 / self.h
         self._pattern()
+
+    def _make_flux(self, s: NDArray, fitted: bool):
+        return PairFlux(s, self.face_shear, np.full(self.cells - 1, self.h), 1.0, fitted=fitted)
 
     def _pattern(self) -> None:
         """Fix the sparsity pattern once."""
@@ -129,15 +131,18 @@ class ZeroFluxSystem:
                                                    np.moveaxis(d_upper, 2, 0).ravel(),
                                                    self._con_vals]))
 
+    def linear_step(self, phi: NDArray, res: NDArray) -> NDArray:
+        """The Newton step: solve J step = -res (direct sparse LU)."""
+        # Natural ordering keeps the block-banded structure: far less fill than COLAMD.
+        return spla.splu(self.jacobian(phi), permc_spec="NATURAL").solve(-res)
+
     def newton(self, phi0: NDArray, tol: float, max_iter: int) -> tuple[NDArray, int, float]:
         """Damped Newton from phi0; returns (phi, iterations, max |residual|) or raises."""
         phi = phi0.copy()
         res = self.residual(phi)
         norm = np.linalg.norm(res)
         for it in range(1, max_iter + 1):
-            # Natural ordering keeps the block-banded structure: far less fill than COLAMD.
-            step = spla.splu(self.jacobian(phi), permc_spec="NATURAL").solve(-res)
-            dphi = step.reshape(self.cells, self.n).T
+            dphi = self.linear_step(phi, res).reshape(self.cells, self.n).T
             if np.abs(dphi).max() < tol and np.all(phi + dphi > 0):
                 phi = phi + dphi
                 return phi, it, np.abs(self.residual(phi)).max()
@@ -175,10 +180,13 @@ def _prolong(phi: NDArray, cells: int) -> NDArray:
 def solve_zero_flux(s: NDArray, fractions: NDArray, gamma: float,
                     shear: Callable[[NDArray], NDArray], weight: Callable[[NDArray], NDArray],
                     cells: int, fitted: bool = True, tol: float = 1e-12,
-                    max_iter: int = 30) -> tuple[NDArray, NewtonReport]:
+                    max_iter: int = 30, krylov_law: tuple[NDArray, float] | None = None
+                    ) -> tuple[NDArray, NewtonReport]:
     """Solve the zero-flux system (module docstring) for phi, shape (n, cells).
 
     Arguments are those of :class:`ZeroFluxSystem`; ``tol`` bounds the last Newton update.
+    ``krylov_law = (diameters, B)`` switches to :class:`KrylovZeroFluxSystem` (the log-ratio
+    law with a shared weight per face, O(n) per class).
     """
     levels = [cells]
     while levels[-1] // 2 >= COARSEST and levels[-1] % 2 == 0:
@@ -186,6 +194,8 @@ def solve_zero_flux(s: NDArray, fractions: NDArray, gamma: float,
     levels.reverse()
 
     def system(g: float, cells_l: int) -> ZeroFluxSystem:
+        if krylov_law is not None:
+            return KrylovZeroFluxSystem(*krylov_law, fractions, g, shear, weight, cells_l)
         return ZeroFluxSystem(s, fractions, g, shear, weight, cells_l, fitted)
 
     phi, total_iter, steps, res = _continuation(system, fractions, gamma, levels[0], tol,
@@ -223,3 +233,90 @@ def _continuation(system: Callable[[float, int], ZeroFluxSystem], fractions: NDA
         phi, done = phi_try, g_try
         step *= 2.0
     return phi, total, max(steps - 1, 0), res
+
+
+class KrylovZeroFluxSystem(ZeroFluxSystem):
+    """The zero-flux system with the shared-weight log-ratio flux, solved by Newton-Krylov.
+
+    The flux is :class:`fipy_seg.pairflux.SharedWeightLogFlux` (O(n N) per evaluation); each
+    Newton step is solved by GMRES with Jacobian-vector products of the same cost, preconditioned
+    by the exact Jacobian of every class with the other classes frozen (one bidiagonal system
+    with a constraint row per class, factorised together). Cost per Newton step is
+    O(n N) times the GMRES iterations, against O(n^3 N) for the dense-block LU.
+
+    Parameters as for :class:`ZeroFluxSystem`, with ``diameters`` and ``B`` of the law
+    S = B min(a_i, a_j) ln(a_i/a_j) in place of the S matrix.
+    """
+
+    def __init__(self, diameters: NDArray, B: float, fractions: NDArray, gamma: float,
+                 shear: Callable[[NDArray], NDArray], weight: Callable[[NDArray], NDArray],
+                 cells: int, gmres_rtol: float = 1e-10) -> None:
+        self._diameters, self._B, self.gmres_rtol = np.asarray(diameters, float), B, gmres_rtol
+        self.gmres_iterations = 0
+        super().__init__(None, fractions, gamma, shear, weight, cells)
+
+    def _make_flux(self, s: None, fitted: bool) -> SharedWeightLogFlux:
+        return SharedWeightLogFlux(self._diameters, self._B, self.face_shear,
+                                   np.full(self.cells - 1, self.h), 1.0)
+
+    def _pattern(self) -> None:
+        """Pattern of the per-class (block-diagonal) preconditioner, in the global ordering."""
+        n, faces = self.n, self.cells - 1
+        base = (np.arange(faces)[:, None] * n + np.arange(n)[None, :]).ravel()
+        con_rows = faces * n + np.repeat(np.arange(n), self.cells)
+        con_cols = (np.arange(self.cells)[None, :] * n + np.arange(n)[:, None]).ravel()
+        self.pattern = SparsePattern(np.concatenate([base, base, con_rows]),
+                                     np.concatenate([base, base + n, con_cols]),
+                                     n * self.cells)
+        self._con_vals = np.tile(self.h * self.weights, n)
+
+    def linear_step(self, phi: NDArray, res: NDArray) -> NDArray:
+        n, cells, h = self.n, self.cells, self.h
+        lower, upper = phi[:, :-1], phi[:, 1:]
+        a_lower, a_upper = self.flux.coefficients(lower, upper)
+        pre = self.pattern.matrix(np.concatenate([(a_lower + 1.0 / h).T.ravel(),
+                                                  (a_upper - 1.0 / h).T.ravel(),
+                                                  self._con_vals]))
+        lu = spla.splu(pre, permc_spec="COLAMD")
+
+        def matvec(v: NDArray) -> NDArray:
+            dphi = v.reshape(cells, n).T
+            d_lo, d_up = dphi[:, :-1], dphi[:, 1:]
+            r_face = self.flux.jvp(lower, upper, d_lo, d_up) - (d_up - d_lo) / h
+            return np.concatenate([r_face.T.ravel(), h * (dphi @ self.weights)])
+
+        step, its = gmres(matvec, lu.solve, -res, self.gmres_rtol)
+        self.gmres_iterations += its
+        return step
+
+
+def gmres(matvec: Callable[[NDArray], NDArray], precondition: Callable[[NDArray], NDArray],
+          b: NDArray, rtol: float, max_iter: int = 200) -> tuple[NDArray, int]:
+    """Right-preconditioned GMRES without restarts: x with |A x - b| <= rtol |b|.
+
+    The Arnoldi basis is one array, so each iteration's orthogonalisation is two matrix-vector
+    products (classical Gram-Schmidt applied twice), not a Python loop over the basis.
+    Returns (x, iterations); raises ConvergenceError if ``max_iter`` is not enough.
+    """
+    beta = float(np.linalg.norm(b))
+    if beta == 0.0:
+        return np.zeros_like(b), 0
+    basis = np.empty((max_iter + 1, b.size))
+    basis[0] = b / beta
+    hess = np.zeros((max_iter + 1, max_iter))
+    for j in range(max_iter):
+        w = matvec(precondition(basis[j]))
+        for _ in range(2):
+            coef = basis[: j + 1] @ w
+            w -= coef @ basis[: j + 1]
+            hess[: j + 1, j] += coef
+        hess[j + 1, j] = np.linalg.norm(w)
+        rhs = np.zeros(j + 2)
+        rhs[0] = beta
+        y, *_ = np.linalg.lstsq(hess[: j + 2, : j + 1], rhs, rcond=None)
+        residual = np.linalg.norm(hess[: j + 2, : j + 1] @ y - rhs)
+        if residual <= rtol * beta or hess[j + 1, j] == 0.0:
+            return precondition(y @ basis[: j + 1]), j + 1
+        basis[j + 1] = w / hess[j + 1, j]
+    raise ConvergenceError(f"GMRES did not reach rtol {rtol:g} in {max_iter} iterations "
+                           f"(residual {residual / beta:.3g})")

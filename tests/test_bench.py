@@ -9,7 +9,7 @@ def test_bench_tiny(tmp_path):
     lines = []
     path = tmp_path / "bench.csv"
     rows = bench.run(tiny=True, csv_path=path, echo=lines.append)
-    assert len(rows) == 4
+    assert len(rows) == 5
     text = "\n".join(lines)
     assert "wall s" in text and "exponent of wall time" in text and "fipy 4.0" in text
     with open(path) as fh:

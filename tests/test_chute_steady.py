@@ -177,3 +177,44 @@ def test_default_resolution_accuracy_bar_table1(name):
     cells = r.z.size
     ref = solve_steady(c, None, 200.0, "flux", cells=8 * cells).phi.reshape(50, cells, 8).mean(2)
     assert np.abs(r.phi - ref).sum(axis=0).max() < 0.01
+
+
+def test_krylov_path_equals_direct_for_two_classes_and_converges_at_second_order():
+    """method="krylov" shares one fitted weight per face: for two classes that is exactly the
+    pair weight, so both methods solve the same equations."""
+    d = solve_steady([1.0, 2.0], [0.3, 0.7], 100.0, cells=80)
+    k = solve_steady([1.0, 2.0], [0.3, 0.7], 100.0, cells=80, method="krylov")
+    np.testing.assert_allclose(k.phi, d.phi, atol=1e-12)
+    c = bin_distribution(distribution("lognormal", sigma=0.3), 20, 0.5, 2.0)
+    ref = solve_steady(c, None, 175.0, cells=800, method="krylov").phi
+    cells = [50, 100, 200]
+    errors = []
+    for n in cells:
+        r = solve_steady(c, None, 175.0, cells=n, method="krylov")
+        np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, atol=1e-12)
+        np.testing.assert_allclose(r.phi.mean(axis=1), c.fractions, atol=1e-12)
+        errors.append(np.abs(r.phi - ref.reshape(20, n, -1).mean(axis=2)).sum(axis=0).max())
+    assert 1.8 < observed_order(cells, errors) < 2.3, errors
+    direct = solve_steady(c, None, 175.0, cells=200).phi
+    assert np.abs(solve_steady(c, None, 175.0, cells=200, method="krylov").phi
+                  - direct).sum(axis=0).max() < 2 * errors[-1] + 1e-3
+
+
+def test_krylov_needs_the_default_law():
+    from fipy_seg import TabulatedLaw
+
+    a = [1.0, 2.0]
+    with pytest.raises(ValueError, match="method='krylov' needs the default law"):
+        solve_steady(a, [0.5, 0.5], 10.0, law=TabulatedLaw(a, s_matrix(a)), method="krylov")
+    with pytest.raises(ValueError, match="method must be"):
+        solve_steady(a, [0.5, 0.5], 10.0, method="lu")
+
+
+def test_gmres_helper_solves_a_nonsymmetric_system():
+    from fipy_seg.steady1d import gmres
+
+    rng = np.random.default_rng(2)
+    a = np.eye(60) * 4 + rng.normal(scale=0.3, size=(60, 60))
+    b = rng.normal(size=60)
+    x, its = gmres(lambda v: a @ v, lambda v: v / 4, b, 1e-12)
+    assert np.linalg.norm(a @ x - b) <= 1e-11 * np.linalg.norm(b) and its <= 60

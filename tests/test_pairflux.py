@@ -59,3 +59,27 @@ def test_jacobian_matches_finite_differences():
         np.testing.assert_allclose(d_lower[:, j, :], fd, rtol=1e-6, atol=1e-8)
         fd = (pf.flux(lower, upper + dl) - pf.flux(lower, upper - dl)) / (2 * eps)
         np.testing.assert_allclose(d_upper[:, j, :], fd, rtol=1e-6, atol=1e-8)
+
+
+def test_shared_weight_log_flux_matches_its_dense_definition():
+    from fipy_seg.pairflux import SharedWeightLogFlux
+
+    rng = np.random.default_rng(5)
+    a = rng.uniform(0.5, 2.0, 7)                     # unsorted on purpose
+    s, shear, lower, upper = s_matrix(a), rng.uniform(1, 100, 4), *_random_case(7, 4)[2:]
+    f = SharedWeightLogFlux(a, 0.26, shear, np.full(4, 0.01), 1.0)
+    w = f.w
+    dense = np.zeros((7, 4))
+    for i in range(7):
+        for j in range(7):
+            rise = s[i, j] > 0
+            ci = (w if rise else 1 - w) * lower[i] + (1 - w if rise else w) * upper[i]
+            cj = (1 - w if rise else w) * lower[j] + (w if rise else 1 - w) * upper[j]
+            dense[i] += shear * s[i, j] * ci * cj
+    np.testing.assert_allclose(f.flux(lower, upper), dense, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(f.flux(lower, upper).sum(axis=0), 0.0, atol=1e-14)
+    d_lo, d_up = rng.normal(size=(7, 4)), rng.normal(size=(7, 4))
+    eps = 1e-7
+    fd = (f.flux(lower + eps * d_lo, upper + eps * d_up)
+          - f.flux(lower - eps * d_lo, upper - eps * d_up)) / (2 * eps)
+    np.testing.assert_allclose(f.jvp(lower, upper, d_lo, d_up), fd, rtol=1e-6, atol=1e-8)
