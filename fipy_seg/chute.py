@@ -55,7 +55,31 @@ def default_cells(s: np.ndarray, Gamma: float, profile: ChuteProfile) -> int:
     multiple of 8 so the grid sequence of the steady solver has several levels)."""
     g_max = float(np.max(profile.shear(np.linspace(-1.0, 0.0, 201))))
     need = int(np.ceil(Gamma * np.abs(s).max() * g_max))
-    return max(DEFAULT_CELLS, -(-need // 8) * 8)
+    return max(DEFAULT_CELLS, _multiple_of_8(need))
+
+
+def _multiple_of_8(cells: float) -> int:
+    return -(-int(np.ceil(cells)) // 8) * 8
+
+
+KRYLOV_FROM = 41
+"""``method="auto"`` uses the Newton-Krylov path from this many classes up."""
+
+KRYLOV_CELLS = 1.5
+"""The Krylov path's shared face weight is more diffusive than per-pair weights (errors about
+2.5x larger at equal cells, measured): its default cells are this factor more."""
+
+
+def _choose_method(method: str, n: int, law: PercolationLaw, fitted: bool) -> str:
+    if method not in ("auto", "direct", "krylov"):
+        raise ValueError(f"method must be 'auto', 'direct' or 'krylov', got {method!r}")
+    eligible = isinstance(law, LogRatioLaw) and fitted
+    if method == "krylov" and not eligible:
+        raise ValueError("method='krylov' needs the default law S = B min ln (LogRatioLaw) "
+                         "and fitted=True")
+    if method == "auto":
+        return "krylov" if (eligible and n >= KRYLOV_FROM) else "direct"
+    return method
 
 
 def prepare(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None, Gamma: float,
@@ -99,7 +123,7 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
                  Gamma: float = 10.0, constraint: str = "mass", cells: int | None = None,
                  profile: str | ChuteProfile = "linear", B: float = 0.26,
                  law: PercolationLaw | None = None, fitted: bool = True,
-                 tol: float = 1e-12, method: str = "direct") -> ChuteResult:
+                 tol: float = 1e-12, method: str = "auto") -> ChuteResult:
     """Steady, fully developed chute profile (eq. 3.6 with eq. 3.9 or 3.7).
 
     Parameters
@@ -129,12 +153,13 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
         Exponentially fitted pair fluxes (second order) or pair upwinding (first order).
     tol : float
         Bound on the last Newton update of phi.
-    method : {"direct", "krylov"}
+    method : {"auto", "direct", "krylov"}
         "direct": Newton with the sparse LU of the dense-block Jacobian (any law; cost grows
         as n^2-n^3 in classes). "krylov": for the default law only, one fitted weight per face
         (:class:`fipy_seg.pairflux.SharedWeightLogFlux`, still second order and identical for
-        two classes) and Newton-Krylov with O(n) flux and Jacobian products: the faster
-        choice from a few tens of classes up.
+        two classes) and Newton-Krylov with O(n) flux and Jacobian products; its default
+        cells are :data:`KRYLOV_CELLS` times more for the same accuracy. "auto" (default):
+        "krylov" from :data:`KRYLOV_FROM` classes up where the law allows it, else "direct".
 
     Returns
     -------
@@ -144,17 +169,13 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
     """
     classes, s, prof, params = prepare(diameters, fractions, Gamma, cells, constraint,
                                        profile, B, law)
+    chosen = _law(B, law)
+    method = _choose_method(method, classes.n, chosen, fitted)
+    if method == "krylov" and cells is None:
+        params["cells"] = _multiple_of_8(KRYLOV_CELLS * params["cells"])
     cells = params["cells"]
     weight = prof.velocity if constraint == "flux" else np.ones_like
-    if method not in ("direct", "krylov"):
-        raise ValueError(f"method must be 'direct' or 'krylov', got {method!r}")
-    krylov = None
-    if method == "krylov":
-        chosen = _law(B, law)
-        if not isinstance(chosen, LogRatioLaw) or not fitted:
-            raise ValueError("method='krylov' needs the default law S = B min ln (LogRatioLaw) "
-                             "and fitted=True")
-        krylov = (classes.diameters, chosen.B)
+    krylov = (classes.diameters, chosen.B) if method == "krylov" else None
     phi, report = solve_zero_flux(s, classes.fractions, float(Gamma), prof.shear, weight,
                                   cells, fitted=fitted, tol=tol, krylov_law=krylov)
     params.update(method=f"steady-newton-{method}", fitted=fitted, tol=tol)

@@ -206,7 +206,7 @@ def test_krylov_needs_the_default_law():
     a = [1.0, 2.0]
     with pytest.raises(ValueError, match="method='krylov' needs the default law"):
         solve_steady(a, [0.5, 0.5], 10.0, law=TabulatedLaw(a, s_matrix(a)), method="krylov")
-    with pytest.raises(ValueError, match="method must be"):
+    with pytest.raises(ValueError, match="method must be 'auto'"):
         solve_steady(a, [0.5, 0.5], 10.0, method="lu")
 
 
