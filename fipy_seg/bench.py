@@ -5,10 +5,11 @@ seconds (the test suite does), ``--skip-transient`` leaves out the FiPy transien
 
 Errors are against a converged reference: the same scheme on a grid 8 times finer for the
 chute (second order, so the reference error is 1/64 of the error shown), 4 times finer in
-both directions for the heap; the metric is the L1 distance between distributions,
-max over depth (chute) or over x (heap deposit) of sum_i |phi_i - phi_ref,i|.
+both directions for the heap. The metrics are those of the accuracy bars: for the chute the
+L1 distance between distributions, max over depth of sum_i |phi_i - phi_ref,i|; for the heap
+the largest deposit error of any class at any x/L in [0.02, 0.98].
 Peak memory is what tracemalloc sees (numpy arrays and Python objects; not SuperLU's own
-work space). The fitted exponents are least-squares slopes of log time against log n and
+work space), in a second run of each case so that the timing is not slowed by it. The fitted exponents are least-squares slopes of log time against log n and
 against log cells.
 """
 
@@ -38,10 +39,13 @@ def _classes(n: int):
 
 
 def _measure(fn: Callable[[], object]) -> tuple[object, float, float]:
-    tracemalloc.start()
+    """(result, wall time, peak MiB): timed on its own, then run again under tracemalloc,
+    which slows Python-level loops too much to time them with it on."""
     start = time.perf_counter()
     out = fn()
     wall = time.perf_counter() - start
+    tracemalloc.start()
+    fn()
     peak = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
     return out, wall, peak
@@ -54,7 +58,7 @@ def _chute_l1(phi: np.ndarray, ref: np.ndarray) -> float:
 
 
 def chute_row(group: str, n: int, cells: int | None, gamma: float, constraint: str,
-              method: str = "direct") -> dict:
+              method: str = "auto") -> dict:
     from fipy_seg.chute import solve_steady
 
     c = _classes(n)
@@ -62,7 +66,8 @@ def chute_row(group: str, n: int, cells: int | None, gamma: float, constraint: s
                                                     method=method))
     cells = res.z.size                                     # None: the automatic default
     ref = solve_steady(c, None, gamma, constraint, cells=8 * cells, method=method)
-    return dict(group=group, solver=f"chute steady ({method})", n=n, cells=cells, Gamma=gamma,
+    used = res.parameters["method"].rsplit("-", 1)[-1]
+    return dict(group=group, solver=f"chute steady ({used})", n=n, cells=cells, Gamma=gamma,
                 constraint=constraint, wall_s=wall, peak_MiB=peak,
                 iterations=res.diagnostics["newton_iterations"],
                 error_L1=_chute_l1(res.phi, ref.phi))
@@ -97,7 +102,7 @@ def heap_row(group: str, n: int, nx: int, nz: int) -> dict:
     res, wall, peak = _measure(lambda: heap.solve_steady(d, f, **FIG1, nx=nx, nz=nz))
     ref = heap.solve_steady(d, f, **FIG1, nx=4 * nx, nz=4 * nz)
     xs = np.linspace(0.02, 0.98, 97)
-    err = float(np.abs(_deposit_on(res, xs) - _deposit_on(ref, xs)).sum(axis=0).max())
+    err = float(np.abs(_deposit_on(res, xs) - _deposit_on(ref, xs)).max())
     return dict(group=group, solver="heap steady (column Newton)", n=n, cells=nx * nz,
                 Gamma="", constraint=f"{nx}x{nz}", wall_s=wall, peak_MiB=peak,
                 iterations=res.diagnostics["newton_iterations"], error_L1=err)
@@ -155,6 +160,10 @@ def fitted_exponents(rows: list[dict]) -> dict[str, float]:
               and r["constraint"] == "200x40"]
     if len({r["n"] for r in heap_n}) >= 2:
         out["heap n, 200x40"] = exponent([r["n"] for r in heap_n], [r["wall_s"] for r in heap_n])
+    heap_cells = [r for r in rows if r["group"] == "heap grid"]
+    if len(heap_cells) >= 2:
+        out["heap cells, n 3"] = exponent([r["cells"] for r in heap_cells],
+                                          [r["wall_s"] for r in heap_cells])
     return out
 
 
