@@ -85,8 +85,9 @@ def _choose_method(method: str, n: int, law: PercolationLaw, fitted: bool) -> st
 def prepare(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None, Gamma: float,
             cells: int | None, constraint: str = "mass", profile: str | ChuteProfile = "linear",
             B: float = 0.26, law: PercolationLaw | None = None
-            ) -> tuple[SizeClasses, np.ndarray, ChuteProfile, dict]:
-    """Validate chute inputs before any work; return (classes, S matrix, profile, parameters).
+            ) -> tuple[SizeClasses, np.ndarray, ChuteProfile, PercolationLaw, dict]:
+    """Validate chute inputs before any work; return (classes, S matrix, profile, law,
+    parameters).
 
     ``diameters`` may be a :class:`SizeClasses` (then ``fractions`` must be None); ``cells``
     None picks :func:`default_cells`, stored in ``parameters["cells"]``. Raises
@@ -108,7 +109,7 @@ def prepare(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None, Gam
     if constraint not in CONSTRAINTS:
         raise ValueError(f"constraint must be one of {CONSTRAINTS}, got {constraint!r}")
     prof = chute_profile(profile)
-    law = _law(B, law)
+    law = LogRatioLaw(B) if law is None else law
     if isinstance(law, LogRatioLaw):
         check_fit_range(classes.diameters)
     s = s_matrix(classes.diameters, law)
@@ -116,7 +117,7 @@ def prepare(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None, Gam
     cells = default_cells(s, float(Gamma), prof) if cells is None else int(cells)
     params = {"Gamma": float(Gamma), "cells": cells, "constraint": constraint,
               "profile": prof.name, "law": repr(law)}
-    return classes, s, prof, params
+    return classes, s, prof, law, params
 
 
 def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None,
@@ -167,15 +168,14 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
         ``.z`` cell centres (-1 base .. 0 surface), ``.phi`` (n, cells), ``.mean_diameter``,
         ``.top_average``/``.bottom_average`` (eq. 3.10), and diagnostics.
     """
-    classes, s, prof, params = prepare(diameters, fractions, Gamma, cells, constraint,
-                                       profile, B, law)
-    chosen = _law(B, law)
-    method = _choose_method(method, classes.n, chosen, fitted)
+    classes, s, prof, law, params = prepare(diameters, fractions, Gamma, cells, constraint,
+                                            profile, B, law)
+    method = _choose_method(method, classes.n, law, fitted)
     if method == "krylov" and cells is None:
         params["cells"] = _multiple_of_8(KRYLOV_CELLS * params["cells"])
     cells = params["cells"]
     weight = prof.velocity if constraint == "flux" else np.ones_like
-    krylov = (classes.diameters, chosen.B) if method == "krylov" else None
+    krylov = (classes.diameters, law.B) if method == "krylov" else None
     phi, report = solve_zero_flux(s, classes.fractions, float(Gamma), prof.shear, weight,
                                   cells, fitted=fitted, tol=tol, krylov_law=krylov)
     params.update(method=f"steady-newton-{method}", fitted=fitted, tol=tol)
@@ -219,8 +219,8 @@ def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
     as in :func:`fipy_seg.solvers.march`. The mass of each class is conserved to round-off;
     ``diagnostics["mass_error"]`` reports the largest relative change.
     """
-    classes, s, prof, params = prepare(diameters, fractions, Gamma, cells, "mass", profile, B,
-                                       law)
+    classes, s, prof, law, params = prepare(diameters, fractions, Gamma, cells, "mass",
+                                            profile, B, law)
     problem = _fipy_problem(classes, s, prof, float(Gamma), params["cells"], fitted, 1.0)
     rep = march(problem, t_end=t_end, steady_tol=steady_tol, dt0=dt0, dt_max=dt_max, tol=tol,
                 record=record, progress=progress, checkpoint=checkpoint,
@@ -254,15 +254,16 @@ def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
     """
     if not 0 < development < 1:
         raise ValueError(f"development must lie in (0, 1), got {development!r}")
-    classes, s, prof, params = prepare(diameters, fractions, Gamma, cells, "flux", profile, B,
-                                       law)
+    classes, s, prof, law, params = prepare(diameters, fractions, Gamma, cells, "flux",
+                                            profile, B, law)
     cells = params["cells"]
     z = -1.0 + (np.arange(cells) + 0.5) / cells
     problem = _fipy_problem(classes, s, prof, float(Gamma), cells, fitted, prof.velocity(z))
     rep = march(problem, t_end=x_end, steady_tol=steady_tol, dt0=dx0, dt_max=dx_max, tol=tol,
                 record=True, progress=progress)
-    limit = solve_steady(classes, None, Gamma, "flux", cells, prof, law=_law(B, law),
-                         fitted=fitted).phi
+    # The limit on the march's own discretisation (per-pair weights): the direct method.
+    limit = solve_steady(classes, None, Gamma, "flux", cells, prof, law=law,
+                         fitted=fitted, method="direct").phi
     distance = np.array([np.abs(f - limit).sum(axis=0).max() for f in rep.frames])
     params.update(method="marching", fitted=fitted, tol=tol, steady_tol=steady_tol,
                   x_end=x_end, development=development)
@@ -274,10 +275,6 @@ def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
                                                1.0 - development),
                   **_march_diagnostics(rep))
     return _with_history(res, rep, "x")
-
-
-def _law(B: float, law: PercolationLaw | None) -> PercolationLaw:
-    return LogRatioLaw(B) if law is None else law
 
 
 def _crossing(x: np.ndarray, y: np.ndarray, level: float) -> float:
