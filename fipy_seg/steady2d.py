@@ -165,8 +165,9 @@ def march_steady(s: NDArray, feed: NDArray, geom: LayerFluxes, diffusivity: floa
             # resort is first order (theta = 0), which is bounded.
             theta = reduced if attempt < max_passes - 1 else np.zeros(nz)
             guess = c
-        report.limited_columns += bool(np.any(theta < 1.0)) and previous is not None \
-            and second_order
+        # theta starts at 1 only where the second-order face applies
+        report.limited_columns += bool(second_order and previous is not None
+                                       and np.any(theta < 1.0))
         report.max_iterations = max(report.max_iterations, it)
         report.residual = max(report.residual, res)
         phi[:, :, i] = c
