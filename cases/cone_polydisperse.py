@@ -3,16 +3,11 @@ sigma = 0.3, truncated to 1-4 mm, 20 bins; the geometry of cone_tridisperse.
 Runtime: a few seconds.   Run: python cases/cone_polydisperse.py
 """
 
-import importlib.util
 from pathlib import Path
 
 from fipy_seg import bin_distribution, cone, distribution
 from fipy_seg.casekit import main as case_main
-
-_spec = importlib.util.spec_from_file_location(
-    "cone_tridisperse", Path(__file__).with_name("cone_tridisperse.py"))
-_tri = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_tri)
+from fipy_seg.casekit import write_cone_outputs
 
 DEFAULTS = dict(d50_mm=2.0, sigma=0.3, a_min_mm=1.0, a_max_mm=4.0, bins=20, R=0.5,
                 r_feed=0.03, delta=0.01, Q=8.7e-4, D=1.4e-6, B=0.26, k=2.3, nr=200, nz=40,
@@ -26,7 +21,7 @@ def run(out: Path, d50_mm, sigma, a_min_mm, a_max_mm, bins, R, r_feed, delta, Q,
                                bins, a_min_mm * 1e-3, a_max_mm * 1e-3)
     result = cone.solve_steady(classes.diameters, classes.fractions, R=R, r_feed=r_feed,
                                delta=delta, Q=Q, D=D, k=k, B=B, nr=nr, nz=nz)
-    return _tri.write_cone_outputs(result, out, segments)
+    return write_cone_outputs(result, out, segments)
 
 
 if __name__ == "__main__":

@@ -10,12 +10,33 @@ from __future__ import annotations
 
 import argparse
 import ast
+import importlib.util
 import json
 import re
 import time
 from collections.abc import Callable, Sequence
+from os import PathLike
 from pathlib import Path
+from types import ModuleType
 from typing import Any
+
+
+def load_case(path: str | PathLike) -> ModuleType:
+    """Import a case script by path; ``LookupError`` if it lacks run, DEFAULTS or QUICK."""
+    path = Path(path)
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    for attr in ("run", "DEFAULTS", "QUICK"):
+        if not hasattr(module, attr):
+            raise LookupError(f"{path} is not a case script (no {attr})")
+    return module
+
+
+def run_case(module: ModuleType, argv: Sequence[str] | None = None) -> dict:
+    """:func:`main` for a module loaded by :func:`load_case`."""
+    return main(module.run, module.DEFAULTS, module.QUICK, Path(module.__file__).stem,
+                module.__doc__, argv)
 
 
 def parse_overrides(items: Sequence[str], defaults: dict[str, Any]) -> dict[str, Any]:
@@ -83,3 +104,27 @@ def chute_panels(out: Path, runs: dict[str, tuple], constraint: str, cells: int 
                           "mean_diameter_surface": float(result.mean_diameter[-1])}
     plots.save(fig, out / figure)
     return summary
+
+
+def write_cone_outputs(result, out: Path, segments: int) -> dict:
+    """A cone case's files: saved result, deposit CSV, r-z VTU, revolved 3D VTUs of the layer
+    and the bed (three quarters of a turn), deposit and field figures; returns the summary."""
+    import numpy as np
+
+    from fipy_seg import plots
+    from fipy_seg.export import export_cone_3d, export_result
+    from fipy_seg.output import save_result, write_heap_csv
+
+    save_result(result, out / "cone.npz")
+    write_heap_csv(result, out / "deposit.csv")
+    export_result(result, out / "cone")
+    export_cone_3d(result, out / "cone", segments=segments, angle=1.5 * np.pi)
+    plots.save(plots.heap_deposit(result).figure, out / "deposit.png")
+    shown = list(range(result.classes.n))[:: max(1, result.classes.n // 3)]
+    fig, axes = plots.grid(len(shown), ncols=1, size=(6.0, 2.0))
+    for i, ax in zip(shown, axes):
+        plots.heap_field(result, i, ax=ax)
+    plots.save(fig, out / "fields.png")
+    return {"deposit_area_average": result.deposit_average().tolist(),
+            **{key: result.diagnostics[key] for key in ("max_sum_error", "mass_balance",
+                                                         "newton_iterations")}}

@@ -6,10 +6,11 @@ Exit codes: 0 success, 1 the run failed, 2 bad command line (unknown case, param
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+
+from fipy_seg.casekit import load_case, parse_overrides, run_case
 
 
 def case_dirs() -> list[Path]:
@@ -38,16 +39,6 @@ def list_cases() -> list[str]:
     return names
 
 
-def _load(path: Path):
-    spec = importlib.util.spec_from_file_location(path.stem, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    for attr in ("run", "DEFAULTS", "QUICK"):
-        if not hasattr(module, attr):
-            raise LookupError(f"{path} is not a case script (no {attr})")
-    return module
-
-
 def versions() -> dict[str, str]:
     """Versions of fipy_seg and what it runs on, with FiPy's solver suite."""
     import fipy
@@ -68,23 +59,19 @@ def versions() -> dict[str, str]:
 
 
 def _cmd_run(args) -> int:
-    from fipy_seg.casekit import main as case_main
-    from fipy_seg.casekit import parse_overrides
-
-    module = _load(find_case(args.case))
+    module = load_case(find_case(args.case))
     parse_overrides(args.set, module.DEFAULTS)      # a bad name fails here, in one line
     argv = ["--out", str(args.out)] if args.out else []
     argv += ["--quick"] if args.quick else []
     for item in args.set:
         argv += ["--set", item]
-    case_main(module.run, module.DEFAULTS, module.QUICK, Path(module.__file__).stem,
-              module.__doc__, argv)
+    run_case(module, argv)
     return 0
 
 
 def _cmd_list(args) -> int:
     for name in list_cases():
-        doc = (_load(find_case(name)).__doc__ or "").strip().splitlines()
+        doc = (load_case(find_case(name)).__doc__ or "").strip().splitlines()
         print(f"{name:28s} {doc[0] if doc else ''}")
     return 0
 

@@ -1,19 +1,17 @@
 """Each case script runs at its QUICK settings and writes its numbers and figure."""
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fipy_seg.casekit import load_case
+
 CASES = Path(__file__).resolve().parents[1] / "cases"
 
 
 def load(name):
-    spec = importlib.util.spec_from_file_location(name, CASES / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_case(CASES / f"{name}.py")
 
 
 @pytest.mark.parametrize("name, figure", [("chute_fig3", "fig3.png"), ("chute_fig4", "fig4.png"),

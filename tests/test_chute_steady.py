@@ -165,13 +165,11 @@ def test_default_resolution_accuracy_bar_table1(name):
     """The bar for every Table 1 distribution (ranges of the figure 6 case, size ratios up to
     80), 50 classes, Gamma = 200, against the same scheme on 8x finer cells (second order, so
     the reference error is 1/64 of the error measured)."""
-    import importlib.util
     from pathlib import Path
 
-    spec = importlib.util.spec_from_file_location(
-        "chute_fig6", Path(__file__).resolve().parents[1] / "cases" / "chute_fig6.py")
-    fig6 = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(fig6)
+    from fipy_seg.casekit import load_case
+
+    fig6 = load_case(Path(__file__).resolve().parents[1] / "cases" / "chute_fig6.py")
     c = bin_distribution(distribution(name), 50, *fig6.RANGES[name])
     r = solve_steady(c, None, 200.0, "flux")
     cells = r.z.size
