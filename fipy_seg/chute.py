@@ -191,7 +191,8 @@ def _result(z: np.ndarray, phi: np.ndarray, classes: SizeClasses, s: np.ndarray,
     constraint_error = phi @ w / w.sum() - classes.fractions
     diagnostics.update(mixture_diagnostics(phi),
                        constraint_error=float(np.abs(constraint_error).max()))
-    return ChuteResult(z, phi, classes, params, diagnostics, s=s)
+    return ChuteResult(z=z, phi=phi, classes=classes, parameters=params,
+                       diagnostics=diagnostics, s=s)
 
 
 def _fipy_problem(classes: SizeClasses, s: np.ndarray, prof: ChuteProfile, Gamma: float,

@@ -32,8 +32,24 @@ def _versions() -> dict[str, str]:
             "scipy": scipy.__version__}
 
 
-@dataclass
-class ChuteResult:
+@dataclass(kw_only=True)
+class Result:
+    """What every result carries besides its fields (see :class:`ChuteResult`,
+    :class:`HeapResult`): inputs, diagnostics, versions, any saved history and the S matrix.
+    Construct results with keywords."""
+
+    classes: SizeClasses
+    phi: NDArray
+    parameters: dict[str, Any]
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    versions: dict[str, str] = field(default_factory=_versions)
+    history: NDArray | None = None
+    history_axis: NDArray | None = None
+    s: NDArray | None = None
+
+
+@dataclass(kw_only=True)
+class ChuteResult(Result):
     """A chute concentration profile.
 
     Attributes
@@ -62,15 +78,7 @@ class ChuteResult:
     """
 
     z: NDArray
-    phi: NDArray
-    classes: SizeClasses
-    parameters: dict[str, Any]
-    diagnostics: dict[str, Any] = field(default_factory=dict)
-    versions: dict[str, str] = field(default_factory=_versions)
-    history: NDArray | None = None
-    history_axis: NDArray | None = None
     history_name: str = ""
-    s: NDArray | None = None
 
     @property
     def mean_diameter(self) -> NDArray:
@@ -113,8 +121,8 @@ class ChuteResult:
         return self.classes.density(self.at_depth(z))
 
 
-@dataclass
-class HeapResult:
+@dataclass(kw_only=True)
+class HeapResult(Result):
     """A bounded-heap (or other 2D layer) concentration field and its deposit.
 
     Attributes
@@ -140,14 +148,6 @@ class HeapResult:
     x: NDArray
     z: NDArray
     L: float
-    phi: NDArray
-    classes: SizeClasses
-    parameters: dict[str, Any]
-    diagnostics: dict[str, Any] = field(default_factory=dict)
-    versions: dict[str, str] = field(default_factory=_versions)
-    history: NDArray | None = None
-    history_axis: NDArray | None = None
-    s: NDArray | None = None
 
     @property
     def x_over_L(self) -> NDArray:
@@ -160,7 +160,7 @@ class HeapResult:
         return self.phi[:, 0, :]
 
 
-@dataclass
+@dataclass(kw_only=True)
 class ConeResult(HeapResult):
     """An axisymmetric conical-heap field: as :class:`HeapResult` with x = r [m] from the
     feed-zone radius to the wall R (``L`` holds R), volumes per radian."""
