@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fipy_seg.results import ChuteResult, HeapResult
+from fipy_seg.results import ChuteResult, ConeResult, HeapResult
 from fipy_seg.sizes import SizeClasses
 
 
@@ -46,8 +46,9 @@ def write_chute_csv(result: ChuteResult, path: str | PathLike) -> None:
         np.savetxt(tmp, table, delimiter=",", header=",".join(header), comments="")
 
 
-_KINDS = {"chute": ChuteResult, "heap": HeapResult}
-_ARRAYS = {"chute": ("z", "phi"), "heap": ("x", "z", "phi")}
+# The most derived type first: a ConeResult is also a HeapResult.
+_KINDS = {"chute": ChuteResult, "cone": ConeResult, "heap": HeapResult}
+_ARRAYS = {"chute": ("z", "phi"), "cone": ("x", "z", "phi"), "heap": ("x", "z", "phi")}
 _OPTIONAL = ("history", "history_axis", "s")
 
 
@@ -58,7 +59,7 @@ def _kind(result) -> str:
     raise TypeError(f"cannot save a {type(result).__name__}")
 
 
-def save_result(result: ChuteResult | HeapResult, path: str | PathLike) -> Path:
+def save_result(result: ChuteResult | HeapResult | ConeResult, path: str | PathLike) -> Path:
     """Save a result as NPZ (arrays and an embedded JSON header) plus a readable JSON sidecar.
 
     The NPZ holds the fields, coordinates, size classes (diameters, fractions, bin edges), the
@@ -79,7 +80,7 @@ def save_result(result: ChuteResult | HeapResult, path: str | PathLike) -> Path:
         arrays["edges"] = result.classes.edges
     meta = {"kind": kind, "parameters": result.parameters, "diagnostics": result.diagnostics,
             "versions": result.versions}
-    if kind == "heap":
+    if kind != "chute":
         meta["L"] = result.L
     if kind == "chute":
         meta["history_name"] = result.history_name
@@ -104,7 +105,7 @@ def load_result(path: str | PathLike) -> ChuteResult | HeapResult:
                               data["edges"] if "edges" in data else None)
         fields = {name: data[name] for name in _ARRAYS[kind]}
         optional = {name: data[name] for name in _OPTIONAL if name in data}
-    extra = {"L": meta["L"]} if kind == "heap" else {"history_name": meta["history_name"]}
+    extra = {"history_name": meta["history_name"]} if kind == "chute" else {"L": meta["L"]}
     return _KINDS[kind](classes=classes, parameters=meta["parameters"],
                         diagnostics=meta["diagnostics"], versions=meta["versions"],
                         **fields, **optional, **extra)

@@ -98,6 +98,20 @@ def test_export_and_revolved_bed(tmp_path, steady):
                                np.unique(steady.deposit[2]))
 
 
+def test_saved_cone_reloads_as_a_cone(tmp_path, steady):
+    from fipy_seg.output import load_result, save_result
+
+    back = load_result(save_result(steady, tmp_path / "cone"))
+    assert type(back) is cone.ConeResult
+    np.testing.assert_array_equal(back.deposit, steady.deposit)
+    np.testing.assert_array_equal(back.deposit_average(), steady.deposit_average())
+    # the reloaded result exports on its own axisymmetric mesh, not a planar one
+    import pyvista as pv
+
+    grid = pv.read(export_result(back, tmp_path / "again")[0])
+    assert grid.bounds[0] == pytest.approx(GEOM["r_feed"])
+
+
 @pytest.mark.parametrize("kwargs, match", [
     (dict(r_feed=0.6), "r_feed must be smaller than R"), (dict(Q=0.0), "Q must be"),
     (dict(R=-1.0), "R must be"), (dict(nr=1), "nr must be an integer"),
