@@ -7,6 +7,11 @@ Pe = 2 q delta / (D L) ~ 16 and Lambda_ij = S_ij L / delta^2 = 0.84-1.33 as in f
 Writes the deposit against r/R, the r-z fields, and revolved 3D VTUs of the flowing layer
 and of the bed (three quarters of a turn). Runtime: about a second.
 Run: python cases/cone_tridisperse.py   (writes out/cone_tridisperse/)
+
+``--set method=transient`` solves with the FiPy transient instead (to ``t_end`` seconds, or
+with ``t_end=None`` until max |dc/dt| < ``steady_tol``); that path runs under MPI, e.g.
+``FIPY_SOLVERS=petsc mpirun -np 2 python cases/cone_tridisperse.py --set method=transient``
+(docs/parallel.md). Only rank 0 writes files.
 """
 
 from pathlib import Path
@@ -14,15 +19,27 @@ from pathlib import Path
 from fipy_seg import cone
 from fipy_seg.casekit import main as case_main
 from fipy_seg.casekit import write_cone_outputs
+from fipy_seg.parallel import is_root
 
 DEFAULTS = dict(diameters_mm=(1.0, 2.0, 3.0), feed=(1 / 3, 1 / 3, 1 / 3), R=0.5, r_feed=0.03,
-                delta=0.01, Q=8.7e-4, D=1.4e-6, B=0.26, k=2.3, nr=200, nz=40, segments=48)
+                delta=0.01, Q=8.7e-4, D=1.4e-6, B=0.26, k=2.3, nr=200, nz=40, segments=48,
+                method="steady", t_end=None, steady_tol=1e-6)
 QUICK = dict(nr=50, nz=10, segments=12)
 
 
-def run(out: Path, diameters_mm, feed, R, r_feed, delta, Q, D, B, k, nr, nz, segments) -> dict:
-    result = cone.solve_steady([a * 1e-3 for a in diameters_mm], feed, R=R, r_feed=r_feed,
-                               delta=delta, Q=Q, D=D, k=k, B=B, nr=nr, nz=nz)
+def run(out: Path, diameters_mm, feed, R, r_feed, delta, Q, D, B, k, nr, nz, segments, method,
+        t_end, steady_tol) -> dict:
+    args = dict(diameters=[a * 1e-3 for a in diameters_mm], feed_fractions=feed, R=R,
+                r_feed=r_feed, delta=delta, Q=Q, D=D, k=k, B=B, nr=nr, nz=nz)
+    if method == "steady":
+        result = cone.solve_steady(**args)
+    elif method == "transient":
+        result = cone.solve_transient(**args, t_end=t_end,
+                                      steady_tol=None if t_end else steady_tol, dt_max=5.0)
+    else:
+        raise ValueError(f"method must be 'steady' or 'transient', got {method!r}")
+    if not is_root():
+        return {}
     return write_cone_outputs(result, out, segments)
 
 

@@ -20,6 +20,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from fipy_seg.parallel import abort_on_error, is_root
+
 
 def load_case(path: str | PathLike) -> ModuleType:
     """Import a case script by path; ``LookupError`` if it lacks run, DEFAULTS or QUICK."""
@@ -65,6 +67,11 @@ def main(run: Callable[..., dict], defaults: dict[str, Any], quick: dict[str, An
     parser.add_argument("--quick", action="store_true", help="coarse settings for a smoke test")
     parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                         help=f"override a parameter; defaults: {defaults}")
+    for suite in ("petsc", "trilinos", "scipy"):
+        # FiPy itself reads these from sys.argv when it is imported; accepted here so that
+        # the FiPy way of choosing a suite works on case scripts too.
+        parser.add_argument(f"--{suite}", action="store_true",
+                            help=f"FiPy's {suite} solver suite (as FIPY_SOLVERS={suite})")
     args = parser.parse_args(argv)
     params = dict(defaults)
     if args.quick:
@@ -74,10 +81,12 @@ def main(run: Callable[..., dict], defaults: dict[str, Any], quick: dict[str, An
     except ValueError as err:
         parser.error(str(err))
     start = time.perf_counter()
-    summary = run(args.out, **params)
+    with abort_on_error():
+        summary = run(args.out, **params)
     summary["wall_time_s"] = round(time.perf_counter() - start, 3)
-    print(f"{name}: wrote {args.out}/ in {summary['wall_time_s']} s")
-    print(json.dumps(summary, indent=1, default=str))
+    if is_root():
+        print(f"{name}: wrote {args.out}/ in {summary['wall_time_s']} s")
+        print(json.dumps(summary, indent=1, default=str))
     return summary
 
 
@@ -125,6 +134,12 @@ def write_cone_outputs(result, out: Path, segments: int) -> dict:
     for i, ax in zip(shown, axes):
         plots.heap_field(result, i, ax=ax)
     plots.save(fig, out / "fields.png")
-    return {"deposit_area_average": result.deposit_average().tolist(),
-            **{key: result.diagnostics[key] for key in ("max_sum_error", "mass_balance",
-                                                         "newton_iterations")}}
+    return {"deposit_area_average": result.deposit_average().tolist(), **layer_summary(result)}
+
+
+def layer_summary(result) -> dict:
+    """Headline diagnostics of a heap or cone result, steady (Newton iterations) or transient
+    (steps, solver suite and ranks)."""
+    keys = ("max_sum_error", "mass_balance", "newton_iterations", "steps", "steady",
+            "solver_suite", "ranks")
+    return {key: result.diagnostics[key] for key in keys if key in result.diagnostics}

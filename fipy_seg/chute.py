@@ -23,7 +23,7 @@ Three solvers, all on the same discretisation (:mod:`fipy_seg.pairflux`):
 
 from __future__ import annotations
 
-import fipy as fp
+from fipy_seg.suite import fp
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -226,11 +226,11 @@ def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
     rep = march(problem, t_end=t_end, steady_tol=steady_tol, dt0=dt0, dt_max=dt_max, tol=tol,
                 record=record, progress=progress, checkpoint=checkpoint,
                 checkpoint_every=checkpoint_every, resume=resume)
-    phi = problem.values
+    phi = problem.global_values
     params.update(method="periodic-transient", fitted=fitted, tol=tol, steady_tol=steady_tol,
                   t_end=t_end)
     mass = phi.mean(axis=1)
-    res = _result(problem.mesh.cellCenters.value[0], phi, classes, s, params, np.ones_like,
+    res = _result(problem.mesh.cellCenters.globalValue[0], phi, classes, s, params, np.ones_like,
                   mass_error=float(np.abs(mass / classes.fractions - 1.0).max()),
                   **_march_diagnostics(rep))
     return _with_history(res, rep, "t")
@@ -270,7 +270,7 @@ def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
                   x_end=x_end, development=development)
     weight = prof.velocity
     flux = np.array([f @ weight(z) for f in rep.frames])
-    res = _result(z, problem.values, classes, s, params, weight,
+    res = _result(z, problem.global_values, classes, s, params, weight,
                   flux_error=float(np.abs(flux / flux[0] - 1.0).max()),
                   development_length=_crossing(np.array(rep.times), distance / distance[0],
                                                1.0 - development),

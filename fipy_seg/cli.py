@@ -41,7 +41,6 @@ def list_cases() -> list[str]:
 
 def versions() -> dict[str, str]:
     """Versions of fipy_seg and what it runs on, with FiPy's solver suite."""
-    import fipy
     import matplotlib
     import meshio
     import numpy
@@ -49,9 +48,9 @@ def versions() -> dict[str, str]:
     import scipy
 
     import fipy_seg
-    from fipy_seg.problem import solver_suite
+    from fipy_seg.suite import fp, solver_suite
 
-    return {"fipy_seg": fipy_seg.__version__, "fipy": fipy.__version__,
+    return {"fipy_seg": fipy_seg.__version__, "fipy": fp.__version__,
             "solver_suite": solver_suite(), "numpy": numpy.__version__,
             "scipy": scipy.__version__, "meshio": meshio.__version__,
             "pyvista": pyvista.__version__, "matplotlib": matplotlib.__version__,

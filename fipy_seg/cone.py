@@ -20,7 +20,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import fipy as fp
+from fipy_seg.suite import fp
+import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fipy_seg.kinematics import cone_shear_rate, cone_stream_function
@@ -60,6 +61,9 @@ class ConeGeometry(LayerGeometry):
         self.nx, self.nz = int(nr), int(nz)
         self.mesh = (fp.CylindricalGrid2D(nr=self.nx, nz=self.nz, dr=self.ds, dz=self.dz)
                      + ((self.r_feed,), (-self.delta,)))
+
+    def measure(self, r: NDArray) -> NDArray:
+        return np.asarray(r, dtype=float)
 
     def psi(self, r: NDArray, z: NDArray, rate: float = 1.0) -> NDArray:
         return cone_stream_function(r, z, rate * self.Q, self.R, self.delta, self.k)

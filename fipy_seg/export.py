@@ -171,19 +171,25 @@ def class_array_name(result, index: int) -> str:
 
 
 def result_mesh(result: ChuteResult | HeapResult):
-    """The FiPy mesh a result lives on, rebuilt from its coordinates (uniform grids)."""
-    import fipy as fp
+    """The FiPy mesh a result lives on, rebuilt from its coordinates (uniform grids).
 
+    Always whole (FiPy's serial communicator): under MPI a result holds the gathered field,
+    and the rank that exports it needs every cell, not its partition.
+    """
+    from fipy_seg.suite import fp
+
+    whole = fp.tools.serialComm
     if isinstance(result, ChuteResult):
         cells = result.z.size
-        return fp.Grid1D(nx=cells, dx=1.0 / cells) + ((-1.0,),)
+        return fp.Grid1D(nx=cells, dx=1.0 / cells, communicator=whole) + ((-1.0,),)
     nx, nz = result.x.size, result.z.size
     delta = float(result.parameters["delta"])
     if isinstance(result, ConeResult):
         r0 = float(result.parameters["r_feed"])
-        return (fp.CylindricalGrid2D(nr=nx, nz=nz, dr=(result.L - r0) / nx, dz=delta / nz)
-                + ((r0,), (-delta,)))
-    return fp.Grid2D(nx=nx, ny=nz, dx=result.L / nx, dy=delta / nz) + ((0.0,), (-delta,))
+        return (fp.CylindricalGrid2D(nr=nx, nz=nz, dr=(result.L - r0) / nx, dz=delta / nz,
+                                     communicator=whole) + ((r0,), (-delta,)))
+    return (fp.Grid2D(nx=nx, ny=nz, dx=result.L / nx, dy=delta / nz, communicator=whole)
+            + ((0.0,), (-delta,)))
 
 
 def result_cell_data(result: ChuteResult | HeapResult, phi: NDArray | None = None
@@ -256,7 +262,7 @@ def export_cone_3d(result: ConeResult, path: str | PathLike, segments: int = 48,
     cell array of :func:`result_cell_data`) and ``<path>_bed3d.vtu`` (the deposited bed below
     it, to ``bed_depth`` [m], default 5 delta: at steady state each radius of the bed holds the
     deposit composition laid down there). ``angle`` < 2 pi gives a cut-away."""
-    import fipy as fp
+    from fipy_seg.suite import fp
 
     path = Path(path)
     layer, data = revolve(meshio_mesh(result_mesh(result)), result_cell_data(result),
@@ -267,7 +273,8 @@ def export_cone_3d(result: ConeResult, path: str | PathLike, segments: int = 48,
         raise ValueError(f"bed_depth must be finite and > 0, got {bed_depth!r}")
     nr, r0 = result.x.size, float(result.parameters["r_feed"])
     rows = 2        # the bed is uniform along z at steady state: no need for more rows
-    bed_mesh = (fp.CylindricalGrid2D(nr=nr, nz=rows, dr=(result.L - r0) / nr, dz=depth / rows)
+    bed_mesh = (fp.CylindricalGrid2D(nr=nr, nz=rows, dr=(result.L - r0) / nr, dz=depth / rows,
+                                     communicator=fp.tools.serialComm)
                 + ((r0,), (-delta - depth,)))
     bed_data = {class_array_name(result, i): np.tile(result.deposit[i], rows)
                 for i in range(result.classes.n)}

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import fipy as fp
+from fipy_seg.suite import fp
 from numpy.typing import ArrayLike, NDArray
 
 from fipy_seg.kinematics import heap_shear_rate, heap_stream_function

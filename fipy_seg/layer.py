@@ -107,39 +107,60 @@ class LayerGeometry:
         sf, zf = np.asarray(self.mesh.faceCenters)
         return self.shear_at(sf, zf, rate)
 
+    def measure(self, s: NDArray) -> NDArray:
+        """Weight of the mesh's area measure at coordinate s along the layer: 1 for a planar
+        layer (per unit gap width), r for an axisymmetric one (per radian)."""
+        return np.ones_like(np.asarray(s, dtype=float))
+
     def inflow_total(self, rate: float = 1.0) -> float:
         """Volumetric inflow through the inlet (in the mesh's measure)."""
         return float(self.psi(self.start, 0.0, rate) - self.psi(self.start, -self.delta, rate))
 
-    def inflow(self, rate: float = 1.0) -> NDArray:
-        """Inflow per unit volume of each inlet cell, bottom to top [1/s]."""
-        z = self.z
+    def _inflow_at(self, z: NDArray, rate: float) -> NDArray:
         flux = (self.psi(self.start, z + 0.5 * self.dz, rate)
                 - self.psi(self.start, z - 0.5 * self.dz, rate))
-        return flux / self.volumes[0]
+        return flux / (self.measure(self.x[0]) * self.ds * self.dz)
+
+    def _outflow_at(self, s: NDArray, rate: float) -> NDArray:
+        z = -self.delta
+        flux = self.psi(s + 0.5 * self.ds, z, rate) - self.psi(s - 0.5 * self.ds, z, rate)
+        return flux / (self.measure(s) * self.ds * self.dz)
+
+    def inflow(self, rate: float = 1.0) -> NDArray:
+        """Inflow per unit volume of each inlet cell, bottom to top [1/s]."""
+        return self._inflow_at(self.z, rate)
 
     def outflow(self, rate: float = 1.0) -> NDArray:
         """Outflow through the base per unit volume of each bottom cell [1/s]."""
-        s = self.x
-        z = -self.delta
-        flux = self.psi(s + 0.5 * self.ds, z, rate) - self.psi(s - 0.5 * self.ds, z, rate)
-        return flux / self.volumes[:, 0]
+        return self._outflow_at(self.x, rate)
 
     @property
     def volumes(self) -> NDArray:
-        """Cell volumes (nx, nz) in the mesh's measure."""
-        return np.asarray(self.mesh.cellVolumes).reshape(self.nz, self.nx).T
+        """Cell volumes (nx, nz) of the whole grid, in the mesh's measure."""
+        return np.outer(self.measure(self.x) * self.ds, np.full(self.nz, self.dz))
+
+    def _mesh_cells(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Centres (s, z) of the mesh's cells and masks of the inlet column and the base row.
+
+        Built from the mesh's own cells, so on a mesh partitioned by FiPy across MPI ranks
+        they cover the local cells (ghosts included), in the local order.
+        """
+        s, z = np.asarray(self.mesh.cellCenters)
+        return s, z, s < self.start + self.ds, z < -self.delta + self.dz
 
     def source(self, feed: NDArray, rate: float = 1.0) -> NDArray:
-        """Inlet source per class (n, cells) [1/s] for feed fractions ``feed``."""
-        out = np.zeros((len(feed), self.nz, self.nx))
-        out[:, :, 0] = np.outer(feed, self.inflow(rate))
-        return out.reshape(len(feed), -1)
+        """Inlet source per class (n, cells of the mesh) [1/s] for feed fractions ``feed``."""
+        _, z, inlet, _ = self._mesh_cells()
+        out = np.zeros((len(feed), z.size))
+        out[:, inlet] = np.outer(feed, self._inflow_at(z[inlet], rate))
+        return out
 
     def sink(self, rate: float = 1.0) -> NDArray:
-        out = np.zeros((self.nz, self.nx))
-        out[0, :] = self.outflow(rate)
-        return out.ravel()
+        """Base outflow rate per unit volume (cells of the mesh,) [1/s]."""
+        s, _, _, base = self._mesh_cells()
+        out = np.zeros(s.size)
+        out[base] = self._outflow_at(s[base], rate)
+        return out
 
     def layer_fluxes(self) -> LayerFluxes:
         """The same flow as face-integrated fluxes per column and row, for the steady marcher."""
@@ -211,7 +232,7 @@ def solve_layer_transient(geom: LayerGeometry, classes: SizeClasses, s: NDArray,
         raise ValueError("give t_end (seconds) or steady_tol (1/s)")
     if t_end is not None:
         check_positive(t_end=t_end)
-    cells = geom.mesh.numberOfCells
+    cells = geom.mesh.globalNumberOfCells
     if initial is None:
         initial = np.repeat(classes.fractions[:, None], cells, axis=1)
     else:
@@ -245,8 +266,9 @@ def solve_layer_transient(geom: LayerGeometry, classes: SizeClasses, s: NDArray,
                   steady_tol=steady_tol, time_dependent_feed=time_dependent)
     diagnostics = {"steps": rep.steps, "rejected_steps": rep.rejected, "sweeps": rep.sweeps,
                    "max_sweeps_per_step": rep.max_sweeps_used, "final_rate": rep.rate,
-                   "steady": rep.steady, "time": rep.time, "solver_suite": solver_suite()}
-    res = _result(problem.values, classes, s, geom, params, diagnostics, state["feed"],
+                   "steady": rep.steady, "time": rep.time, "solver_suite": solver_suite(),
+                   "ranks": problem.ranks}
+    res = _result(problem.global_values, classes, s, geom, params, diagnostics, state["feed"],
                   state["rate"], result_type)
     if rep.frames:
         res.history = np.array(rep.frames).reshape(-1, classes.n, geom.nz, geom.nx)

@@ -16,22 +16,36 @@ extra diffusion coefficient (A_L - A_U) d / 2 on those faces (d the centre dista
 for c >= 0). The coefficients depend on the other classes only, so each class's equation is
 linear in its own concentration; the coupling is resolved by sweeps (Picard iteration)
 until the largest change of any concentration falls below a tolerance.
+
+Under MPI (FiPy's PETSc or Trilinos suite, ``mpirun -np N``) FiPy partitions the mesh; every
+cell and face array here is then over the rank's local cells and faces (ghosts included),
+as the mesh's own ``cellCenters`` and ``faceCenters`` give them, and every decision (sweep
+convergence, step acceptance) uses the largest change over all ranks, so the ranks stay in
+step. :attr:`SegregationProblem.global_values` gathers the whole field.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import fipy as fp
+from fipy_seg.suite import fp, solver_suite
 import numpy as np
 from numpy.typing import NDArray
 
 from fipy_seg.pairflux import PairFlux
 
 
-def solver_suite() -> str:
-    """The FiPy solver suite in use (``scipy``, ``petsc``, ``trilinos``, ...)."""
-    return str(fp.solvers.solver_suite)
+def default_solver(mesh) -> fp.solvers.Solver:
+    """The linear solver for one class's equation on ``mesh``.
+
+    Serial: LU with a tolerance that never skips a solve (FiPy's default tolerance can skip
+    one whose starting residual is already small, which stalls the sweeps). Partitioned
+    across ranks: GMRES to a relative residual of 1e-12, since a serial LU cannot factor a
+    distributed matrix; the sweep tolerances (1e-10 and up) stay well above it.
+    """
+    if mesh.communicator.Nproc > 1:
+        return fp.LinearGMRESSolver(tolerance=1e-12, criterion="RHS", iterations=2000)
+    return fp.LinearLUSolver(tolerance=1e-15, iterations=2)
 
 
 @dataclass(frozen=True)
@@ -128,9 +142,10 @@ class SegregationProblem:
     s : ndarray (n, n)
         S matrix, in the mesh's length unit.
     initial : ndarray (n, cells)
-        Initial concentrations.
+        Initial concentrations over all cells of the mesh, in FiPy's global cell order
+        (under MPI each rank takes its own cells from it).
     shear : ndarray (faces,)
-        Shear rate at every face (only the z faces are used).
+        Shear rate at every face of the mesh (only the z faces are used).
     diffusivity : float
         D, in mesh length^2 per time unit.
     velocity : ndarray (dim, faces), optional
@@ -152,13 +167,15 @@ class SegregationProblem:
         bounded), or first-order upwinding. Every one keeps sum_i c_i = 1.
     streamwise_diffusion : bool
         Diffusion through the non-z faces (off to match :mod:`fipy_seg.steady2d`).
+    solver : fipy solver, optional
+        Linear solver per class; default :func:`default_solver`.
     """
 
     def __init__(self, mesh, s: NDArray, initial: NDArray, shear: NDArray, diffusivity: float,
                  velocity: NDArray | None = None, transient: float | NDArray = 1.0,
                  sink: NDArray | None = None, source: NDArray | None = None,
                  fitted: bool = True, along: str = "linear",
-                 streamwise_diffusion: bool = True) -> None:
+                 streamwise_diffusion: bool = True, solver=None) -> None:
         if along not in ALONG_SCHEMES:
             raise ValueError(f"along must be one of {sorted(ALONG_SCHEMES)}, got {along!r}")
         self.mesh = mesh
@@ -167,7 +184,12 @@ class SegregationProblem:
         self.diffusivity = float(diffusivity)
         self._s, self._fitted = s, fitted
         self.set_shear(shear, update=False)
-        self.vars = [fp.CellVariable(mesh=mesh, name=f"c{i}", value=initial[i], hasOld=True)
+        initial = np.asarray(initial, dtype=float)
+        if initial.shape != (self.n, mesh.globalNumberOfCells):
+            raise ValueError(f"initial must have shape (classes, cells) = "
+                             f"{(self.n, mesh.globalNumberOfCells)}, got {initial.shape}")
+        local = initial[:, mesh._globalOverlappingCellIDs]
+        self.vars = [fp.CellVariable(mesh=mesh, name=f"c{i}", value=local[i], hasOld=True)
                      for i in range(self.n)]
         self._conv = [fp.FaceVariable(mesh=mesh, rank=1, value=0.0) for _ in range(self.n)]
         self._diff = [fp.FaceVariable(mesh=mesh, value=self.diffusivity) for _ in range(self.n)]
@@ -180,7 +202,7 @@ class SegregationProblem:
         self._along_correction = ALONG_SCHEMES[along]
         self._diff_along = self.diffusivity if streamwise_diffusion else 0.0
         self._along_ids = np.concatenate([f.ids for f in self._along] + [np.array([], int)])
-        self.solver = fp.LinearLUSolver(tolerance=1e-15, iterations=2)
+        self.solver = default_solver(mesh) if solver is None else solver
         if np.ndim(transient):
             transient = fp.CellVariable(mesh=mesh, value=transient)
         # Terms a problem does not use are left out: each costs FiPy time on every sweep.
@@ -233,12 +255,40 @@ class SegregationProblem:
 
     @property
     def values(self) -> NDArray:
-        """Current concentrations, shape (n, cells)."""
+        """Current concentrations on the mesh's (local) cells, shape (n, cells)."""
         return np.array([np.asarray(c.value) for c in self.vars])
 
     def set_values(self, phi: NDArray) -> None:
+        """Set the concentrations on the mesh's (local) cells, shape (n, cells)."""
         for c, v in zip(self.vars, phi):
             c.setValue(v)
+
+    @property
+    def global_values(self) -> NDArray:
+        """Concentrations on all cells, in global order, shape (n, global cells); under MPI
+        gathered from every rank (a collective call: every rank must make it)."""
+        return np.array([np.asarray(c.globalValue) for c in self.vars])
+
+    def set_global_values(self, phi: NDArray) -> None:
+        """Set the concentrations from an array over all cells (n, global cells)."""
+        self.set_values(np.asarray(phi)[:, self.mesh._globalOverlappingCellIDs])
+
+    @property
+    def is_root(self) -> bool:
+        """True on the rank that writes files and shows progress (always, when serial)."""
+        return self.mesh.communicator.procID == 0
+
+    @property
+    def ranks(self) -> int:
+        """Number of MPI ranks the mesh is partitioned over (1 when serial)."""
+        return int(self.mesh.communicator.Nproc)
+
+    def max_change(self, before: NDArray) -> float:
+        """max |c - before| over every class and every cell of every rank; ``before`` as
+        :attr:`values` returned it."""
+        owned = self.mesh._localNonOverlappingCellIDs
+        local = float(np.abs(self.values[:, owned] - before[:, owned]).max(initial=0.0))
+        return float(self.mesh.communicator.MaxAll(local))
 
     def update_coefficients(self) -> None:
         """Recompute every class's face coefficients from the current concentrations."""
@@ -286,7 +336,7 @@ class SegregationProblem:
             before = self.values
             for eq, c in zip(self.equations, self.vars):
                 eq.sweep(var=c, dt=dt, solver=self.solver)
-            change = float(np.abs(self.values - before).max())
+            change = self.max_change(before)
             self.update_coefficients()
             if change < tol:
                 return sweep, change

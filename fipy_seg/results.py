@@ -22,13 +22,13 @@ def mixture_diagnostics(phi: NDArray) -> dict[str, float]:
 
 def _versions() -> dict[str, str]:
     """fipy_seg, FiPy and its solver suite, numpy, scipy."""
-    import fipy
     import scipy
 
     import fipy_seg
+    from fipy_seg.suite import fp, solver_suite
 
-    return {"fipy_seg": fipy_seg.__version__, "fipy": str(fipy.__version__),
-            "solver_suite": str(fipy.solvers.solver_suite), "numpy": np.__version__,
+    return {"fipy_seg": fipy_seg.__version__, "fipy": str(fp.__version__),
+            "solver_suite": solver_suite(), "numpy": np.__version__,
             "scipy": scipy.__version__}
 
 

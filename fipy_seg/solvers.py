@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 from fipy_seg.output import atomic_path
+from fipy_seg.parallel import collect_solver_garbage
 from fipy_seg.problem import SegregationProblem
 from fipy_seg.steady1d import ConvergenceError
 
@@ -80,12 +81,13 @@ def march(problem: SegregationProblem, t_end: float | None = None,
     rep = MarchReport()
     if record:
         rep.times.append(0.0)
-        rep.frames.append(problem.values)
+        rep.frames.append(problem.global_values)
     dt = min(dt0, dt_max) if t_end is None else min(dt0, dt_max, t_end)
     if resume and checkpoint is not None and Path(checkpoint).exists():
         dt = _restore(problem, rep, checkpoint)
-    bar = tqdm(total=None if t_end is None else t_end, disable=None if progress is None
-               else not progress, unit="t", leave=False)
+    show = progress if problem.is_root else False
+    bar = tqdm(total=None if t_end is None else t_end,
+               disable=None if show is None else not show, unit="t", leave=False)
     try:
         while rep.steps < max_steps:
             old = problem.values
@@ -104,12 +106,12 @@ def march(problem: SegregationProblem, t_end: float | None = None,
             rep.steps += 1
             rep.max_sweeps_used = max(rep.max_sweeps_used, sweeps)
             rep.time += dt
-            rep.rate = float(np.abs(problem.values - old).max() / dt)
+            rep.rate = problem.max_change(old) / dt
             bar.update(dt if t_end is not None else 0)
             bar.set_postfix(t=f"{rep.time:.4g}", rate=f"{rep.rate:.2e}", refresh=False)
             if record:
                 rep.times.append(rep.time)
-                rep.frames.append(problem.values)
+                rep.frames.append(problem.global_values)
             if steady_tol is not None and rep.rate < steady_tol:
                 rep.steady = True
                 break
@@ -125,6 +127,7 @@ def march(problem: SegregationProblem, t_end: float | None = None,
             raise ConvergenceError(f"march reached max_steps = {max_steps} at t = {rep.time:.6g}")
     finally:
         bar.close()
+    collect_solver_garbage()
     if checkpoint is not None:
         _save(problem, rep, dt, checkpoint)
     return rep
@@ -135,9 +138,11 @@ _COUNTERS = ("steps", "rejected", "sweeps", "max_sweeps_used", "time", "rate")
 
 def _save(problem: SegregationProblem, rep: MarchReport, dt: float,
           path: str | PathLike) -> None:
-    arrays = {"values": problem.values, "dt": np.array(dt),
+    arrays = {"values": problem.global_values, "dt": np.array(dt),
               "times": np.array(rep.times), "frames": np.array(rep.frames)}
     arrays.update({name: np.array(getattr(rep, name)) for name in _COUNTERS})
+    if not problem.is_root:
+        return
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
@@ -146,10 +151,11 @@ def _save(problem: SegregationProblem, rep: MarchReport, dt: float,
 def _restore(problem: SegregationProblem, rep: MarchReport, path: str | PathLike) -> float:
     with np.load(path) as data:
         values = data["values"]
-        if values.shape != problem.values.shape:
+        expected = (problem.n, problem.mesh.globalNumberOfCells)
+        if values.shape != expected:
             raise ValueError(f"checkpoint {path} holds shape {values.shape}, the problem "
-                             f"{problem.values.shape}")
-        problem.set_values(values)
+                             f"{expected}")
+        problem.set_global_values(values)
         problem.update_coefficients()
         for name in _COUNTERS:
             setattr(rep, name, type(getattr(rep, name))(data[name]))

@@ -1,0 +1,70 @@
+"""Where this process stands in an MPI run of FiPy's parallel solvers.
+
+FiPy chooses its solver suite when it is first imported, from ``FIPY_SOLVERS`` or a
+``--petsc``/``--trilinos`` flag on the command line; with PETSc or Trilinos under
+``mpirun -np N`` its meshes are partitioned across the N ranks (Grid2D and CylindricalGrid2D
+split along their second axis, z for the layer geometries). The transient solvers then run
+partitioned, gather the fields on every rank, and only the root rank writes files. With the
+SciPy suite (the default) everything here reports a single rank.
+"""
+
+from __future__ import annotations
+
+import sys
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from fipy_seg.suite import fp
+
+
+def ranks() -> int:
+    """Number of MPI ranks FiPy runs on (1 when serial)."""
+    return int(fp.tools.parallelComm.Nproc)
+
+
+def rank() -> int:
+    """This process's rank (0 when serial)."""
+    return int(fp.tools.parallelComm.procID)
+
+
+def is_root() -> bool:
+    """True on the rank that writes files and prints (always, when serial)."""
+    return rank() == 0
+
+
+def collect_solver_garbage() -> None:
+    """Destroy the PETSc objects Python has let go of, on every rank together (collective).
+
+    petsc4py defers destroying objects whose Python references die, and destroys them at
+    exit in a collective clean-up; if the ranks reach exit having made different objects
+    (the root writing files, say) that clean-up deadlocks. Calling this where the ranks are
+    in step, after a solve, leaves nothing for it. A no-op on other suites.
+    """
+    if fp.solvers.solver_suite != "petsc":
+        return
+    import gc
+
+    from petsc4py import PETSc
+
+    gc.collect()
+    PETSc.garbage_cleanup()
+
+
+@contextmanager
+def abort_on_error() -> Iterator[None]:
+    """On an exception in one rank of a multi-rank run, print it and abort every rank.
+
+    Without this the other ranks wait forever in their next collective call. Serial runs
+    just raise.
+    """
+    try:
+        yield
+    except BaseException:
+        if ranks() == 1:
+            raise
+        from mpi4py import MPI
+
+        traceback.print_exc()
+        sys.stderr.flush()
+        MPI.COMM_WORLD.Abort(1)

@@ -1,0 +1,52 @@
+"""FiPy's parallel path: the heap case under mpirun -np 2 with PETSc against the serial run.
+
+Needs the parallel environment (scripts/setup-mpi.sh); skipped with a message without it,
+unless FIPY_SEG_REQUIRE_MPI is set (CI sets it), when a missing stack fails the test.
+"""
+
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fipy_seg import heap, mpirun
+from fipy_seg.kinematics import heap_feed_rate
+from fipy_seg.output import load_result
+
+CASE = Path(__file__).resolve().parent.parent / "cases" / "heap_tridisperse.py"
+GRID = dict(nx=40, nz=8)
+T_END = 1.0
+
+
+def _launcher(ranks):
+    try:
+        return mpirun.launcher(ranks)
+    except LookupError as err:
+        if os.environ.get("FIPY_SEG_REQUIRE_MPI"):
+            pytest.fail(f"FIPY_SEG_REQUIRE_MPI is set but MPI is not usable: {err}")
+        pytest.skip(f"MPI not available ({err})")
+
+
+def test_heap_case_under_mpirun_matches_the_serial_transient(tmp_path):
+    command, env = _launcher(2)
+    sets = [f"--set={k}={v}" for k, v in dict(method="transient", t_end=T_END, **GRID).items()]
+    run = subprocess.run(command + [str(CASE), "--out", str(tmp_path), *sets], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    # only the root rank prints and writes
+    assert run.stdout.count("heap_tridisperse: wrote") == 1
+    parallel = load_result(tmp_path / "heap.npz")
+    assert parallel.diagnostics["ranks"] == 2
+    assert parallel.versions["solver_suite"] == "petsc"
+
+    q = heap_feed_rate(11.7e-3, 0.015, 0.6 * 2500.0)
+    serial = heap.solve_transient([1e-3, 2e-3, 3e-3], [1 / 3] * 3, L=0.467, delta=0.01, q=q,
+                                  D=1.4e-6, t_end=T_END, dt_max=5.0, progress=False, **GRID)
+    assert serial.diagnostics["ranks"] == 1
+    assert serial.diagnostics["steps"] == parallel.diagnostics["steps"]
+    # sweeps stop at a change below 1e-10 and GMRES at a relative residual of 1e-12
+    np.testing.assert_allclose(parallel.deposit, serial.deposit, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(parallel.phi, serial.phi, rtol=0, atol=1e-8)
+    assert parallel.diagnostics["max_sum_error"] < 1e-8
