@@ -143,3 +143,27 @@ def layer_summary(result) -> dict:
     keys = ("max_sum_error", "mass_balance", "newton_iterations", "steps", "steady",
             "solver_suite", "ranks")
     return {key: result.diagnostics[key] for key in keys if key in result.diagnostics}
+
+
+def sweep_panels(report, parameter: str, figure: str, ncols: int = 2) -> dict:
+    """One c(z, a) panel per point of a finished chute sweep (figures 4 and 5), in grid order.
+
+    Reads each point's ``chute.npz``; writes ``figure`` beside the sweep folder and returns
+    the mean diameter at the base and surface per point. ``RuntimeError`` naming the failed
+    points if any failed.
+    """
+    from fipy_seg import plots
+    from fipy_seg.output import load_result
+
+    if report.failed:
+        raise RuntimeError(f"sweep points failed: {report.errors}")
+    fig, axes = plots.grid(len(report.rows), ncols=ncols)
+    summary = {}
+    for row, ax in zip(report.rows, axes):
+        label = f"{parameter} = {float(row[parameter]):g}"
+        plots.chute_distributions(load_result(report.out / row["folder"] / "chute.npz"), ax=ax,
+                                  title=label)
+        summary[label] = {key: row[key] for key in ("mean_diameter_base",
+                                                    "mean_diameter_surface")}
+    plots.save(fig, report.out.parent / figure)
+    return summary

@@ -124,6 +124,23 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from fipy_seg.sweep import parse_grid, run_sweep
+
+    path = find_case(args.case)
+    module = load_case(path)
+    grid = parse_grid(args.grid, module.DEFAULTS)
+    fixed = parse_overrides(args.set, module.DEFAULTS)
+    out = Path(args.out) if args.out else Path("out") / f"sweep_{path.stem}"
+    report = run_sweep(path, grid, out, fixed=fixed, quick=args.quick, executor=args.executor,
+                       workers=args.workers, address=args.address, progress=args.progress)
+    print(f"{path.stem} sweep: {len(report.rows)} points, {report.ran} run, "
+          f"{report.skipped} already done, {report.failed} failed; index: {report.index}")
+    for pid, error in report.errors.items():
+        print(f"  {pid}: {error}", file=sys.stderr)
+    return 1 if report.failed else 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fipy-seg", description=(
         "Size segregation of flowing granular mixtures (Schlick et al. 2016) on FiPy."))
@@ -151,6 +168,23 @@ def parser() -> argparse.ArgumentParser:
     bench.add_argument("--skip-transient", action="store_true", help="leave out FiPy transients")
     bench.add_argument("--csv", default="out/bench.csv", help="CSV output")
     bench.set_defaults(func=_cmd_bench)
+    sweep = sub.add_parser("sweep", help="run a case over a parameter grid (resumable)")
+    sweep.add_argument("case", help="case name or path to a case script")
+    sweep.add_argument("--grid", metavar="NAME=V1,V2,...", action="append", default=[],
+                       help="values of one parameter (repeatable; every combination runs); "
+                            "a bracketed list for values with commas: 'feed=[(1, 0), (0, 1)]'")
+    sweep.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
+                       help="a parameter fixed for every point (repeatable)")
+    sweep.add_argument("--quick", action="store_true", help="start from the case's coarse settings")
+    sweep.add_argument("--out", help="sweep folder (default out/sweep_<case>)")
+    sweep.add_argument("--executor", default="process", choices=["process", "serial", "dask",
+                                                                 "mpi"],
+                       help="where points run (default: a local process pool)")
+    sweep.add_argument("--workers", type=int, help="worker processes (default: the cores)")
+    sweep.add_argument("--address", help="Dask scheduler address, e.g. tcp://host:8786")
+    sweep.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                       help="progress bar (default: only on a terminal)")
+    sweep.set_defaults(func=_cmd_sweep)
     return p
 
 
