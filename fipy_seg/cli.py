@@ -177,8 +177,7 @@ def parser() -> argparse.ArgumentParser:
                        help="a parameter fixed for every point (repeatable)")
     sweep.add_argument("--quick", action="store_true", help="start from the case's coarse settings")
     sweep.add_argument("--out", help="sweep folder (default out/sweep_<case>)")
-    sweep.add_argument("--executor", default="process", choices=["process", "serial", "dask",
-                                                                 "mpi"],
+    sweep.add_argument("--executor", default="process", choices=["process", "serial", "dask"],
                        help="where points run (default: a local process pool)")
     sweep.add_argument("--workers", type=int, help="worker processes (default: the cores)")
     sweep.add_argument("--address", help="Dask scheduler address, e.g. tcp://host:8786")

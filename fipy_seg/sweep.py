@@ -1,4 +1,4 @@
-"""Parameter sweeps over any case script, on a process pool, Dask distributed or MPI.
+"""Parameter sweeps over any case script, on a local process pool or Dask distributed.
 
 A sweep runs a case (``cases/*.py``: ``DEFAULTS``, ``QUICK``, ``run``) once for every point
 of a parameter grid (the Cartesian product of the values given per parameter), each point in
@@ -11,10 +11,10 @@ folder and the case's scalar headline numbers).
   is renamed into place only when it succeeds, so an interrupted or failed point leaves no
   folder that looks finished (and is run again next time).
 * **Executors**, all through :class:`concurrent.futures.Executor`: ``"process"`` (a local
-  process pool, the default), ``"serial"`` (one by one in this process), ``"dask"`` (a Dask
-  ``distributed`` cluster at ``address``, or a local one; ``pip install 'fipy_seg[dask]'``)
-  and ``"mpi"`` (:class:`mpi4py.futures.MPIPoolExecutor`; start the sweep with
-  ``mpirun -np N python -m mpi4py.futures -m fipy_seg.cli sweep ...``).
+  process pool, the default), ``"serial"`` (one by one in this process) and ``"dask"`` (a
+  Dask ``distributed`` cluster at ``address``, or a local one;
+  ``pip install 'fipy_seg[dask]'``). Dask's schedulers run on clusters under SLURM, PBS and
+  the like (``dask-jobqueue``) and take the address of the scheduler they start.
 
 Workers import the case script by path, so on a cluster the checkout must be visible at the
 same path on every node (a shared file system) and fipy_seg installed in the workers' Python.
@@ -45,7 +45,7 @@ from tqdm.auto import tqdm
 from fipy_seg.casekit import load_case
 from fipy_seg.output import atomic_path
 
-EXECUTORS = ("process", "serial", "dask", "mpi")
+EXECUTORS = ("process", "serial", "dask")
 """Names accepted by :func:`run_sweep`'s ``executor``."""
 
 SUMMARY = "summary.json"
@@ -178,13 +178,6 @@ def _executor(kind: str, workers: int | None, address: str | None):
         else:
             with Client(address) as client:
                 yield client.get_executor()
-    elif kind == "mpi":
-        try:
-            from mpi4py.futures import MPIPoolExecutor
-        except ImportError as err:
-            raise ImportError("executor='mpi' needs mpi4py (scripts/setup-mpi.sh)") from err
-        with MPIPoolExecutor(max_workers=workers) as pool:
-            yield pool
     else:
         raise ValueError(f"executor must be one of {EXECUTORS}, got {kind!r}")
 
@@ -228,10 +221,10 @@ def run_sweep(case: str | PathLike, grid: Mapping[str, Sequence[Any]],
         Parameters set for every point (like ``--set``).
     quick : bool
         Start from the case's ``QUICK`` settings (smoke tests).
-    executor : {"process", "serial", "dask", "mpi"}
+    executor : {"process", "serial", "dask"}
         Where points run (see the module docstring).
     workers : int, optional
-        Processes (process pool, local Dask cluster) or MPI workers; default: the cores.
+        Processes (process pool, local Dask cluster); default: the cores.
     address : str, optional
         Scheduler address of a running Dask cluster (``tcp://host:8786``).
     progress : bool or None
