@@ -14,6 +14,8 @@ nav:
       - Bounded heap (figure 1): cases/heap.md
       - Conical heap: cases/cone.md
   - Performance: performance.md
+  - Sweeps: sweeps.md
+  - Parallel runs (MPI): parallel.md
   - API reference: api.md
 plugins:
   - search

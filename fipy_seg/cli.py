@@ -168,6 +168,9 @@ def parser() -> argparse.ArgumentParser:
     bench.add_argument("--skip-transient", action="store_true", help="leave out FiPy transients")
     bench.add_argument("--csv", default="out/bench.csv", help="CSV output")
     bench.set_defaults(func=_cmd_bench)
+    # listed for help only: main() hands 'scaling' and its options to fipy_seg.scaling
+    sub.add_parser("scaling", help="MPI strong-scaling table of the heap transient "
+                                   "(options: fipy-seg scaling --help)")
     sweep = sub.add_parser("sweep", help="run a case over a parameter grid (resumable)")
     sweep.add_argument("case", help="case name or path to a case script")
     sweep.add_argument("--grid", metavar="NAME=V1,V2,...", action="append", default=[],
@@ -188,6 +191,11 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["scaling"]:
+        from fipy_seg.scaling import main as scaling_main
+
+        return scaling_main(argv[1:])
     args = parser().parse_args(argv)
     try:
         return args.func(args)

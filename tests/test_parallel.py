@@ -50,3 +50,20 @@ def test_heap_case_under_mpirun_matches_the_serial_transient(tmp_path):
     np.testing.assert_allclose(parallel.deposit, serial.deposit, rtol=0, atol=1e-8)
     np.testing.assert_allclose(parallel.phi, serial.phi, rtol=0, atol=1e-8)
     assert parallel.diagnostics["max_sum_error"] < 1e-8
+
+
+def test_scaling_benchmark_prints_a_table_whose_rows_agree(tmp_path, capsys):
+    _launcher(1)
+    from fipy_seg.scaling import main
+
+    csv_path = tmp_path / "scaling.csv"
+    assert main(["--nx", "8", "--nz", "4", "--t-end", "0.05", "--csv", str(csv_path)]) == 0
+    table = capsys.readouterr().out
+    assert "speed-up" in table and table.count("petsc") == 2
+    import csv
+
+    rows = list(csv.DictReader(open(csv_path)))
+    assert [(r["suite"], r["ranks"]) for r in rows] == [("scipy", "1"), ("petsc", "1"),
+                                                       ("petsc", "2")]
+    assert max(float(r["max_deposit_diff"]) for r in rows) < 1e-8
+    assert len({r["steps"] for r in rows}) == 1
