@@ -176,20 +176,36 @@ def result_mesh(result: ChuteResult | HeapResult):
     Always whole (FiPy's serial communicator): under MPI a result holds the gathered field,
     and the rank that exports it needs every cell, not its partition.
     """
-    from fipy_seg.suite import fp
-
-    whole = fp.tools.serialComm
     if isinstance(result, ChuteResult):
         cells = result.z.size
-        return fp.Grid1D(nx=cells, dx=1.0 / cells, communicator=whole) + ((-1.0,),)
+        return _whole_grid(cells, 1.0 / cells, -1.0)
     nx, nz = result.x.size, result.z.size
     delta = float(result.parameters["delta"])
     if isinstance(result, ConeResult):
         r0 = float(result.parameters["r_feed"])
-        return (fp.CylindricalGrid2D(nr=nx, nz=nz, dr=(result.L - r0) / nx, dz=delta / nz,
-                                     communicator=whole) + ((r0,), (-delta,)))
-    return (fp.Grid2D(nx=nx, ny=nz, dx=result.L / nx, dy=delta / nz, communicator=whole)
-            + ((0.0,), (-delta,)))
+        return _whole_grid(nx, (result.L - r0) / nx, r0, nz, delta / nz, -delta, True)
+    return _whole_grid(nx, result.L / nx, 0.0, nz, delta / nz, -delta)
+
+
+def _whole_grid(nx: int, dx: float, x0: float, ny: int | None = None, dy: float = 1.0,
+                y0: float = 0.0, cylindrical: bool = False):
+    """A uniform FiPy grid with its origin at (x0, y0), never partitioned.
+
+    Built with ``origin=`` rather than by translating (``mesh + offset``): FiPy 4.0's
+    translation rebuilds the mesh with the default communicator, which partitions it under
+    MPI whatever the original's communicator was.
+    """
+    from fipy_seg.suite import fp  # first: it chooses FiPy's solver suite
+
+    from fipy.meshes.cylindricalUniformGrid2D import CylindricalUniformGrid2D
+    from fipy.meshes.uniformGrid1D import UniformGrid1D
+    from fipy.meshes.uniformGrid2D import UniformGrid2D
+
+    whole = fp.tools.serialComm
+    if ny is None:
+        return UniformGrid1D(nx=nx, dx=dx, origin=((x0,),), communicator=whole)
+    grid = CylindricalUniformGrid2D if cylindrical else UniformGrid2D
+    return grid(nx=nx, dx=dx, ny=ny, dy=dy, origin=((x0,), (y0,)), communicator=whole)
 
 
 def result_cell_data(result: ChuteResult | HeapResult, phi: NDArray | None = None
@@ -262,8 +278,6 @@ def export_cone_3d(result: ConeResult, path: str | PathLike, segments: int = 48,
     cell array of :func:`result_cell_data`) and ``<path>_bed3d.vtu`` (the deposited bed below
     it, to ``bed_depth`` [m], default 5 delta: at steady state each radius of the bed holds the
     deposit composition laid down there). ``angle`` < 2 pi gives a cut-away."""
-    from fipy_seg.suite import fp
-
     path = Path(path)
     layer, data = revolve(meshio_mesh(result_mesh(result)), result_cell_data(result),
                           segments, angle)
@@ -273,9 +287,8 @@ def export_cone_3d(result: ConeResult, path: str | PathLike, segments: int = 48,
         raise ValueError(f"bed_depth must be finite and > 0, got {bed_depth!r}")
     nr, r0 = result.x.size, float(result.parameters["r_feed"])
     rows = 2        # the bed is uniform along z at steady state: no need for more rows
-    bed_mesh = (fp.CylindricalGrid2D(nr=nr, nz=rows, dr=(result.L - r0) / nr, dz=depth / rows,
-                                     communicator=fp.tools.serialComm)
-                + ((r0,), (-delta - depth,)))
+    bed_mesh = _whole_grid(nr, (result.L - r0) / nr, r0, rows, depth / rows, -delta - depth,
+                           cylindrical=True)
     bed_data = {class_array_name(result, i): np.tile(result.deposit[i], rows)
                 for i in range(result.classes.n)}
     flat = np.tile(result.deposit, rows)

@@ -67,3 +67,30 @@ def test_scaling_benchmark_prints_a_table_whose_rows_agree(tmp_path, capsys):
                                                        ("petsc", "2")]
     assert max(float(r["max_deposit_diff"]) for r in rows) < 1e-8
     assert len({r["steps"] for r in rows}) == 1
+
+
+def test_cone_case_under_mpirun_exports_whole_meshes_once(tmp_path):
+    """The exported VTUs hold every cell (not rank 0's partition) and the serial deposit."""
+    from fipy_seg import cone
+    from fipy_seg.inspect import load
+
+    command, env = _launcher(2)
+    case = CASE.with_name("cone_tridisperse.py")
+    grid = dict(nr=40, nz=8)
+    sets = [f"--set={k}={v}" for k, v in dict(method="transient", t_end=0.5, segments=8,
+                                                 **grid).items()]
+    run = subprocess.run(command + [str(case), "--out", str(tmp_path), *sets], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    parallel = load_result(tmp_path / "cone.npz")
+    assert parallel.diagnostics["ranks"] == 2
+    [(_, layer)] = load(tmp_path / "cone.vtu")
+    assert layer.n_cells == 40 * 8
+    np.testing.assert_allclose(layer.cell_data["c_1mm"].reshape(8, 40), parallel.phi[0],
+                               atol=1e-12)
+    [(_, layer3d)] = load(tmp_path / "cone_layer3d.vtu")
+    assert layer3d.n_cells == 40 * 8 * 8
+    serial = cone.solve_transient([1e-3, 2e-3, 3e-3], [1 / 3] * 3, R=0.5, r_feed=0.03,
+                                  delta=0.01, Q=8.7e-4, D=1.4e-6, t_end=0.5, dt_max=5.0,
+                                  progress=False, **grid)
+    np.testing.assert_allclose(parallel.deposit, serial.deposit, rtol=0, atol=1e-8)
