@@ -54,13 +54,14 @@ INDEX = "index.csv"
 
 def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     """Every combination of the values in ``grid`` (the last parameter varies fastest)."""
+    lists = {}
     for name, values in grid.items():
         if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
             raise ValueError(f"grid[{name!r}] must be a list of values, got {values!r}")
-        if len(list(values)) == 0:
+        lists[name] = list(values)
+        if not lists[name]:
             raise ValueError(f"grid[{name!r}] is empty")
-    names = list(grid)
-    return [dict(zip(names, combo)) for combo in itertools.product(*grid.values())]
+    return [dict(zip(lists, combo)) for combo in itertools.product(*lists.values())]
 
 
 def point_id(point: Mapping[str, Any]) -> str:
