@@ -94,3 +94,20 @@ def test_cone_case_under_mpirun_exports_whole_meshes_once(tmp_path):
                                   delta=0.01, Q=8.7e-4, D=1.4e-6, t_end=0.5, dt_max=5.0,
                                   progress=False, **grid)
     np.testing.assert_allclose(parallel.deposit, serial.deposit, rtol=0, atol=1e-8)
+
+
+def test_serial_runs_keep_scipy_where_the_parallel_stack_is_installed():
+    """FiPy alone takes PETSc whenever petsc4py imports; fipy_seg keeps serial runs on SciPy
+    and picks PETSc under mpirun, unless the user chose a suite."""
+    command, env = _launcher(2)
+    python = command[-1]
+    env = {k: v for k, v in env.items() if k != "FIPY_SOLVERS"}
+    code = "import fipy_seg.heap, fipy; print(fipy.solvers.solver_suite)"
+    serial = subprocess.run([python, "-c", code], env=env, capture_output=True, text=True)
+    assert serial.stdout.split() == ["scipy"], serial.stderr[-2000:]
+    chosen = subprocess.run([python, "-c", code], env=dict(env, FIPY_SOLVERS="petsc"),
+                            capture_output=True, text=True)
+    assert chosen.stdout.split() == ["petsc"], chosen.stderr[-2000:]
+    parallel = subprocess.run(command + ["-c", code], env=env, capture_output=True, text=True,
+                              timeout=300)
+    assert parallel.stdout.split() == ["petsc", "petsc"], parallel.stderr[-2000:]
