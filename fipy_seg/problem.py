@@ -196,7 +196,8 @@ class SegregationProblem:
         self._sink = fp.CellVariable(mesh=mesh, value=0.0 if sink is None else sink)
         self._source = [fp.CellVariable(mesh=mesh, value=0.0) for _ in range(self.n)]
         self._correction = [fp.CellVariable(mesh=mesh, value=0.0) for _ in range(self.n)]
-        self._normal_flow = fp.FaceVariable(mesh=mesh, rank=1, value=0.0)
+        self._normal_z = np.zeros(self.zf.ids.size)   # mean flow through the z faces
+        self._pair_velocity = np.zeros((self.n, self.zf.ids.size))
         self._layer_flow = fp.FaceVariable(mesh=mesh, rank=1, value=0.0)
         self._along = [AxisFaces.of(mesh, axis) for axis in range(mesh.dim - 1)]
         self._along_correction = ALONG_SCHEMES[along]
@@ -214,8 +215,9 @@ class SegregationProblem:
             if sink is not None:
                 lhs = lhs + fp.ImplicitSourceTerm(coeff=self._sink, var=c)
             if velocity is not None:
-                lhs = (lhs + fp.CentralDifferenceConvectionTerm(coeff=self._normal_flow, var=c)
-                       + fp.UpwindConvectionTerm(coeff=self._layer_flow, var=c))
+                # the normal flow rides in the central term of the pair flux (one term less
+                # to assemble per sweep); the flow along the layer is upwinded
+                lhs = lhs + fp.UpwindConvectionTerm(coeff=self._layer_flow, var=c)
                 if self._along_correction is not None:
                     rhs = rhs + self._correction[i]
             if source is not None:
@@ -238,11 +240,12 @@ class SegregationProblem:
     def set_velocity(self, velocity: NDArray) -> None:
         """Replace the mean face velocity (dim, faces)."""
         velocity = np.asarray(velocity, dtype=float)
-        normal = np.zeros_like(velocity)
-        normal[-1, self.zf.ids] = velocity[-1, self.zf.ids]
-        self._normal_flow.setValue(normal)
-        self._layer_flow.setValue(velocity - normal)
+        self._normal_z = velocity[-1, self.zf.ids].copy()
+        along = velocity.copy()
+        along[-1, self.zf.ids] = 0.0
+        self._layer_flow.setValue(along)
         self._velocity = velocity
+        self._write_convection()
 
     def set_source(self, source: NDArray) -> None:
         """Replace the explicit per-class source (n, cells) [1/time]."""
@@ -294,19 +297,24 @@ class SegregationProblem:
         """Recompute every class's face coefficients from the current concentrations."""
         phi = self.values
         a_lower, a_upper = self.pairs.coefficients(phi[:, self.zf.lower], phi[:, self.zf.upper])
-        velocity = a_lower + a_upper
+        self._pair_velocity = a_lower + a_upper
+        self._write_convection()
         extra = 0.5 * (a_lower - a_upper) * self.zf.distance
-        dim = self.mesh.dim
         for i in range(self.n):
-            conv = np.zeros((dim, self.mesh.numberOfFaces))
-            conv[-1, self.zf.ids] = velocity[i]
-            self._conv[i].setValue(conv)
             diff = np.full(self.mesh.numberOfFaces, self.diffusivity)
             diff[self._along_ids] = self._diff_along
             diff[self.zf.ids] += extra[i]
             self._diff[i].setValue(diff)
         if self._along_correction is not None and hasattr(self, "_velocity"):
             self._update_correction(phi)
+
+    def _write_convection(self) -> None:
+        """Central-term face velocity of each class: its pair-flux velocity A_L + A_U plus
+        the mean flow, on the z faces."""
+        for i in range(self.n):
+            conv = np.zeros((self.mesh.dim, self.mesh.numberOfFaces))
+            conv[-1, self.zf.ids] = self._pair_velocity[i] + self._normal_z
+            self._conv[i].setValue(conv)
 
     def _update_correction(self, phi: NDArray) -> None:
         """Deferred correction: the difference between the second-order and the upwind flux
