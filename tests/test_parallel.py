@@ -6,6 +6,7 @@ unless FIPY_SEG_REQUIRE_MPI is set (CI sets it), when a missing stack fails the 
 
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -111,3 +112,36 @@ def test_serial_runs_keep_scipy_where_the_parallel_stack_is_installed():
     parallel = subprocess.run(command + ["-c", code], env=env, capture_output=True, text=True,
                               timeout=300)
     assert parallel.stdout.split() == ["petsc", "petsc"], parallel.stderr[-2000:]
+
+
+CHECKPOINTED = """
+import sys
+from fipy_seg import heap
+heap.solve_transient([1e-3, 2e-3, 3e-3], [1 / 3] * 3, L=0.467, delta=0.01, q=5.2e-4,
+                     D=1.4e-6, t_end=0.5, dt_max=5.0, nx=40, nz=8, progress=False,
+                     checkpoint=sys.argv[1], checkpoint_every=5)
+"""
+
+
+def test_checkpoint_written_on_two_ranks_resumes_serially(tmp_path):
+    """Rank 0 saves the gathered state, the same as a serial run saves; a serial run resumes
+    from it exactly as from the serial checkpoint."""
+    command, env = _launcher(2)
+    parallel_file, serial_file = tmp_path / "parallel.npz", tmp_path / "serial.npz"
+    run = subprocess.run(command + ["-c", CHECKPOINTED, str(parallel_file)], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    subprocess.run([sys.executable, "-c", CHECKPOINTED, str(serial_file)], check=True,
+                   capture_output=True, timeout=600)
+    with np.load(parallel_file) as p, np.load(serial_file) as s:
+        assert p["values"].shape == s["values"].shape == (3, 40 * 8)
+        np.testing.assert_allclose(p["values"], s["values"], rtol=0, atol=1e-8)
+        assert float(p["time"]) == pytest.approx(0.5) and int(p["steps"]) == int(s["steps"])
+    args = dict(L=0.467, delta=0.01, q=5.2e-4, D=1.4e-6, t_end=1.0, dt_max=5.0, nx=40, nz=8,
+                progress=False, resume=True)
+    from_parallel = heap.solve_transient([1e-3, 2e-3, 3e-3], [1 / 3] * 3, **args,
+                                         checkpoint=str(parallel_file))
+    from_serial = heap.solve_transient([1e-3, 2e-3, 3e-3], [1 / 3] * 3, **args,
+                                       checkpoint=str(serial_file))
+    assert from_parallel.diagnostics["time"] == pytest.approx(1.0)
+    np.testing.assert_allclose(from_parallel.phi, from_serial.phi, rtol=0, atol=1e-8)
