@@ -23,18 +23,18 @@ Three solvers, all on the same discretisation (:mod:`fipy_seg.pairflux`):
 
 from __future__ import annotations
 
-from fipy_seg.suite import fp
 import numpy as np
 from numpy.typing import ArrayLike
 
 from fipy_seg.kinematics import ChuteProfile, chute_profile, gamma_number
 from fipy_seg.percolation import (LogRatioLaw, PercolationLaw, check_fit_range, check_monotonic,
                                   s_matrix)
-from fipy_seg.problem import SegregationProblem, solver_suite
+from fipy_seg.problem import SegregationProblem
 from fipy_seg.results import ChuteResult, mixture_diagnostics
 from fipy_seg.sizes import SizeClasses, check_diameters, check_fractions
 from fipy_seg.solvers import MarchReport, march
 from fipy_seg.steady1d import solve_zero_flux
+from fipy_seg.suite import fp, solver_suite
 
 __all__ = ["solve_steady", "solve_periodic", "solve_marching", "gamma_number", "CONSTRAINTS",
            "MIN_CELLS"]

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from fipy_seg.suite import fp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -29,6 +28,7 @@ from fipy_seg.layer import (LayerGeometry, check_cells, check_positive, prepare,
                             solve_layer_steady, solve_layer_transient)
 from fipy_seg.percolation import PercolationLaw
 from fipy_seg.results import ConeResult
+from fipy_seg.suite import fp
 
 __all__ = ["ConeGeometry", "solve_steady", "solve_transient"]
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from fipy_seg.suite import fp
 from numpy.typing import ArrayLike, NDArray
 
 from fipy_seg.kinematics import heap_shear_rate, heap_stream_function
@@ -31,6 +30,7 @@ from fipy_seg.layer import (LayerGeometry, check_cells, check_positive, prepare,
                             solve_layer_steady, solve_layer_transient)
 from fipy_seg.percolation import PercolationLaw
 from fipy_seg.results import HeapResult
+from fipy_seg.suite import fp
 
 __all__ = ["HeapGeometry", "solve_steady", "solve_transient"]
 

@@ -22,11 +22,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from fipy_seg.percolation import (LogRatioLaw, PercolationLaw, check_fit_range, check_monotonic,
                                   s_matrix)
-from fipy_seg.problem import SegregationProblem, solver_suite
+from fipy_seg.problem import SegregationProblem
 from fipy_seg.results import HeapResult, mixture_diagnostics
 from fipy_seg.sizes import SizeClasses, check_diameters, check_fractions
 from fipy_seg.solvers import march
 from fipy_seg.steady2d import LayerFluxes, march_steady
+from fipy_seg.suite import solver_suite
 
 MIN_CELLS = 4
 """Fewest cells accepted along each axis."""

@@ -18,6 +18,7 @@ from contextlib import contextmanager
 from fipy_seg.suite import fp
 
 
+
 def ranks() -> int:
     """Number of MPI ranks FiPy runs on (1 when serial)."""
     return int(fp.tools.parallelComm.Nproc)

@@ -28,11 +28,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fipy_seg.suite import fp, solver_suite
 import numpy as np
 from numpy.typing import NDArray
 
 from fipy_seg.pairflux import PairFlux
+from fipy_seg.suite import fp
 
 
 def default_solver(mesh) -> fp.solvers.Solver:
