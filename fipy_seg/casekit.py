@@ -14,7 +14,7 @@ import importlib.util
 import json
 import re
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from os import PathLike
 from pathlib import Path
 from types import ModuleType
@@ -41,20 +41,34 @@ def run_case(module: ModuleType, argv: Sequence[str] | None = None) -> dict:
                 module.__doc__, argv)
 
 
+def check_parameter(name: str, defaults: Mapping[str, Any]) -> None:
+    """``ValueError`` if a case with these ``DEFAULTS`` has no parameter ``name``."""
+    if name not in defaults:
+        raise ValueError(f"unknown parameter {name!r}; this case takes {sorted(defaults)}")
+
+
+def split_assignment(item: str, defaults: Mapping[str, Any], form: str) -> tuple[str, str]:
+    """``"Gamma=100"`` -> ``("Gamma", "100")``, the name checked; ``form`` shows the expected
+    shape in the error when there is no ``=``."""
+    name, sep, text = item.partition("=")
+    if not sep:
+        raise ValueError(f"{item!r} must look like {form}")
+    check_parameter(name, defaults)
+    return name, text
+
+
+def literal(text: str) -> Any:
+    """A Python literal, or the text itself when it is not one (``flux`` -> ``"flux"``)."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
 def parse_overrides(items: Sequence[str], defaults: dict[str, Any]) -> dict[str, Any]:
     """``["Gamma=100", "bins=20"]`` -> ``{"Gamma": 100, "bins": 20}``, names checked."""
-    out = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep:
-            raise ValueError(f"override {item!r} must look like name=value")
-        if name not in defaults:
-            raise ValueError(f"unknown parameter {name!r}; this case takes {sorted(defaults)}")
-        try:
-            out[name] = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            out[name] = text
-    return out
+    return dict((name, literal(text)) for name, text in
+                (split_assignment(item, defaults, "name=value") for item in items))
 
 
 def main(run: Callable[..., dict], defaults: dict[str, Any], quick: dict[str, Any], name: str,

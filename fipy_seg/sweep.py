@@ -42,7 +42,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from fipy_seg.casekit import load_case
+from fipy_seg.casekit import check_parameter, literal, load_case, split_assignment
 from fipy_seg.output import atomic_path
 
 EXECUTORS = ("process", "serial", "dask")
@@ -79,25 +79,13 @@ def parse_grid(items: Sequence[str], defaults: Mapping[str, Any]) -> dict[str, l
     """
     grid = {}
     for item in items:
-        name, sep, text = item.partition("=")
-        if not sep:
-            raise ValueError(f"grid entry {item!r} must look like name=v1,v2,...")
-        if name not in defaults:
-            raise ValueError(f"unknown parameter {name!r}; this case takes {sorted(defaults)}")
+        name, text = split_assignment(item, defaults, "name=v1,v2,...")
         text = text.strip()
         if text.startswith("["):
-            values = ast.literal_eval(text)
+            grid[name] = list(ast.literal_eval(text))
         else:
-            values = [_literal(v.strip()) for v in text.split(",")]
-        grid[name] = list(values)
+            grid[name] = [literal(v.strip()) for v in text.split(",")]
     return grid
-
-
-def _literal(text: str) -> Any:
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
 
 
 @dataclass
@@ -249,9 +237,7 @@ def run_sweep(case: str | PathLike, grid: Mapping[str, Sequence[Any]],
     module = load_case(path)
     fixed = dict(fixed or {})
     for name in list(grid) + list(fixed):
-        if name not in module.DEFAULTS:
-            raise ValueError(f"unknown parameter {name!r}; {path.stem} takes "
-                             f"{sorted(module.DEFAULTS)}")
+        check_parameter(name, module.DEFAULTS)
     base = {**module.DEFAULTS, **(module.QUICK if quick else {}), **fixed}
     points = grid_points(grid)
     ids = [point_id(p) for p in points]
