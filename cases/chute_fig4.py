@@ -9,9 +9,8 @@ Run: python cases/chute_fig4.py   (writes out/chute_fig4/)
 
 from pathlib import Path
 
+from fipy_seg.casekit import lognormal_sweep_figure
 from fipy_seg.casekit import main as case_main
-from fipy_seg.casekit import sweep_panels
-from fipy_seg.sweep import run_sweep
 
 DEFAULTS = dict(sigma=0.4, gammas=(3.0, 10.0, 30.0, 100.0), bins=50, cells=None,
                 constraint="flux", executor="process", workers=2)
@@ -19,11 +18,9 @@ QUICK = dict(bins=12, cells=40)
 
 
 def run(out: Path, sigma, gammas, bins, cells, constraint, executor, workers) -> dict:
-    report = run_sweep(Path(__file__).with_name("chute_lognormal.py"), {"Gamma": list(gammas)},
-                       out / "sweep", fixed=dict(sigma=sigma, bins=bins, cells=cells,
-                                                 constraint=constraint),
-                       executor=executor, workers=workers)
-    return sweep_panels(report, "Gamma", "fig4.png")
+    fixed = dict(sigma=sigma, bins=bins, cells=cells, constraint=constraint)
+    return lognormal_sweep_figure(Path(__file__).with_name("chute_lognormal.py"), out, "Gamma",
+                                  gammas, fixed, executor, workers, "fig4.png")
 
 
 if __name__ == "__main__":

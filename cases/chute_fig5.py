@@ -9,9 +9,8 @@ Run: python cases/chute_fig5.py   (writes out/chute_fig5/)
 
 from pathlib import Path
 
+from fipy_seg.casekit import lognormal_sweep_figure
 from fipy_seg.casekit import main as case_main
-from fipy_seg.casekit import sweep_panels
-from fipy_seg.sweep import run_sweep
 
 DEFAULTS = dict(sigmas=(0.1, 0.2, 0.4, 0.6), Gamma=100.0, bins=50, cells=None,
                 constraint="flux", executor="process", workers=2)
@@ -19,11 +18,9 @@ QUICK = dict(bins=12, cells=40)
 
 
 def run(out: Path, sigmas, Gamma, bins, cells, constraint, executor, workers) -> dict:
-    report = run_sweep(Path(__file__).with_name("chute_lognormal.py"), {"sigma": list(sigmas)},
-                       out / "sweep", fixed=dict(Gamma=Gamma, bins=bins, cells=cells,
-                                                 constraint=constraint),
-                       executor=executor, workers=workers)
-    return sweep_panels(report, "sigma", "fig5.png")
+    fixed = dict(Gamma=Gamma, bins=bins, cells=cells, constraint=constraint)
+    return lognormal_sweep_figure(Path(__file__).with_name("chute_lognormal.py"), out, "sigma",
+                                  sigmas, fixed, executor, workers, "fig5.png")
 
 
 if __name__ == "__main__":

@@ -106,26 +106,54 @@ def main(run: Callable[..., dict], defaults: dict[str, Any], quick: dict[str, An
 
 def chute_panels(out: Path, runs: dict[str, tuple], constraint: str, cells: int | None,
                  figure: str, ncols: int = 2) -> dict:
-    """Solve a set of steady chute problems and draw one c(z, a) panel each (figures 4-6).
+    """Solve a set of steady chute problems and draw one c(z, a) panel each (figure 6).
 
     ``runs`` maps a label to ``(classes, Gamma)``. Writes an NPZ per run (named after the
-    label, e.g. ``Gamma_10.npz``) and
-    ``figure`` into ``out``; returns the mean diameter at the base and surface of each run.
+    label, e.g. ``Gamma_10.npz``) and ``figure`` into ``out``; returns the mean diameter at
+    the base and surface of each run.
     """
-    from fipy_seg import plots
     from fipy_seg.chute import solve_steady
     from fipy_seg.output import save_result
 
-    fig, axes = plots.grid(len(runs), ncols=ncols)
-    summary = {}
-    for (label, (classes, gamma)), ax in zip(runs.items(), axes):
-        result = solve_steady(classes, None, gamma, constraint, cells=cells)
+    results = {}
+    for label, (classes, gamma) in runs.items():
+        results[label] = solve_steady(classes, None, gamma, constraint, cells=cells)
         stem = re.sub(r"[^\w.]+", "_", label)
-        save_result(result, out / f"{stem}.npz")
+        save_result(results[label], out / f"{stem}.npz")
+    return _panel_figure(results, out / figure, ncols)
+
+
+def lognormal_sweep_figure(case: Path, out: Path, parameter: str, values: Sequence,
+                           fixed: dict, executor: str, workers: int | None, figure: str) -> dict:
+    """Figures 4 and 5: sweep the one-profile case script ``case`` (chute_lognormal) over one
+    parameter into ``out/sweep`` (:func:`fipy_seg.sweep.run_sweep`), then one c(z, a) panel
+    per point in ``out/figure``; returns the mean diameter at the base and surface per point.
+    ``RuntimeError`` naming the failed points if any failed.
+    """
+    from fipy_seg.output import load_result
+    from fipy_seg.sweep import run_sweep
+
+    report = run_sweep(case, {parameter: list(values)}, out / "sweep", fixed=fixed,
+                       executor=executor, workers=workers)
+    if report.failed:
+        raise RuntimeError(f"sweep points failed: {report.errors}")
+    results = {f"{parameter} = {float(row[parameter]):g}":
+               load_result(report.out / row["folder"] / "chute.npz") for row in report.rows}
+    return _panel_figure(results, out / figure, ncols=2)
+
+
+def _panel_figure(results: dict, path: Path, ncols: int) -> dict:
+    """One c(z, a) panel per chute result, titled by its label; the mean diameter at the base
+    and surface of each."""
+    from fipy_seg import plots
+
+    fig, axes = plots.grid(len(results), ncols=ncols)
+    summary = {}
+    for (label, result), ax in zip(results.items(), axes):
         plots.chute_distributions(result, ax=ax, title=label)
         summary[label] = {"mean_diameter_base": float(result.mean_diameter[0]),
                           "mean_diameter_surface": float(result.mean_diameter[-1])}
-    plots.save(fig, out / figure)
+    plots.save(fig, path)
     return summary
 
 
@@ -157,27 +185,3 @@ def layer_summary(result) -> dict:
     keys = ("max_sum_error", "mass_balance", "newton_iterations", "steps", "steady",
             "solver_suite", "ranks")
     return {key: result.diagnostics[key] for key in keys if key in result.diagnostics}
-
-
-def sweep_panels(report, parameter: str, figure: str, ncols: int = 2) -> dict:
-    """One c(z, a) panel per point of a finished chute sweep (figures 4 and 5), in grid order.
-
-    Reads each point's ``chute.npz``; writes ``figure`` beside the sweep folder and returns
-    the mean diameter at the base and surface per point. ``RuntimeError`` naming the failed
-    points if any failed.
-    """
-    from fipy_seg import plots
-    from fipy_seg.output import load_result
-
-    if report.failed:
-        raise RuntimeError(f"sweep points failed: {report.errors}")
-    fig, axes = plots.grid(len(report.rows), ncols=ncols)
-    summary = {}
-    for row, ax in zip(report.rows, axes):
-        label = f"{parameter} = {float(row[parameter]):g}"
-        plots.chute_distributions(load_result(report.out / row["folder"] / "chute.npz"), ax=ax,
-                                  title=label)
-        summary[label] = {key: row[key] for key in ("mean_diameter_base",
-                                                    "mean_diameter_surface")}
-    plots.save(fig, report.out.parent / figure)
-    return summary
