@@ -18,7 +18,7 @@ from pathlib import Path
 
 from fipy_seg import cone
 from fipy_seg.casekit import main as case_main
-from fipy_seg.casekit import write_cone_outputs
+from fipy_seg.casekit import solve_layer_case, write_cone_outputs
 from fipy_seg.parallel import is_root
 
 DEFAULTS = dict(diameters_mm=(1.0, 2.0, 3.0), feed=(1 / 3, 1 / 3, 1 / 3), R=0.5, r_feed=0.03,
@@ -31,13 +31,7 @@ def run(out: Path, diameters_mm, feed, R, r_feed, delta, Q, D, B, k, nr, nz, seg
         t_end, steady_tol) -> dict:
     args = dict(diameters=[a * 1e-3 for a in diameters_mm], feed_fractions=feed, R=R,
                 r_feed=r_feed, delta=delta, Q=Q, D=D, k=k, B=B, nr=nr, nz=nz)
-    if method == "steady":
-        result = cone.solve_steady(**args)
-    elif method == "transient":
-        result = cone.solve_transient(**args, t_end=t_end,
-                                      steady_tol=None if t_end else steady_tol, dt_max=5.0)
-    else:
-        raise ValueError(f"method must be 'steady' or 'transient', got {method!r}")
+    result = solve_layer_case(cone, method, t_end, steady_tol, **args)
     if not is_root():
         return {}
     return write_cone_outputs(result, out, segments)

@@ -14,7 +14,7 @@ with ``t_end=None`` until max |dc/dt| < ``steady_tol``); that path runs under MP
 from pathlib import Path
 
 from fipy_seg import heap, plots
-from fipy_seg.casekit import layer_summary
+from fipy_seg.casekit import layer_summary, solve_layer_case
 from fipy_seg.casekit import main as case_main
 from fipy_seg.kinematics import heap_feed_rate
 from fipy_seg.output import save_result, write_heap_csv
@@ -32,13 +32,7 @@ def run(out: Path, diameters_mm, feed, width_m, gap_m, feed_rate_kg_s, bulk_dens
     q = heap_feed_rate(feed_rate_kg_s, gap_m, bulk_density)
     args = dict(diameters=[a * 1e-3 for a in diameters_mm], feed_fractions=feed, L=width_m,
                 delta=delta_m, q=q, D=D, k=k, B=B, nx=nx, nz=nz)
-    if method == "steady":
-        result = heap.solve_steady(**args)
-    elif method == "transient":
-        result = heap.solve_transient(**args, t_end=t_end,
-                                      steady_tol=None if t_end else steady_tol, dt_max=5.0)
-    else:
-        raise ValueError(f"method must be 'steady' or 'transient', got {method!r}")
+    result = solve_layer_case(heap, method, t_end, steady_tol, **args)
     if not is_root():
         return {}
     save_result(result, out / "heap.npz")

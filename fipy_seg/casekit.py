@@ -157,6 +157,20 @@ def _panel_figure(results: dict, path: Path, ncols: int) -> dict:
     return summary
 
 
+def solve_layer_case(geometry: ModuleType, method: str, t_end: float | None,
+                     steady_tol: float, **args):
+    """Solve a heap or cone case (``geometry`` is :mod:`fipy_seg.heap` or
+    :mod:`fipy_seg.cone`) by ``method``: ``"steady"`` (the direct solve) or ``"transient"``
+    (FiPy, the path that runs under MPI; to ``t_end`` seconds, or with ``t_end=None`` until
+    max |dc/dt| < ``steady_tol``). ``args`` are the geometry's solve arguments."""
+    if method == "steady":
+        return geometry.solve_steady(**args)
+    if method == "transient":
+        return geometry.solve_transient(**args, t_end=t_end,
+                                        steady_tol=None if t_end else steady_tol, dt_max=5.0)
+    raise ValueError(f"method must be 'steady' or 'transient', got {method!r}")
+
+
 def write_cone_outputs(result, out: Path, segments: int) -> dict:
     """A cone case's files: saved result, deposit CSV, r-z VTU, revolved 3D VTUs of the layer
     and the bed (three quarters of a turn), deposit and field figures; returns the summary."""
