@@ -69,10 +69,80 @@ def test_decks_carry_the_set_up():
     (dict(seed=-3), ValueError, "seed must be an integer"),
     (dict(chunk_time=0.015), ValueError, "whole number of dump intervals"),
     (dict(depth="deep"), TypeError, "depth must be a number"),
+    (dict(box=(0.03, 0.01), sidewall_friction=0.1), ValueError, "at least 4 largest"),
+    (dict(base="lattice"), ValueError, "needs base_size_range"),
+    (dict(base_size_range=(1e-3, 2e-3)), ValueError, "applies to base='lattice' only"),
+    (dict(base="lattice", base_size_range=(2e-3, 1e-3)), ValueError, "smallest, largest"),
+    (dict(base="glued"), ValueError, "base must be one of"),
+    (dict(sidewall_friction=-0.1), ValueError, "sidewall_friction"),
 ])
 def test_bad_set_ups_are_refused(changes, error, match):
     with pytest.raises(error, match=match):
         ChuteSetup(TRI, **changes)
+
+
+def test_the_paper_preset_is_the_chute_of_its_section_3_2():
+    """Seed section 3.2 and figure 2: 28 deg, 6.2 cm deep, sidewalls 1.76 cm apart with
+    grain-wall friction 0.1, a lattice base of 1.0-1.5 mm spheres, the log-normal by volume
+    (sigma 0.3, median 2 mm) truncated to 1-4 mm. The bin fractions are checked against
+    the log-normal's own CDF (scipy, independent of the binning code) to 1e-12."""
+    from scipy.stats import lognorm
+
+    s, window = preset("paper")
+    assert (s.angle, s.depth, s.box, s.sidewall_friction, s.friction) == \
+        (28.0, 0.062, (0.04, 0.0176), 0.1, 0.4)
+    assert s.base == "lattice" and s.base_size_range == (1.0e-3, 1.5e-3)
+    assert window == (30.0, 60.0) and s.flow_time >= 60.0
+    edges = np.linspace(1e-3, 4e-3, 11)
+    cdf = lognorm(0.3, scale=2e-3).cdf(edges)
+    np.testing.assert_allclose(s.classes.fractions, np.diff(cdf) / (cdf[-1] - cdf[0]),
+                               rtol=1e-12)
+    np.testing.assert_allclose(s.classes.diameters, 0.5 * (edges[1:] + edges[:-1]))
+    # the estimate of the DEM notes for a 4 cm periodic length: 9,000-12,000 grains with
+    # the base (8,875 + 338 counted)
+    assert 8_500 < s.particles + s.base_count < 12_000
+
+
+def test_the_lattice_base_is_a_regular_monolayer_inside_the_gap():
+    """Hexagonal lattice at the largest base diameter: no two base grains overlap (across
+    the periodic x boundary too), each rests on the floor inside the sidewall gap, the
+    diameters are uniform in the range (mean within 3 standard errors), and the count is
+    the hexagonal cell's (Lx / s columns, rows of s sqrt(3)/2 inside the gap)."""
+    s, _ = preset("paper")
+    centres, d = s.lattice_base()
+    lx, ly = s.box
+    assert d.min() >= 1.0e-3 and d.max() <= 1.5e-3 and d.size == s.base_count
+    se = 0.5e-3 / math.sqrt(12 * d.size)
+    assert abs(d.mean() - 1.25e-3) < 3 * se
+    np.testing.assert_allclose(centres[:, 2], d / 2)
+    assert np.all(centres[:, 1] - d / 2 >= 0) and np.all(centres[:, 1] + d / 2 <= ly)
+    dx = centres[:, None, 0] - centres[None, :, 0]
+    dx -= lx * np.round(dx / lx)
+    gap = np.hypot(dx, centres[:, None, 1] - centres[None, :, 1]) - (d[:, None] + d[None, :]) / 2
+    np.fill_diagonal(gap, np.inf)
+    assert gap.min() >= -1e-12
+    cols = int(lx // 1.5e-3)
+    rows = int((ly - 1.5e-3) // (lx / cols * math.sqrt(3) / 2)) + 1
+    assert d.size == cols * rows == 26 * 13
+
+
+def test_sidewalls_and_the_lattice_base_reach_the_decks():
+    s, _ = preset("paper")
+    deck = setup_deck(s, "restart/stage0.restart")
+    assert "boundary p f f" in deck and f"create_box {s.n + 2} domain" in deck
+    walls = [line for line in deck.splitlines() if "yplane" in line]
+    assert len(walls) == 2 and all(f"primitive type {s.n + 2}" in w for w in walls)
+    assert deck.count("create_atoms 1 single") == s.base_count
+    fric = next(line for line in deck.splitlines() if "coefficientFriction" in line)
+    table = np.array(fric.split("peratomtypepair")[1].split()[1:], float).reshape(12, 12)
+    assert np.all(table[-1, :] == 0.1) and np.all(table[:-1, :-1] == 0.4)
+    # a grain against a wall (infinite mass) keeps t_c: k_n = m (pi^2 + ln^2 e) / t_c^2
+    kn = contact_tables(s)["kn"]
+    m = s.masses[1:-1]
+    np.testing.assert_allclose(kn[-1, 1:-1], m * (math.pi**2 + math.log(0.8) ** 2) / 1e-6,
+                               rtol=1e-12)
+    chunk = chunk_deck(s, "a.restart", "b.restart", "frames/f_*.dump", 1.0)
+    assert "boundary p f f" in chunk and chunk.count("yplane") == 2
 
 
 def test_a_class_with_no_grain_is_refused():
@@ -80,8 +150,9 @@ def test_a_class_with_no_grain_is_refused():
         ChuteSetup(discrete([1e-3, 3e-3], [0.9999, 0.0001]), depth=0.005, box=(0.015, 0.015))
 
 
-def test_set_up_round_trips_through_json():
-    s = ChuteSetup(TRI, angle=23.5, seed=7)
+@pytest.mark.parametrize("name", ["validation", "paper"])
+def test_set_up_round_trips_through_json(name):
+    s = preset(name, seed=7)[0]
     assert ChuteSetup.from_dict(json.loads(json.dumps(s.to_dict()))).to_dict() == s.to_dict()
 
 

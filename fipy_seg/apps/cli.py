@@ -125,7 +125,8 @@ def _cmd_dem(args, rest) -> int:
 
 
 DEM_FIELDS = ("depth", "box", "angle", "density", "contact", "contact_time", "youngs_modulus",
-              "poisson", "restitution", "friction", "base_diameter", "timestep", "settle_time",
+              "poisson", "restitution", "friction", "base_diameter", "base", "base_size_range",
+              "sidewall_friction", "timestep", "settle_time",
               "flow_time", "chunk_time", "dump_interval", "seed")
 """Inputs of a DEM chute that ``fipy-seg dem chute --set`` can change."""
 
@@ -176,8 +177,10 @@ def parser() -> argparse.ArgumentParser:
                                      "the model against it, with calibration")
     dem_sub = dem.add_subparsers(dest="dem_command", required=True)
     chute = dem_sub.add_parser("chute", help="periodic inclined chute: run, measure, compare")
-    chute.add_argument("--preset", default="tiny", choices=["tiny", "validation"],
-                       help="tiny: a minute, for tests; validation: the recorded run (an hour)")
+    chute.add_argument("--preset", default="tiny", choices=["tiny", "validation", "paper"],
+                       help="tiny: a minute, for tests; validation: the recorded run (an hour); "
+                            "paper: the paper's chute (sidewalls, lattice base, log-normal, "
+                            "28 deg; an hour and a half)")
     chute.add_argument("--out", required=True, help="output folder (the run goes in OUT/run)")
     chute.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                        help="change an input: diameters, fractions, window=(t0, t1), "

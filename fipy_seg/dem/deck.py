@@ -1,11 +1,16 @@
 """LIGGGHTS input decks for a periodic inclined chute of a polydisperse mixture.
 
-The chute is a box periodic in x (downslope) and y (across), of size ``box`` = (Lx, Ly) [m],
-on a rough base of frozen grains. A run has two stages:
+The chute is a box periodic in x (downslope), of size ``box`` = (Lx, Ly) [m], on a rough
+base of frozen grains. Across (y) it is periodic too, or, with ``sidewall_friction`` set,
+bounded by two flat frictional walls a gap Ly apart (the paper's chute: T = 1.76 cm, wall
+friction 0.1). A run has two stages:
 
-1. **Set-up** (:func:`setup_deck`): base grains (diameter ``base_diameter``, default the
-   largest class) are poured onto a flat floor under vertical gravity and frozen where they
-   come to rest (no longer integrated, zero velocity); then the grains of every class are
+1. **Set-up** (:func:`setup_deck`): the base is made, either ``base="poured"``: grains of
+   diameter ``base_diameter`` (default the largest class) poured onto a flat floor under
+   vertical gravity and frozen where they come to rest (no longer integrated, zero
+   velocity), or ``base="lattice"``: a stationary regular (hexagonal) monolayer on the floor
+   whose diameters are uniform in ``base_size_range`` (the paper's "regular packing of
+   1.0-1.5 mm spheres", a rough wall of glued spheres); then the grains of every class are
    placed at random, well mixed and at rest, in a region above the base (one insertion per
    class, exact counts, largest first), settled under vertical gravity, and a restart file
    is written.
@@ -17,7 +22,8 @@ on a rough base of frozen grains. A run has two stages:
 Grain counts per class follow the volume fractions: N_i = round(f_i phi0 depth Lx Ly / v_i)
 with v_i = pi a_i^3 / 6 and phi0 = 0.6, so ``depth`` is the settled bed depth above the base.
 
-Contacts (atom type 1 for the base grains and the walls, type i + 2 for class i):
+Contacts (atom type 1 for the base grains, the floor and the ceiling, type i + 2 for class i,
+type n + 2 for the sidewalls when there are any):
 
 * ``contact="hooke"`` (default; the model of the paper's DEM): linear spring-dashpot with the
   same binary collision time t_c and restitution e for every pair, k_n = m_eff (pi^2 +
@@ -58,6 +64,8 @@ BASE_COVER = 1.4
 
 CONTACTS = ("hooke", "hertz")
 
+BASES = ("poured", "lattice")
+
 
 def _flow_group(setup: "ChuteSetup") -> str:
     return "group flow type " + " ".join(str(t) for t in range(2, setup.n + 2))
@@ -86,7 +94,8 @@ class ChuteSetup:
     depth : float
         Settled bed depth above the base [m].
     box : (float, float)
-        Periodic lengths (Lx downslope, Ly across) [m]; at least 5 largest diameters.
+        Lengths (Lx downslope, Ly across) [m]: a periodic side at least 5 largest diameters,
+        a gap between sidewalls at least 4.
     angle : float
         Chute inclination [degrees].
     density : float
@@ -100,8 +109,15 @@ class ChuteSetup:
     restitution, friction : float
         Normal restitution coefficient e (0 < e < 1) and Coulomb friction coefficient,
         for grain-grain and grain-base contacts.
+    base : {"poured", "lattice"}
+        How the frozen base is made (module docstring).
     base_diameter : float or None
-        Diameter of the frozen base grains [m]; None: the largest class.
+        Diameter of the poured base grains [m]; None: the largest class.
+    base_size_range : (float, float) or None
+        Smallest and largest diameter of the lattice base's grains [m] (uniform between);
+        required with ``base="lattice"``, refused otherwise.
+    sidewall_friction : float or None
+        Grain-sidewall Coulomb friction coefficient; None: periodic across (no sidewalls).
     timestep : float or None
         Integration step [s]; None: t_c / 20.
     settle_time, flow_time, chunk_time, dump_interval : float
@@ -122,7 +138,10 @@ class ChuteSetup:
     poisson: float = 0.45
     restitution: float = 0.8
     friction: float = 0.4
+    base: str = "poured"
     base_diameter: float | None = None
+    base_size_range: tuple[float, float] | None = None
+    sidewall_friction: float | None = None
     timestep: float | None = None
     settle_time: float = 0.5
     flow_time: float = 20.0
@@ -145,9 +164,15 @@ class ChuteSetup:
             raise ValueError(f"box must be (Lx, Ly), got {self.box!r}")
         for k, v in enumerate(self.box):
             check.positive(f"box[{k}]", v)
-        if min(self.box) < 5 * a.max():
+        if self.box[0] < 5 * a.max() or (self.sidewall_friction is None
+                                         and self.box[1] < 5 * a.max()):
             raise ValueError(f"box {self.box} m must be at least 5 largest diameters "
-                             f"({5 * a.max():g} m) along each side")
+                             f"({5 * a.max():g} m) along each periodic side")
+        if self.sidewall_friction is not None:
+            check.nonnegative("sidewall_friction", self.sidewall_friction)
+            if self.box[1] < 4 * a.max():
+                raise ValueError(f"the sidewall gap box[1] = {self.box[1]:g} m must be at "
+                                 f"least 4 largest diameters ({4 * a.max():g} m)")
         if not 0 < check.positive("angle", self.angle) < 60:
             raise ValueError(f"angle must lie in (0, 60) degrees, got {self.angle!r}")
         if not 0 < check.positive("restitution", self.restitution) < 1:
@@ -157,8 +182,23 @@ class ChuteSetup:
             raise ValueError(f"poisson must lie in (0, 0.5), got {self.poisson!r}")
         if self.contact not in CONTACTS:
             raise ValueError(f"contact must be one of {CONTACTS}, got {self.contact!r}")
+        if self.base not in BASES:
+            raise ValueError(f"base must be one of {BASES}, got {self.base!r}")
         if self.base_diameter is not None:
             check.positive("base_diameter", self.base_diameter)
+        if self.base == "lattice":
+            rng = self.base_size_range
+            if rng is None or len(rng) != 2:
+                raise ValueError("base='lattice' needs base_size_range = (smallest, largest) "
+                                 f"diameter in m, got {rng!r}")
+            lo, hi = (check.positive(f"base_size_range[{k}]", v, "m") for k, v in enumerate(rng))
+            if lo > hi or hi > 0.1:
+                raise ValueError(f"base_size_range must be (smallest, largest) in metres, "
+                                 f"got {rng!r}")
+            object.__setattr__(self, "base_size_range", (float(lo), float(hi)))
+        elif self.base_size_range is not None:
+            raise ValueError("base_size_range applies to base='lattice' only; "
+                             f"base is {self.base!r}")
         if self.timestep is not None and check.positive("timestep", self.timestep) > 0.2 * self.t_c:
             raise ValueError(f"timestep {self.timestep:g} s is above t_c / 5 = "
                              f"{self.t_c / 5:g} s: contacts would not be resolved")
@@ -189,8 +229,16 @@ class ChuteSetup:
 
     @property
     def d_base(self) -> float:
+        """Diameter of the base grains [m] (the lattice's: their mean)."""
+        if self.base == "lattice":
+            return float(np.mean(self.base_size_range))
         return float(self.classes.diameters.max() if self.base_diameter is None
                      else self.base_diameter)
+
+    @property
+    def types(self) -> int:
+        """Atom types: the base, the n classes and, with sidewalls, the walls' material."""
+        return self.n + 1 + (self.sidewall_friction is not None)
 
     @property
     def diameters(self) -> NDArray:
@@ -199,7 +247,28 @@ class ChuteSetup:
 
     @property
     def masses(self) -> NDArray:
-        return self.density * np.pi / 6 * self.diameters**3
+        """Masses of every atom type [kg]; the sidewalls' is infinite."""
+        m = self.density * np.pi / 6 * self.diameters**3
+        return np.append(m, np.inf) if self.sidewall_friction is not None else m
+
+    def lattice_base(self) -> tuple[NDArray, NDArray]:
+        """(centres (k, 3), diameters (k,)) of the lattice base [m]: a hexagonal monolayer
+        at the spacing of the largest base grain (stretched so that Lx holds a whole number
+        of spacings, the base being periodic), rows inside the sidewall gap, each grain
+        resting on the floor; diameters uniform in ``base_size_range`` from ``seed``."""
+        lo, hi = self.base_size_range
+        lx, ly = self.box
+        cols = max(1, int(lx // hi))
+        sx = lx / cols
+        sy = sx * math.sqrt(3) / 2
+        rows = int((ly - hi) // sy) + 1 if self.sidewall_friction is not None \
+            else max(1, int(ly // sy))
+        y0 = hi / 2 if self.sidewall_friction is not None else sy / 2
+        jj, ii = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+        x = (ii + 0.5 * (jj % 2) + 0.25) * sx
+        y = y0 + jj * sy
+        d = np.random.default_rng(self.seed).uniform(lo, hi, x.size)
+        return np.column_stack([x.ravel(), y.ravel(), d / 2]), d
 
     @property
     def t_c(self) -> float:
@@ -221,12 +290,16 @@ class ChuteSetup:
 
     @property
     def base_count(self) -> int:
+        if self.base == "lattice":
+            return int(self.lattice_base()[1].size)
         return int(math.ceil(BASE_COVER * 0.82 * self.box[0] * self.box[1]
                              / (np.pi * self.d_base**2 / 4)))
 
     @property
     def base_top(self) -> float:
-        """Top of the region the base grains are poured into [m]."""
+        """Top of the base region (the poured grains fall into it) [m]."""
+        if self.base == "lattice":
+            return float(self.base_size_range[1])
         return 4.0 * self.d_base
 
     @property
@@ -261,6 +334,8 @@ class ChuteSetup:
         """The inputs as plain JSON-ready values (diameters in metres)."""
         out = {k: v for k, v in asdict(self).items() if k not in ("classes", "counts")}
         out["box"] = list(self.box)
+        if self.base_size_range is not None:
+            out["base_size_range"] = list(self.base_size_range)
         out.update(diameters=self.classes.diameters.tolist(),
                    fractions=self.classes.fractions.tolist(),
                    edges=None if self.classes.edges is None else self.classes.edges.tolist(),
@@ -279,6 +354,8 @@ class ChuteSetup:
         for key in ("counts", "base_count", "dt", "t_c"):
             data.pop(key, None)
         data["box"] = tuple(data["box"])
+        if data.get("base_size_range") is not None:
+            data["base_size_range"] = tuple(data["base_size_range"])
         return cls(classes=classes, **data)
 
 
@@ -293,7 +370,11 @@ def contact_tables(setup: ChuteSetup) -> dict[str, NDArray]:
     """Per type-pair contact constants of the hooke law: k_n, k_t [N/m], gamma_n, gamma_t
     [1/s] (per unit effective mass)."""
     m = setup.masses
-    m_eff = m[:, None] * m[None, :] / (m[:, None] + m[None, :])
+    a, b = np.meshgrid(m, m, indexing="ij")
+    # a wall (infinite mass) against a grain: the grain's own mass
+    with np.errstate(invalid="ignore"):
+        m_eff = np.where(np.isinf(a), b, np.where(np.isinf(b), a, a * b / (a + b)))
+    m_eff[~np.isfinite(m_eff)] = m[np.isfinite(m)].max()
     ln_e = math.log(setup.restitution)
     kn = m_eff * (math.pi**2 + ln_e**2) / setup.t_c**2
     gamma = np.full_like(kn, -2 * ln_e / setup.t_c)
@@ -301,9 +382,12 @@ def contact_tables(setup: ChuteSetup) -> dict[str, NDArray]:
 
 
 def _material(setup: ChuteSetup) -> list[str]:
-    types = setup.n + 1
+    types = setup.types
+    friction = np.full((types, types), setup.friction)
+    if setup.sidewall_friction is not None:
+        friction[-1, :] = friction[:, -1] = setup.sidewall_friction
     lines = [f"fix m_fric all property/global coefficientFriction peratomtypepair "
-             f"{_pair_table(np.full((types, types), setup.friction))}"]
+             f"{_pair_table(friction)}"]
     if setup.contact == "hooke":
         for name, table in contact_tables(setup).items():
             lines.append(f"fix m_{name} all property/global {name} peratomtypepair "
@@ -327,7 +411,8 @@ def _model(setup: ChuteSetup) -> tuple[str, str]:
 
 
 def _header(setup: ChuteSetup) -> list[str]:
-    return ["atom_style granular", "atom_modify map array", "boundary p p f", "newton off",
+    across = "p" if setup.sidewall_friction is None else "f"
+    return ["atom_style granular", "atom_modify map array", f"boundary p {across} f", "newton off",
             "communicate single vel yes", "units si", "processors 1 1 1"]
 
 
@@ -339,7 +424,11 @@ def _physics(setup: ChuteSetup) -> list[str]:
                f"timestep {setup.dt:.10g}",
                f"fix floor all wall/gran {model} primitive type 1 zplane 0.0 {keywords}",
                f"fix ceiling all wall/gran {model} primitive type 1 "
-               f"zplane {setup.box_top:.10g} {keywords}",
+               f"zplane {setup.box_top:.10g} {keywords}"]
+            + ([] if setup.sidewall_friction is None else
+               [f"fix sidewall_{k} all wall/gran {model} primitive type {setup.types} "
+                f"yplane {y:.10g} {keywords}" for k, y in (("lo", 0.0), ("hi", setup.box[1]))])
+            + [
                _flow_group(setup),
                "group base type 1"])
 
@@ -350,18 +439,11 @@ def _thermo(every: int) -> list[str]:
             "thermo_modify lost error norm no"]
 
 
-def setup_deck(setup: ChuteSetup, restart: str) -> str:
-    """The set-up stage: base, well-mixed grains, settling; writes ``restart``."""
+
+def _poured_base(setup: ChuteSetup, seeds) -> list[str]:
+    """Base grains poured into the base region, settled and frozen."""
     lx, ly = setup.box
-    types = setup.n + 1
-    seeds = iter(primes_above(10000 + 100 * setup.seed, 4 * types + 4))
-    lines = [f"# fipy_seg periodic chute, set-up stage: {setup.particles} grains of "
-             f"{setup.n} classes on {setup.base_count} base grains"] + _header(setup)
-    lines += [f"region domain block 0 {lx:.10g} 0 {ly:.10g} 0 {setup.box_top:.10g} units box",
-              f"create_box {types} domain"] + _physics(setup)
-    lines += [f"fix gravity all gravity {GRAVITY} vector 0.0 0.0 -1.0"]
-    lines += _thermo(setup.steps(0.05))
-    # base: pour, settle, freeze
+    lines: list[str] = []
     rb = setup.d_base / 2
     lines += [f"region base_region block 0 {lx:.10g} 0 {ly:.10g} 0 {setup.base_top:.10g} "
               "units box",
@@ -376,6 +458,29 @@ def setup_deck(setup: ChuteSetup, restart: str) -> str:
               f"run {setup.steps(0.15)}", "unfix integrate_base",
               "velocity base set 0.0 0.0 0.0",
               "set group base omegax 0.0 omegay 0.0 omegaz 0.0"]
+    return lines
+
+
+def setup_deck(setup: ChuteSetup, restart: str) -> str:
+    """The set-up stage: base, well-mixed grains, settling; writes ``restart``."""
+    lx, ly = setup.box
+    types = setup.types
+    seeds = iter(primes_above(10000 + 100 * setup.seed, 4 * types + 4))
+    lines = [f"# fipy_seg periodic chute, set-up stage: {setup.particles} grains of "
+             f"{setup.n} classes on {setup.base_count} base grains"] + _header(setup)
+    lines += [f"region domain block 0 {lx:.10g} 0 {ly:.10g} 0 {setup.box_top:.10g} units box",
+              f"create_box {types} domain"] + _physics(setup)
+    lines += [f"fix gravity all gravity {GRAVITY} vector 0.0 0.0 -1.0"]
+    lines += _thermo(setup.steps(0.05))
+    if setup.base == "lattice":
+        centres, diam = setup.lattice_base()
+        lines += [f"create_atoms 1 single {x:.10g} {y:.10g} {z:.10g} units box"
+                  for x, y, z in centres]
+        lines += [f"set atom {k + 1} diameter {d:.10g} density {setup.density:.10g}"
+                  for k, d in enumerate(diam)]
+        lines += ["group base type 1", "velocity base set 0.0 0.0 0.0"]
+    else:
+        lines += _poured_base(setup, seeds)
     # the mixture: one insertion per class, largest first, exact cumulative counts
     lines += [f"region mix_region block 0 {lx:.10g} 0 {ly:.10g} {setup.base_top:.10g} "
               f"{setup.insert_top:.10g} units box"]

@@ -1,8 +1,14 @@
-"""Named DEM set-ups: ``tiny`` (a smoke test of the whole loop in about a minute) and
-``validation`` (the recorded validation run, about an hour on one core).
+"""Named DEM set-ups: ``tiny`` (a smoke test of the whole loop in about a minute),
+``validation`` (the recorded validation run, about an hour on one core) and ``paper`` (the
+chute of the paper's section 3.2 and figure 2, about an hour and a half on one core).
 
-Both are periodic chutes of glass spheres (density 2500 kg/m^3) with the paper's contact
-model: linear spring-dashpot, binary collision time 1e-3 s, restitution 0.8, friction 0.4.
+All are periodic chutes of glass spheres (density 2500 kg/m^3) with the paper's contact
+model: linear spring-dashpot, binary collision time 1e-3 s, restitution 0.8, grain-grain
+friction 0.4. ``paper`` adds what its section 3.2 states: 28 degrees, a bed 6.2 cm deep,
+frictional sidewalls 1.76 cm apart (grain-wall friction 0.1), a base of a stationary regular
+packing of 1.0-1.5 mm spheres, and the truncated log-normal by volume (sigma 0.3, median
+d0 = 2 mm, 1-4 mm) in 10 equal-width bins; periodic over 4 cm downslope, 60 s of flow averaged
+over 30-60 s.
 """
 
 from __future__ import annotations
@@ -10,7 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from fipy_seg.dem.deck import ChuteSetup
-from fipy_seg.sizes import discrete
+from fipy_seg.sizes import bin_distribution, discrete, lognormal
 
 PRESETS: dict[str, dict[str, Any]] = {
     "tiny": dict(diameters=(1e-3, 2e-3), fractions=(0.5, 0.5), depth=0.01, box=(0.015, 0.015),
@@ -20,16 +26,29 @@ PRESETS: dict[str, dict[str, Any]] = {
                        depth=0.025, box=(0.03, 0.03), angle=24.0, settle_time=0.5,
                        flow_time=40.0, chunk_time=1.0, dump_interval=0.02,
                        window=(20.0, 40.0)),
+    "paper": dict(lognormal=dict(sigma=0.3, median=2e-3, bins=10, a_min=1e-3, a_max=4e-3),
+                  depth=0.062, box=(0.04, 0.0176), angle=28.0, sidewall_friction=0.1,
+                  base="lattice", base_size_range=(1.0e-3, 1.5e-3), settle_time=1.0,
+                  flow_time=60.0, chunk_time=1.0, dump_interval=0.02, window=(30.0, 60.0)),
 }
 """Inputs of each preset; ``window`` is the averaging window [s of flow]."""
 
 
 def preset(name: str, **changes: Any) -> tuple[ChuteSetup, tuple[float, float]]:
     """(set-up, averaging window) of a preset, with ``changes`` to any of its inputs or to
-    :class:`~fipy_seg.dem.deck.ChuteSetup`'s other fields."""
+    :class:`~fipy_seg.dem.deck.ChuteSetup`'s other fields.
+
+    A preset gives its mixture as ``diameters`` and ``fractions`` [m, by volume] or as a
+    ``lognormal`` by volume (``sigma``, ``median`` [m], ``bins`` of equal width on
+    [``a_min``, ``a_max``] [m])."""
     if name not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {name!r}")
     values = {**PRESETS[name], **changes}
     window = tuple(values.pop("window"))
-    classes = discrete(values.pop("diameters"), values.pop("fractions"))
+    if "lognormal" in values:
+        spec = dict(values.pop("lognormal"))
+        classes = bin_distribution(lognormal(sigma=spec["sigma"], median=spec["median"]),
+                                   spec["bins"], spec["a_min"], spec["a_max"])
+    else:
+        classes = discrete(values.pop("diameters"), values.pop("fractions"))
     return ChuteSetup(classes, **values), window
