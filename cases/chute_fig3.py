@@ -12,10 +12,10 @@ import sys
 from pathlib import Path
 
 from fipy_seg import bin_distribution, distribution
+from fipy_seg.apps.casekit import write_chute_outputs
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import write_chute_outputs
-from fipy_seg.chute import solve_steady
+from fipy_seg.geometries.chute import solve_steady
 
 PARAMETERS = dict(
     sigma=P(0.3, "", "width of the log-normal, sigma"),

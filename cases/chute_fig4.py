@@ -10,9 +10,9 @@ Run: python cases/chute_fig4.py   (writes out/chute_fig4/)
 import sys
 from pathlib import Path
 
+from fipy_seg.apps.casekit import lognormal_sweep_figure
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import lognormal_sweep_figure
 
 PARAMETERS = dict(
     sigma=P(0.4, "", "width of the log-normal, sigma"),

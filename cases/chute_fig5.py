@@ -9,9 +9,9 @@ Run: python cases/chute_fig5.py   (writes out/chute_fig5/)
 import sys
 from pathlib import Path
 
+from fipy_seg.apps.casekit import lognormal_sweep_figure
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import lognormal_sweep_figure
 
 PARAMETERS = dict(
     sigmas=P((0.1, 0.2, 0.4, 0.6), "", "widths sigma of the log-normal"),

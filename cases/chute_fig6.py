@@ -1,7 +1,7 @@
 """Chute, paper figure 6: the six size distributions of Table 1 at Gamma = 100.
 
 Each distribution takes Table 1's parameters and is truncated to the range of
-fipy_seg.paper.TABLE1 (the paper does not state its truncation; a/d0 > 0 is needed for the
+fipy_seg.base.paper.TABLE1 (the paper does not state its truncation; a/d0 > 0 is needed for the
 log size ratio), then binned.
 Linear profile, long chute (flux constraint, eq. 3.7). Runtime: a few seconds.
 Run: python cases/chute_fig6.py   (writes out/chute_fig6/)
@@ -11,10 +11,10 @@ import sys
 from pathlib import Path
 
 from fipy_seg import bin_distribution, distribution
+from fipy_seg.apps.casekit import chute_panels
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import chute_panels
-from fipy_seg.paper import TABLE1
+from fipy_seg.base.paper import TABLE1
 
 PARAMETERS = dict(
     Gamma=P(100.0, "", "Gamma = d0 gammadot delta / D"),

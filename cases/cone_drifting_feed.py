@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from fipy_seg.apps.casekit import CONE, TIME_SERIES, cone_case, grid_parameters, transient
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import CONE, TIME_SERIES, cone_case, grid_parameters, transient
 
 PARAMETERS = dict(
     diameters_mm=P((1.0, 2.0, 3.0), "mm", "class diameters"),

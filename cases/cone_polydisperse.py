@@ -7,10 +7,16 @@ deposit, its d10, d50, d90, d32 and segregation index along r, the fields, the b
 import sys
 from pathlib import Path
 
+from fipy_seg.apps.casekit import (
+    CONE,
+    TRANSIENT,
+    cone_case,
+    grid_parameters,
+    lognormal_mixture,
+    lognormal_parameters,
+)
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import (CONE, TRANSIENT, cone_case, grid_parameters,
-                                   lognormal_mixture, lognormal_parameters)
 
 PARAMETERS = dict(
     **lognormal_parameters(20), **CONE, **grid_parameters("nr"), **TRANSIENT,

@@ -1,6 +1,6 @@
 """Conical heap fed with each of the six size distributions of Table 1, in mm: log-normal,
 normal, uniform, exponential, triangular and gamma with the table's parameters, truncated to
-the ranges of fipy_seg.paper.TABLE1 and binned; the geometry of cone_tridisperse.
+the ranges of fipy_seg.base.paper.TABLE1 and binned; the geometry of cone_tridisperse.
 
 Each distribution gets the cone's files in its own folder (deposit, d10/d50/d90/d32 and
 segregation index, fields, bed, 3D views), and table1_deposit_sizes.png puts the six
@@ -12,12 +12,13 @@ Run: python cases/cone_table1.py   (writes out/cone_table1/)
 import sys
 from pathlib import Path
 
-from fipy_seg import bin_distribution, distribution, plots
+from fipy_seg import bin_distribution, distribution
+from fipy_seg.apps.casekit import CONE, TRANSIENT, cone_case, grid_parameters
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import CONE, TRANSIENT, cone_case, grid_parameters
-from fipy_seg.output import load_result
-from fipy_seg.paper import TABLE1
+from fipy_seg.base.paper import TABLE1
+from fipy_seg.results import figures as plots
+from fipy_seg.results.storage import load_result
 
 PARAMETERS = dict(
     bins=P(30, "", "size classes (bins) per distribution"),

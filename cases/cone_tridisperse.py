@@ -18,9 +18,9 @@ series); ``--set engine=fipy`` runs it on FiPy, which runs under MPI, e.g.
 import sys
 from pathlib import Path
 
+from fipy_seg.apps.casekit import CONE, TRANSIENT, cone_case, grid_parameters
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import CONE, TRANSIENT, cone_case, grid_parameters
 
 PARAMETERS = dict(
     diameters_mm=P((1.0, 2.0, 3.0), "mm", "class diameters"),

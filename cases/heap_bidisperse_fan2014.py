@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from fipy_seg import TabulatedLaw, heap
+from fipy_seg.apps.casekit import grid_parameters, write_layer_outputs
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import grid_parameters, write_layer_outputs
-from fipy_seg.paper import FAN2014_HEAPS
+from fipy_seg.base.paper import FAN2014_HEAPS
 
 PARAMETERS = dict(
     cases=P((1, 2), "", "which of the two cases to run"),

@@ -13,9 +13,9 @@ Run: python cases/heap_feed_switch.py   (writes out/heap_feed_switch/)
 import sys
 from pathlib import Path
 
+from fipy_seg.apps.casekit import HEAP, TIME_SERIES, grid_parameters, heap_case, transient
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import HEAP, TIME_SERIES, grid_parameters, heap_case, transient
 
 PARAMETERS = dict(
     diameters_mm=P((1.0, 2.0, 3.0), "mm", "class diameters"),

@@ -11,10 +11,16 @@ Run: python cases/heap_lognormal.py   (writes out/heap_lognormal/)
 import sys
 from pathlib import Path
 
+from fipy_seg.apps.casekit import (
+    HEAP,
+    TRANSIENT,
+    grid_parameters,
+    heap_case,
+    lognormal_mixture,
+    lognormal_parameters,
+)
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import (HEAP, TRANSIENT, grid_parameters, heap_case,
-                                   lognormal_mixture, lognormal_parameters)
-from fipy_seg.paper import HEAP_LOGNORMAL
+from fipy_seg.base.paper import HEAP_LOGNORMAL
 
 PARAMETERS = dict(**lognormal_parameters(HEAP_LOGNORMAL["bins"]), **HEAP,
                   **grid_parameters("nx"), **TRANSIENT)

@@ -17,9 +17,9 @@ rank 0 writes files.
 import sys
 from pathlib import Path
 
+from fipy_seg.apps.casekit import HEAP, TRANSIENT, grid_parameters, heap_case
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
-from fipy_seg.apps.casekit import HEAP, TRANSIENT, grid_parameters, heap_case
 
 PARAMETERS = dict(
     diameters_mm=P((1.0, 2.0, 3.0), "mm", "class diameters"),

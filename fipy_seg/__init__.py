@@ -2,33 +2,34 @@
 
 Implements the continuum model of Schlick et al. (2016, J. Fluid Mech. 797): one transport
 equation per size class with the percolation velocity w_p,i = gammadot sum_j S_ij c_j.
-The layers of the package, each importing only from those before it (docs/architecture.md):
+The subpackages are the layers of the package, each importing only from those before it
+(docs/architecture.md):
 
-* base: :mod:`~fipy_seg.validation`, :mod:`~fipy_seg.versions`, :mod:`~fipy_seg.paper`,
-  :mod:`~fipy_seg.files`;
-* physics (numpy): :mod:`~fipy_seg.percolation`, :mod:`~fipy_seg.sizes`,
-  :mod:`~fipy_seg.kinematics`, :mod:`~fipy_seg.mixture`;
-* numerics (numpy): :mod:`~fipy_seg.pairflux`, :mod:`~fipy_seg.sparse`,
-  :mod:`~fipy_seg.newton`, :mod:`~fipy_seg.steady1d`, :mod:`~fipy_seg.layerscheme`,
-  :mod:`~fipy_seg.marching`, :mod:`~fipy_seg.transient`; on FiPy: :mod:`~fipy_seg.suite`,
-  :mod:`~fipy_seg.fipy_compat`, :mod:`~fipy_seg.parallel`, :mod:`~fipy_seg.problem`,
-  :mod:`~fipy_seg.solvers`;
-* results: :mod:`~fipy_seg.grid`, :mod:`~fipy_seg.results`;
-* geometries: :mod:`~fipy_seg.chute`, :mod:`~fipy_seg.layer`, :mod:`~fipy_seg.heap`,
-  :mod:`~fipy_seg.cone`, :mod:`~fipy_seg.fipy_engine`;
-* input/output: :mod:`~fipy_seg.output`, :mod:`~fipy_seg.export`, :mod:`~fipy_seg.vtkview`,
-  :mod:`~fipy_seg.plots`;
-* DEM validation: :mod:`fipy_seg.dem`;
-* applications: :mod:`fipy_seg.apps` (cases, sweeps, benchmarks, the ``fipy-seg`` command).
+1. :mod:`fipy_seg.base`: argument checks, versions, the paper's values, atomic writes;
+2. :mod:`fipy_seg.physics`: size distributions, percolation laws, kinematics, mixtures;
+3. :mod:`fipy_seg.linalg`: Newton and GMRES;
+4. :mod:`fipy_seg.schemes`: the bounded discretisation (chute and fed flowing layer);
+5. :mod:`fipy_seg.stepping`: transient settings and the TR-BDF2 stepper;
+6. :mod:`fipy_seg.results`: result classes, files, VTU/PVD, pyvista, figures;
+7. :mod:`fipy_seg.backends`: the FiPy backend (the only package that imports FiPy);
+8. :mod:`fipy_seg.geometries`: chute, bounded heap and cone, and their ``solve_*``;
+9. :mod:`fipy_seg.dem`: the LIGGGHTS chute, its profiles and the model against it;
+10. :mod:`fipy_seg.apps`: cases, sweeps, benchmarks, the ``fipy-seg`` command.
 
-Only the FiPy engine and the modules under it import FiPy.
+The geometries are here too: ``from fipy_seg import chute, heap, cone``.
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
-from fipy_seg.newton import ConvergenceError  # noqa: E402
-from fipy_seg.percolation import LogRatioLaw, PercolationWarning, TabulatedLaw, s_matrix  # noqa: E402
-from fipy_seg.sizes import (  # noqa: E402
+from fipy_seg.geometries import chute, cone, heap  # noqa: E402
+from fipy_seg.linalg.newton import ConvergenceError  # noqa: E402
+from fipy_seg.physics.percolation import (  # noqa: E402
+    LogRatioLaw,
+    PercolationWarning,
+    TabulatedLaw,
+    s_matrix,
+)
+from fipy_seg.physics.sizes import (  # noqa: E402
     SizeClasses,
     TabulatedDistribution,
     bin_distribution,
@@ -38,4 +39,4 @@ from fipy_seg.sizes import (  # noqa: E402
 
 __all__ = ["ConvergenceError", "LogRatioLaw", "PercolationWarning", "TabulatedLaw", "s_matrix",
            "SizeClasses", "TabulatedDistribution", "bin_distribution", "discrete",
-           "distribution", "__version__"]
+           "distribution", "chute", "cone", "heap", "__version__"]

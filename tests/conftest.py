@@ -2,7 +2,7 @@ import warnings
 
 import pytest
 
-from fipy_seg.percolation import PercolationWarning
+from fipy_seg.physics.percolation import PercolationWarning
 
 
 @pytest.fixture(autouse=True)

@@ -25,7 +25,7 @@ def test_restriction_averages_split_columns_by_base_area():
     r dr, is int dr / int r dr = 2 / (r0 + r1) over each coarse column (closed form, exact
     for the cells' r_centre dr measure)."""
     from fipy_seg import cone
-    from fipy_seg.paper import CONE
+    from fipy_seg.base.paper import CONE
 
     coarse = cone.solve_steady([1e-3, 2e-3], [0.5, 0.5], **CONE, nr=20, nz=5, B=0.0,
                                grading="uniform")

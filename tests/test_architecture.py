@@ -14,24 +14,19 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "fipy_seg"
 
-LAYERS = [
-    ("base", {"validation", "versions", "paper", "files"}),
-    ("physics", {"percolation", "sizes", "kinematics", "mixture"}),
-    ("numerics", {"pairflux", "sparse", "newton", "steady1d", "layerscheme", "marching",
-                  "meshgrading", "transient", "suite", "fipy_compat", "parallel", "problem",
-                  "solvers"}),
-    ("results", {"grid", "results"}),
-    ("geometries", {"chute", "layer", "heap", "cone", "fipy_engine"}),
-    ("io", {"output", "export", "vtkview", "plots"}),
-    ("dem", {"dem"}),
-    ("apps", {"apps"}),
-]
+LAYERS = ["base", "physics", "linalg", "schemes", "stepping", "results", "backends",
+          "geometries", "dem", "apps"]
+"""The subpackages in import order (docs/architecture.md): each is a layer."""
 
-NUMPY_ONLY = ["validation", "versions", "paper", "files", "percolation", "sizes", "kinematics",
-              "mixture", "pairflux", "sparse", "newton", "steady1d", "layerscheme", "marching",
-              "meshgrading", "transient", "grid", "results", "chute", "layer", "heap", "cone",
-              "output", "export", "plots", "vtkview", "dem.deck", "dem.engine", "dem.frames",
-              "apps.cases", "apps.cli", "apps.sweep", "apps.casekit"]
+NUMPY_ONLY = ["base.checks", "base.versions", "base.paper", "base.atomic",
+              "physics.percolation", "physics.sizes", "physics.kinematics", "physics.mixture",
+              "linalg.newton", "linalg.sparse", "schemes.pairflux", "schemes.flowing_layer",
+              "schemes.chute_cells", "schemes.grading", "stepping.settings", "stepping.trbdf2",
+              "results.grid", "results.result", "results.storage", "results.vtu",
+              "results.pvd", "results.figures", "results.vtkview", "geometries.chute",
+              "geometries.fed_layer", "geometries.heap", "geometries.cone", "dem.deck",
+              "dem.engine", "dem.frames", "apps.cases", "apps.cli", "apps.sweep",
+              "apps.casekit"]
 
 
 def modules() -> dict[str, Path]:
@@ -46,9 +41,8 @@ def modules() -> dict[str, Path]:
 
 def layer_of(name: str) -> int:
     top = name.split(".")[0]
-    for k, (_, members) in enumerate(LAYERS):
-        if top in members:
-            return k
+    if top in LAYERS:
+        return LAYERS.index(top)
     raise AssertionError(f"module fipy_seg.{name} is in no layer; add it to LAYERS and to "
                          "docs/architecture.md")
 
@@ -79,13 +73,52 @@ def graph() -> dict[str, set[str]]:
     return {name: imports(path, known) - {name} for name, path in mods.items() if name}
 
 
+def test_every_module_lives_in_a_layer_folder():
+    """No module beside the layers: each is fipy_seg/<layer>/..., and every layer folder is a
+    package whose docstring says what it holds."""
+    loose = [p.name for p in PACKAGE.glob("*.py") if p.name != "__init__.py"]
+    assert not loose, f"modules outside the layer folders: {loose}"
+    folders = sorted(p.name for p in PACKAGE.iterdir() if p.is_dir() and p.name != "__pycache__")
+    assert folders == sorted(LAYERS)
+    for layer in LAYERS:
+        doc = ast.get_docstring(ast.parse((PACKAGE / layer / "__init__.py").read_text()))
+        assert doc and len(doc) > 40, f"fipy_seg/{layer}/__init__.py needs a docstring"
+
+
+def bare_package_imports(root: Path) -> list[str]:
+    """Places in the package that import ``fipy_seg`` itself (``import fipy_seg`` or ``from
+    fipy_seg import x``): each runs the package's __init__, which imports the geometries, so
+    a lower layer doing it reaches up."""
+    found = []
+    for path in root.rglob("*.py"):
+        if path == root / "__init__.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Import) and any(a.name == "fipy_seg" for a in node.names)
+                    or isinstance(node, ast.ImportFrom) and node.module == "fipy_seg"):
+                found.append(f"{path.relative_to(root)}:{node.lineno}")
+    return found
+
+
+def test_no_module_imports_the_package_itself():
+    assert bare_package_imports(PACKAGE) == []
+
+
+def test_the_bare_import_count_finds_one(tmp_path):
+    """The count above can fail: both forms are found."""
+    (tmp_path / "__init__.py").write_text("")
+    (tmp_path / "a.py").write_text("import fipy_seg\n")
+    (tmp_path / "b.py").write_text("def f():\n    from fipy_seg import heap\n")
+    assert sorted(bare_package_imports(tmp_path)) == ["a.py:1", "b.py:2"]
+
+
 def test_every_import_points_down_the_layers():
     wrong = []
     for name, deps in graph().items():
         for dep in deps:
             if layer_of(dep) > layer_of(name):
-                wrong.append(f"{name} ({LAYERS[layer_of(name)][0]}) imports {dep} "
-                             f"({LAYERS[layer_of(dep)][0]})")
+                wrong.append(f"{name} ({LAYERS[layer_of(name)]}) imports {dep} "
+                             f"({LAYERS[layer_of(dep)]})")
     assert not wrong, "\n".join(sorted(wrong))
 
 
@@ -119,7 +152,7 @@ def test_the_cycle_check_finds_a_cycle(tmp_path, monkeypatch):
     (pkg / "a.py").write_text("def f():\n    from fipy_seg import b\n")
     (pkg / "b.py").write_text("from fipy_seg.a import f\n")
     monkeypatch.setattr(sys.modules[__name__], "PACKAGE", pkg)
-    monkeypatch.setattr(sys.modules[__name__], "LAYERS", [("all", {"a", "b"})])
+    monkeypatch.setattr(sys.modules[__name__], "LAYERS", ["a", "b"])
     with pytest.raises(AssertionError, match="import cycle"):
         test_no_import_cycle()
 
@@ -128,7 +161,7 @@ def test_numpy_paths_import_no_fipy():
     """Importing every numpy-only module, and running the numpy solvers, leaves FiPy out."""
     names = ", ".join(f"fipy_seg.{m}" for m in NUMPY_ONLY)
     code = (f"import sys, warnings; warnings.simplefilter('ignore'); import {names}\n"
-            "from fipy_seg import chute, heap\n"
+            "from fipy_seg.geometries import chute, heap\n"
             "chute.solve_steady([1, 2], [0.5, 0.5], 10.0, cells=16)\n"
             "chute.solve_periodic([1, 2], [0.5, 0.5], 10.0, cells=16, t_end=0.01, "
             "steady_tol=None)\n"
@@ -142,7 +175,7 @@ def test_numpy_paths_import_no_fipy():
 def test_fipy_internals_are_read_only_in_fipy_compat():
     offenders = []
     for name, path in modules().items():
-        if name == "fipy_compat":
+        if name == "backends.fipy.compat":
             continue
         text = path.read_text()
         for attr in ("._faceAreas", "._globalOverlappingCellIDs", "._localNonOverlappingCellIDs",

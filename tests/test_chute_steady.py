@@ -2,12 +2,13 @@
 
 import numpy as np
 import pytest
+from conftest import observed_order
 from scipy.integrate import solve_bvp
 
-from conftest import observed_order
-from fipy_seg import bin_distribution, distribution, paper, s_matrix
-from fipy_seg.chute import solve_steady
-from fipy_seg.kinematics import chute_profile
+from fipy_seg import bin_distribution, distribution, s_matrix
+from fipy_seg.base import paper
+from fipy_seg.geometries.chute import solve_steady
+from fipy_seg.physics.kinematics import chute_profile
 
 # docs/model.md (reference values): tridisperse a = 1, 2, 3, equal fractions, mass constraint,
 # Gamma = 10; an independent reference (two other solvers agree to 5 digits).
@@ -162,7 +163,7 @@ def test_default_resolution_accuracy_bar_table1(name):
     """The bar for every Table 1 distribution (ranges of paper.TABLE1, size ratios up to
     80), 50 classes, Gamma = 200, against the same scheme on 8x finer cells (second order, so
     the reference error is 1/64 of the error measured)."""
-    from fipy_seg.paper import TABLE1
+    from fipy_seg.base.paper import TABLE1
 
     c = bin_distribution(distribution(name), 50, *TABLE1[name])
     r = solve_steady(c, None, 200.0, "flux")
@@ -203,7 +204,7 @@ def test_krylov_needs_the_default_law():
 
 
 def test_gmres_helper_solves_a_nonsymmetric_system():
-    from fipy_seg.newton import gmres
+    from fipy_seg.linalg.newton import gmres
 
     rng = np.random.default_rng(2)
     a = np.eye(60) * 4 + rng.normal(scale=0.3, size=(60, 60))

@@ -4,7 +4,7 @@ the steady states they reach (the direct solver's discrete solution), and each o
 import numpy as np
 import pytest
 
-from fipy_seg.chute import solve_marching, solve_periodic, solve_steady
+from fipy_seg.geometries.chute import solve_marching, solve_periodic, solve_steady
 
 A, F = [1.0, 1.5, 2.0], [0.3, 0.4, 0.3]
 

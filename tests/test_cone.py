@@ -3,12 +3,12 @@ revolved pile, bounds, and the transient's steady state."""
 
 import numpy as np
 import pytest
-
 from conftest import observed_order
+
 from fipy_seg import cone, heap
 from fipy_seg.apps import accuracy
-from fipy_seg.export import export_result
-from fipy_seg.paper import CONE
+from fipy_seg.base.paper import CONE
+from fipy_seg.results.vtu import export_result
 
 A = np.array([1e-3, 2e-3, 3e-3])
 GEOM = CONE
@@ -29,8 +29,8 @@ def test_flow_is_discretely_divergence_free_in_cylindrical_form():
 def test_fipy_mesh_carries_the_same_flow():
     """The FiPy engine's cylindrical mesh: face velocities times FiPy's face areas balance the
     inlet source and the base sink in every cell."""
-    from fipy_seg.fipy_compat import face_areas
-    from fipy_seg.fipy_engine import _LayerMesh
+    from fipy_seg.backends.fipy.compat import face_areas
+    from fipy_seg.backends.fipy.engine import _LayerMesh
 
     g = cone.ConeGeometry(GEOM["R"], GEOM["r_feed"], GEOM["delta"], GEOM["Q"], 2.3, 24, 8)
     lm = _LayerMesh(g)
@@ -117,7 +117,7 @@ def test_export_and_revolved_pile(tmp_path, steady):
     from the feed zone to the wall)."""
     import pyvista as pv
 
-    from fipy_seg.export import export_layer_views
+    from fipy_seg.results.vtu import export_layer_views
 
     vtu = export_result(steady, tmp_path / "cone")[0]
     grid = pv.read(vtu)
@@ -146,7 +146,7 @@ def test_export_and_revolved_pile(tmp_path, steady):
 
 
 def test_saved_cone_reloads_as_a_cone(tmp_path, steady):
-    from fipy_seg.output import load_result, save_result
+    from fipy_seg.results.storage import load_result, save_result
 
     back = load_result(save_result(steady, tmp_path / "cone"))
     assert type(back) is cone.ConeResult

@@ -223,7 +223,7 @@ def test_profiles_recover_a_known_flow():
 
 def _model_profiles(B=0.26, gamma_dot=40.0, D=3e-6, delta=0.012, cells=240):
     """The model's own steady profile as if measured: zero drift, constant shear and D."""
-    from fipy_seg.chute import solve_steady
+    from fipy_seg.geometries.chute import solve_steady
 
     a = np.array([1e-3, 2e-3, 3e-3])
     d0 = 2e-3

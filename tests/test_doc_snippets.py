@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from fipy_seg.percolation import PercolationWarning
+from fipy_seg.physics.percolation import PercolationWarning
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs" / "cases").glob("*.md"))]

@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 import pyvista as pv
 
-from fipy_seg import export, heap
-from fipy_seg import vtkview as view
-from fipy_seg.chute import solve_periodic, solve_steady
-from fipy_seg.files import atomic_path, read_pvd
-from fipy_seg.output import load_result, save_result
-from fipy_seg.paper import FIGURE1_HEAP, FIGURE1_MIXTURE
+from fipy_seg import heap
+from fipy_seg.base.atomic import atomic_path
+from fipy_seg.base.paper import FIGURE1_HEAP, FIGURE1_MIXTURE
+from fipy_seg.geometries.chute import solve_periodic, solve_steady
+from fipy_seg.results import vtkview as view
+from fipy_seg.results import vtu as export
+from fipy_seg.results.pvd import read_pvd
+from fipy_seg.results.storage import load_result, save_result
 
 FIG1 = FIGURE1_HEAP
 A = list(FIGURE1_MIXTURE["diameters"])
@@ -31,7 +33,7 @@ def chute_series():
 
 
 def _fipy_meshes():
-    from fipy_seg.suite import fp
+    from fipy_seg.backends.fipy.suite import fp
 
     return [lambda: fp.Grid1D(nx=5, dx=0.2) + ((-1.0,),),
             lambda: fp.Grid2D(nx=4, ny=3, dx=0.5, dy=0.25),
@@ -41,7 +43,7 @@ def _fipy_meshes():
 
 @pytest.mark.parametrize("index", range(4))
 def test_fipy_mesh_round_trip_through_vtu(tmp_path, index):
-    from fipy_seg.fipy_compat import meshio_mesh
+    from fipy_seg.backends.fipy.compat import meshio_mesh
 
     mesh = _fipy_meshes()[index]()
     m = meshio_mesh(mesh)
@@ -62,7 +64,7 @@ def test_fipy_mesh_round_trip_through_vtu(tmp_path, index):
 def test_result_grids_order_cells_as_fipy_does(heap_result):
     """A result's own grid (no FiPy) has FiPy's cell order: its VTK cell centres are the
     FiPy mesh's cell centres, graded grids included."""
-    from fipy_seg.fipy_engine import _LayerMesh
+    from fipy_seg.backends.fipy.engine import _LayerMesh
 
     widths = np.geomspace(1.0, 3.0, 12)
     geom = heap.HeapGeometry(FIG1["L"], FIG1["delta"], FIG1["q"], 2.3, None, 5,

@@ -7,13 +7,13 @@ the same scheme (convergence), and the two engines against each other.
 
 import numpy as np
 import pytest
-
 from conftest import observed_order
+
 from fipy_seg import heap
 from fipy_seg.apps import accuracy
-from fipy_seg.kinematics import heap_feed_rate, heap_shear_rate, heap_velocity
-from fipy_seg.layerscheme import LayerScheme
-from fipy_seg.paper import FIGURE1_FEED, FIGURE1_HEAP, FIGURE1_MIXTURE
+from fipy_seg.base.paper import FIGURE1_FEED, FIGURE1_HEAP, FIGURE1_MIXTURE
+from fipy_seg.physics.kinematics import heap_feed_rate, heap_shear_rate, heap_velocity
+from fipy_seg.schemes.flowing_layer import LayerScheme
 
 FIG1 = FIGURE1_HEAP
 A = np.array(FIGURE1_MIXTURE["diameters"])
@@ -211,7 +211,7 @@ def test_the_two_engines_take_the_same_implicit_step():
     geom = heap.HeapGeometry(FIG1["L"], FIG1["delta"], FIG1["q"], 2.3, None, None,
                              widths=fipy.grid.widths(0), heights=fipy.grid.widths(1))
     assert geom.nx > 24 and geom.nz > 6
-    from fipy_seg.mixture import prepare_mixture
+    from fipy_seg.physics.mixture import prepare_mixture
 
     _, s, _ = prepare_mixture(A, [0.2, 0.3, 0.5])
     scheme = LayerScheme(geom.fluxes(), s, FIG1["D"], rtol=1e-13)
@@ -281,7 +281,7 @@ def test_the_bed_follows_the_kinematics_and_shows_the_new_blend(switching):
 
 
 def test_time_series_is_streamed_while_the_run_goes(tmp_path):
-    from fipy_seg.files import read_pvd
+    from fipy_seg.results.pvd import read_pvd
 
     r = heap.solve_transient(A, THIRDS, **SMALL, t_end=1.0, output_every=0.25,
                              series=tmp_path / "run", progress=False)
@@ -341,7 +341,7 @@ def test_deposit_statistics_csv_and_their_meaning(tmp_path, default_steady):
     """Small grains deposit near the inlet and large ones at the end wall: d10, d50, d90 and
     d32 of the deposit rise along x (ordered d10 <= d50 <= d90); with no percolation the
     deposit is the feed (segregation index 0, d50 = the feed's 2 mm)."""
-    from fipy_seg.output import write_deposit_csv
+    from fipy_seg.results.storage import write_deposit_csv
 
     st = default_steady.deposit_statistics
     assert np.all(st.d10 <= st.d50) and np.all(st.d50 <= st.d90)

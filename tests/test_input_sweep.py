@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from fipy_seg import bin_distribution, chute, cone, distribution, heap
-from fipy_seg.kinematics import cone_velocity, gamma_number, heap_feed_rate, heap_velocity
-from fipy_seg.paper import CONE, FIGURE1_HEAP
-from fipy_seg.percolation import LogRatioLaw, PercolationWarning, TabulatedLaw
-from fipy_seg.sizes import discrete
+from fipy_seg.base.paper import CONE, FIGURE1_HEAP
+from fipy_seg.physics.kinematics import cone_velocity, gamma_number, heap_feed_rate, heap_velocity
+from fipy_seg.physics.percolation import LogRatioLaw, PercolationWarning, TabulatedLaw
+from fipy_seg.physics.sizes import discrete
 
 A3 = [1e-3, 2e-3, 3e-3]
 F3 = [1 / 3] * 3
@@ -322,7 +322,7 @@ def test_a_feed_zone_smaller_than_a_grain_says_how_far_off_its_bounds_it_is():
     """r_feed = 0.1 mm: the layer moves at 140 m/s by the axis, and the round-off of its
     extreme cells takes the sum of the classes 1.8e-9 off 1 (measured), beyond the bound
     tolerance 1e-9: the result says so in a BoundsWarning and in its diagnostics."""
-    from fipy_seg.results import BoundsWarning
+    from fipy_seg.results.result import BoundsWarning
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PercolationWarning)
@@ -349,7 +349,7 @@ CATEGORIES["size guards"] = 3
 
 
 def test_saved_files_that_are_not_results_are_refused(tmp_path):
-    from fipy_seg.output import load_result, save_result
+    from fipy_seg.results.storage import load_result, save_result
 
     good = save_result(chute.solve_steady(**CHUTE, cells=20), tmp_path / "good")
     cases = {

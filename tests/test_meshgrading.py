@@ -1,9 +1,9 @@
-"""Graded cell sizes (fipy_seg.meshgrading): exact properties of the construction."""
+"""Graded cell sizes (fipy_seg.schemes.grading): exact properties of the construction."""
 
 import numpy as np
 import pytest
 
-from fipy_seg.meshgrading import GROWTH, SMALLEST, refined_sizes
+from fipy_seg.schemes.grading import GROWTH, SMALLEST, refined_sizes
 
 
 @pytest.mark.parametrize("start, end", [(True, False), (True, True), (False, True)])

@@ -1,7 +1,7 @@
 import numpy as np
 
-from fipy_seg.pairflux import PairFlux, fitted_weight
-from fipy_seg.percolation import s_matrix
+from fipy_seg.physics.percolation import s_matrix
+from fipy_seg.schemes.pairflux import PairFlux, fitted_weight
 
 
 def _random_case(n=6, faces=9, seed=3):
@@ -62,7 +62,7 @@ def test_jacobian_matches_finite_differences():
 
 
 def test_shared_weight_log_flux_matches_its_dense_definition():
-    from fipy_seg.pairflux import SharedWeightLogFlux
+    from fipy_seg.schemes.pairflux import SharedWeightLogFlux
 
     rng = np.random.default_rng(5)
     a = rng.uniform(0.5, 2.0, 7)                     # unsorted on purpose

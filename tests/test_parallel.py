@@ -14,9 +14,9 @@ import pytest
 
 from fipy_seg import heap
 from fipy_seg.apps import mpirun
-from fipy_seg.kinematics import heap_feed_rate
-from fipy_seg.output import load_result
-from fipy_seg.results import BoundsWarning
+from fipy_seg.physics.kinematics import heap_feed_rate
+from fipy_seg.results.result import BoundsWarning
+from fipy_seg.results.storage import load_result
 
 CASE = Path(__file__).resolve().parent.parent / "cases" / "heap_tridisperse.py"
 # uniform cells: the step sequence (which adapts to the sweep counts) is then the same on
@@ -79,7 +79,7 @@ def test_scaling_benchmark_prints_a_table_whose_rows_agree(tmp_path, capsys):
 def test_cone_case_under_mpirun_exports_whole_meshes_once(tmp_path):
     """The exported VTUs hold every cell (not rank 0's partition) and the serial deposit."""
     from fipy_seg import cone
-    from fipy_seg.vtkview import load
+    from fipy_seg.results.vtkview import load
 
     command, env = _launcher(2)
     case = CASE.with_name("cone_tridisperse.py")
@@ -149,7 +149,7 @@ def test_serial_runs_keep_scipy_where_the_parallel_stack_is_installed():
     command, env = _launcher(2)
     python = command[-1]
     env = {k: v for k, v in env.items() if k != "FIPY_SOLVERS"}
-    code = "import fipy_seg.suite, fipy; print(fipy.solvers.solver_suite)"
+    code = "import fipy_seg.backends.fipy.suite, fipy; print(fipy.solvers.solver_suite)"
     serial = subprocess.run([python, "-c", code], env=env, capture_output=True, text=True)
     assert serial.stdout.split() == ["scipy"], serial.stderr[-2000:]
     chosen = subprocess.run([python, "-c", code], env=dict(env, FIPY_SOLVERS="petsc"),

@@ -1,8 +1,15 @@
 import numpy as np
 import pytest
 
-from fipy_seg.percolation import (LogRatioLaw, PercolationWarning, TabulatedLaw, check_fit_range,
-                                  check_monotonic, percolation_velocities, s_matrix)
+from fipy_seg.physics.percolation import (
+    LogRatioLaw,
+    PercolationWarning,
+    TabulatedLaw,
+    check_fit_range,
+    check_monotonic,
+    percolation_velocities,
+    s_matrix,
+)
 
 
 def test_log_ratio_law_values():

@@ -2,9 +2,14 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from fipy_seg.validation import fractions as check_fractions
-from fipy_seg.sizes import (DISTRIBUTIONS, TabulatedDistribution, bin_distribution,
-                            discrete, distribution)
+from fipy_seg.base.checks import fractions as check_fractions
+from fipy_seg.physics.sizes import (
+    DISTRIBUTIONS,
+    TabulatedDistribution,
+    bin_distribution,
+    discrete,
+    distribution,
+)
 
 
 @pytest.mark.parametrize("name", sorted(DISTRIBUTIONS))

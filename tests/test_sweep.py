@@ -13,8 +13,15 @@ import numpy as np
 import pytest
 
 from fipy_seg.apps.cases import Parameter
-from fipy_seg.apps.sweep import (LOCK, folder_lock, grid_points, load_index, parse_grid, point_id,
-                                 run_sweep)
+from fipy_seg.apps.sweep import (
+    LOCK,
+    folder_lock,
+    grid_points,
+    load_index,
+    parse_grid,
+    point_id,
+    run_sweep,
+)
 
 CASE = Path(__file__).resolve().parents[1] / "cases" / "chute_lognormal.py"
 GRID = {"Gamma": [3.0, 30.0], "sigma": [0.2, 0.4]}

@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from fipy_seg import cone, heap
-from fipy_seg.files import atomic_path
-from fipy_seg.paper import CONE, FIGURE1_HEAP, FIGURE1_MIXTURE
-from fipy_seg.results import LayerResult
-from fipy_seg.sizes import bin_distribution, distribution
+from fipy_seg.base.atomic import atomic_path
+from fipy_seg.base.paper import CONE, FIGURE1_HEAP, FIGURE1_MIXTURE
+from fipy_seg.geometries import cone, heap
+from fipy_seg.physics.sizes import bin_distribution, distribution
+from fipy_seg.results.result import LayerResult
 
 NEAR_FEED = 0.15
 """The feed region: x/L (or r/R) below this."""

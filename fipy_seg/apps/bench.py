@@ -40,11 +40,11 @@ from pathlib import Path
 import numpy as np
 
 from fipy_seg.apps.accuracy import restrict, split_grid
-from fipy_seg.files import atomic_path
-from fipy_seg.paper import CONE, FIGURE1_HEAP, FIGURE1_MIXTURE
-from fipy_seg.percolation import PercolationWarning
-from fipy_seg.sizes import bin_distribution, distribution
-from fipy_seg.versions import versions
+from fipy_seg.base.atomic import atomic_path
+from fipy_seg.base.paper import CONE, FIGURE1_HEAP, FIGURE1_MIXTURE
+from fipy_seg.base.versions import versions
+from fipy_seg.physics.percolation import PercolationWarning
+from fipy_seg.physics.sizes import bin_distribution, distribution
 
 COLUMNS = ("group", "solver", "n", "cells", "setting", "wall_s", "steps", "iterations",
            "error")
@@ -86,7 +86,7 @@ def _l1(phi: np.ndarray, ref: np.ndarray) -> float:
 
 def chute_row(group: str, n: int, cells: int | None, method: str = "auto",
               gamma: float = 175.0) -> dict:
-    from fipy_seg.chute import solve_steady
+    from fipy_seg.geometries.chute import solve_steady
 
     c = _chute_classes(n)
     res, wall = _timed(lambda: solve_steady(c, None, gamma, "mass", cells=cells, method=method))
@@ -99,7 +99,7 @@ def chute_row(group: str, n: int, cells: int | None, method: str = "auto",
 
 
 def chute_transient_row(label: str, n: int, kind: str, engine: str) -> dict:
-    from fipy_seg.chute import solve_marching, solve_periodic, solve_steady
+    from fipy_seg.geometries.chute import solve_marching, solve_periodic, solve_steady
 
     c = _chute_classes(n)
     solve = solve_periodic if kind == "periodic" else solve_marching
@@ -114,7 +114,7 @@ def chute_transient_row(label: str, n: int, kind: str, engine: str) -> dict:
 
 def heap_row(group: str, n: int, nx: int, nz: int, method: str = "auto",
              label: str = "", reference: bool = False, repeat: int = 1) -> dict:
-    from fipy_seg import heap
+    from fipy_seg.geometries import heap
 
     d, f = (np.array(FIGURE1_MIXTURE["diameters"]), np.array(FIGURE1_MIXTURE["feed_fractions"])
             ) if n == 3 else _heap_classes(n)
@@ -136,7 +136,7 @@ def _setting(result, t_end: float | None = None) -> str:
 
 def layer_transient_row(group: str, geometry: str, n: int, nx: int, nz: int, t_end: float,
                         label: str = "", engine: str = "numpy") -> dict:
-    from fipy_seg import cone, heap
+    from fipy_seg.geometries import cone, heap
 
     d, f = (np.array(FIGURE1_MIXTURE["diameters"]), np.array(FIGURE1_MIXTURE["feed_fractions"])
             ) if n == 3 else _heap_classes(n)

@@ -4,7 +4,7 @@ the paper's chute figures (4-6), so that a case holds no numerics and no output 
 * :func:`write_chute_outputs`: NPZ (+ JSON), CSV, the VTU slab and the figure-3 style panels.
 * :func:`write_layer_outputs`: for a heap or cone, NPZ (+ JSON), the deposit CSV, the VTU of
   the layer (a PVD series with a history), the views a viewer reads without a transform
-  (:func:`fipy_seg.export.export_layer_views`), the deposit, field and bed figures.
+  (:func:`fipy_seg.results.vtu.export_layer_views`), the deposit, field and bed figures.
 * :func:`chute_panels` and :func:`lognormal_sweep_figure`: one c(z, a) panel per run.
 """
 
@@ -18,14 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from fipy_seg import plots
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.sweep import run_sweep
-from fipy_seg.export import export_layer_views, export_result
-from fipy_seg.kinematics import heap_feed_rate
-from fipy_seg.parallel import is_root
-from fipy_seg.output import load_result, save_result, write_chute_csv, write_deposit_csv
-from fipy_seg.results import ChuteResult, LayerResult
+from fipy_seg.backends.fipy.parallel import is_root
+from fipy_seg.physics.kinematics import heap_feed_rate
+from fipy_seg.results import figures as plots
+from fipy_seg.results.result import ChuteResult, LayerResult
+from fipy_seg.results.storage import load_result, save_result, write_chute_csv, write_deposit_csv
+from fipy_seg.results.vtu import export_layer_views, export_result
 
 
 def _stem(label: str) -> str:
@@ -149,9 +149,9 @@ def transient(t_end: float, output_every: float, engine: str) -> dict[str, Any]:
 
 
 def lognormal_parameters(bins: int) -> dict[str, P]:
-    """A log-normal feed in mm (by default that of figure 3, :data:`fipy_seg.paper.
+    """A log-normal feed in mm (by default that of figure 3, :data:`fipy_seg.base.paper.
     HEAP_LOGNORMAL`), ``bins`` classes."""
-    from fipy_seg.paper import HEAP_LOGNORMAL as LN
+    from fipy_seg.base.paper import HEAP_LOGNORMAL as LN
 
     return dict(
         d50_mm=P(LN["median"] * 1e3, "mm", "median diameter d50 of the log-normal"),
@@ -164,7 +164,7 @@ def lognormal_parameters(bins: int) -> dict[str, P]:
 def lognormal_mixture(d50_mm: float, sigma: float, a_min_mm: float, a_max_mm: float,
                       bins: int) -> dict[str, Any]:
     """The :func:`lognormal_parameters` as a feed: binned in mm, the classes in metres."""
-    from fipy_seg.sizes import bin_distribution, distribution
+    from fipy_seg.physics.sizes import bin_distribution, distribution
 
     classes = bin_distribution(distribution("lognormal", sigma=sigma, median=d50_mm), bins,
                                a_min_mm, a_max_mm).scaled(1e-3)
@@ -173,8 +173,9 @@ def lognormal_mixture(d50_mm: float, sigma: float, a_min_mm: float, a_max_mm: fl
 
 def heap_geometry(width_m: float, gap_m: float, feed_rate_kg_s: float, bulk_density: float,
                   delta_m: float, D: float, B: float, k: float) -> dict[str, float]:
-    """The :data:`HEAP` parameters as :func:`fipy_seg.heap.solve_steady` takes them (q from
-    the feed: :func:`fipy_seg.kinematics.heap_feed_rate`)."""
+    """The :data:`HEAP` parameters as :func:`fipy_seg.geometries.heap.solve_steady` takes them (q
+    from
+    the feed: :func:`fipy_seg.physics.kinematics.heap_feed_rate`)."""
     return dict(L=width_m, delta=delta_m, q=heap_feed_rate(feed_rate_kg_s, gap_m, bulk_density),
                 D=D, B=B, k=k)
 
@@ -183,7 +184,7 @@ def heap_case(out: Path, stem: str, mixture: dict, **values: Any) -> dict[str, A
     """Solve and write a heap case: ``mixture`` holds the diameters [m] and feed (fractions
     or a function of time, and optionally ``rate``), ``values`` the :data:`HEAP`, grid
     (:func:`grid_parameters`) and :data:`TRANSIENT` parameters."""
-    from fipy_seg import heap
+    from fipy_seg.geometries import heap
 
     settings = {key: values.pop(key) for key in TRANSIENT}
     geometry = {key: values.pop(key) for key in HEAP}
@@ -195,7 +196,7 @@ def cone_case(out: Path, stem: str, mixture: dict, segments: int = 48,
               **values: Any) -> dict[str, Any]:
     """Solve and write a cone case: as :func:`heap_case` with the :data:`CONE` parameters;
     ``segments`` pieces in the revolved 3D views."""
-    from fipy_seg import cone
+    from fipy_seg.geometries import cone
 
     settings = {key: values.pop(key) for key in TRANSIENT}
     return _layer_case(cone, out, stem, {**mixture, **values}, settings, segments)
@@ -250,7 +251,7 @@ def chute_panels(out: Path, runs: Mapping[str, tuple], constraint: str, cells: i
     """Solve a set of steady chute problems, save each (NPZ, CSV, VTU) and draw one c(z, a)
     panel per run (figure 6). ``runs`` maps a label to ``(classes, Gamma)``; returns the
     mean diameter at the base and surface of each run."""
-    from fipy_seg.chute import solve_steady
+    from fipy_seg.geometries.chute import solve_steady
 
     results = {}
     for label, (classes, gamma) in runs.items():

@@ -32,8 +32,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from fipy_seg.files import atomic_path
-from fipy_seg.versions import versions
+from fipy_seg.base.atomic import atomic_path
+from fipy_seg.base.versions import versions
 
 SUMMARY = "summary.json"
 
@@ -210,7 +210,7 @@ def run_case(module: ModuleType, argv: Sequence[str] | None = None,
     ``warnings`` (category, message, count), ``files`` (relative to the output folder),
     ``wall_time_s`` and ``versions``.
     """
-    from fipy_seg.parallel import abort_on_error, is_root
+    from fipy_seg.backends.fipy.parallel import abort_on_error, is_root
 
     name = Path(module.__file__).stem
     parser = argparse.ArgumentParser(prog=name, description=module.__doc__,

@@ -14,8 +14,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from fipy_seg.apps.cases import find_case, list_cases, load_case, parse_overrides, run_case
+from fipy_seg.base.versions import versions
 from fipy_seg.dem.engine import EngineNotFound
-from fipy_seg.versions import versions
 
 
 def _cmd_run(args, rest: list[str]) -> int:
@@ -32,8 +32,8 @@ def _cmd_list(args, rest) -> int:
 
 
 def _cmd_export(args, rest) -> int:
-    from fipy_seg.export import export_result
-    from fipy_seg.output import load_result
+    from fipy_seg.results.storage import load_result
+    from fipy_seg.results.vtu import export_result
 
     result = load_result(args.result)
     out = Path(args.out) if args.out else Path(args.result).with_suffix("")
@@ -43,8 +43,8 @@ def _cmd_export(args, rest) -> int:
 
 
 def _cmd_plot(args, rest) -> int:
-    from fipy_seg import plots
-    from fipy_seg.output import load_result
+    from fipy_seg.results import figures as plots
+    from fipy_seg.results.storage import load_result
 
     result = load_result(args.result)
     out = Path(args.out) if args.out else Path(args.result).with_suffix(".png")

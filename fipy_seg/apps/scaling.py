@@ -27,13 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fipy_seg.paper import FIGURE1_HEAP
+from fipy_seg.base.paper import FIGURE1_HEAP
 
 
 def _worker(args) -> None:
     """Run one transient and write its timing and deposit to ``args.json`` (root only)."""
-    from fipy_seg import heap
-    from fipy_seg.parallel import is_root
+    from fipy_seg.backends.fipy.parallel import is_root
+    from fipy_seg.geometries import heap
 
     diameters = np.geomspace(1e-3, 3e-3, args.classes)
     start = time.perf_counter()

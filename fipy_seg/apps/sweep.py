@@ -43,10 +43,17 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from fipy_seg.apps.cases import (Parameter, check_parameter, defaults, find_case, literal,
-                                 load_case, split_assignment)
-from fipy_seg.files import atomic_path
-from fipy_seg.validation import integer, optional
+from fipy_seg.apps.cases import (
+    Parameter,
+    check_parameter,
+    defaults,
+    find_case,
+    literal,
+    load_case,
+    split_assignment,
+)
+from fipy_seg.base.atomic import atomic_path
+from fipy_seg.base.checks import integer, optional
 
 EXECUTORS = ("process", "serial", "dask")
 """Names accepted by :func:`run_sweep`'s ``executor``."""

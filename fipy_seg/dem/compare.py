@@ -28,11 +28,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fipy_seg.chute import solve_steady
 from fipy_seg.dem.profiles import Profiles
-from fipy_seg.kinematics import ChuteProfile
-from fipy_seg.percolation import LogRatioLaw, PercolationLaw, TabulatedLaw
-from fipy_seg.results import ChuteResult
+from fipy_seg.geometries.chute import solve_steady
+from fipy_seg.physics.kinematics import ChuteProfile
+from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw, TabulatedLaw
+from fipy_seg.results.result import ChuteResult
 
 MIN_CONCENTRATION = 0.05
 """Classes below this concentration in a slab are left out of the percolation fits."""

@@ -47,8 +47,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fipy_seg import validation as check
-from fipy_seg.sizes import SizeClasses
+from fipy_seg.base import checks as check
+from fipy_seg.physics.sizes import SizeClasses
 
 GRAVITY = 9.81
 """Magnitude of gravity [m/s^2]."""

@@ -11,8 +11,8 @@ from numpy.typing import NDArray
 
 from fipy_seg.dem import compare
 from fipy_seg.dem.profiles import Profiles
-from fipy_seg.plots import save
-from fipy_seg.sizes import SizeClasses
+from fipy_seg.physics.sizes import SizeClasses
+from fipy_seg.results.figures import save
 
 _STYLES = ("-", "--", ":")
 

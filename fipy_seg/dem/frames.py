@@ -82,7 +82,7 @@ class Frames:
                    **{name: stack[:, :, col[name]] for name in FIELDS})
 
     def save(self, path: str | PathLike) -> None:
-        from fipy_seg.output import atomic_path
+        from fipy_seg.base.atomic import atomic_path
 
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, time=self.time, ids=self.ids, types=self.types,

@@ -24,13 +24,12 @@ from typing import Any
 
 import numpy as np
 
+from fipy_seg.base.atomic import atomic_path
+from fipy_seg.base.versions import versions
 from fipy_seg.dem import compare
 from fipy_seg.dem.deck import ChuteSetup
 from fipy_seg.dem.engine import open_run, run_chute
 from fipy_seg.dem.profiles import Profiles, measure
-from fipy_seg.files import atomic_path
-from fipy_seg.versions import versions
-
 
 STOPPED = 0.01
 """Surface speed [m/s] below which a chute counts as at rest."""

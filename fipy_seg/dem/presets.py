@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from fipy_seg.dem.deck import ChuteSetup
-from fipy_seg.sizes import bin_distribution, discrete, lognormal
+from fipy_seg.physics.sizes import bin_distribution, discrete, lognormal
 
 PRESETS: dict[str, dict[str, Any]] = {
     "tiny": dict(diameters=(1e-3, 2e-3), fractions=(0.5, 0.5), depth=0.01, box=(0.015, 0.015),
@@ -38,9 +38,9 @@ def preset(name: str, **changes: Any) -> tuple[ChuteSetup, tuple[float, float]]:
     """(set-up, averaging window) of a preset, with ``changes`` to any of its inputs or to
     :class:`~fipy_seg.dem.deck.ChuteSetup`'s other fields.
 
-    A preset gives its mixture as ``diameters`` and ``fractions`` [m, by volume] or as a
-    ``lognormal`` by volume (``sigma``, ``median`` [m], ``bins`` of equal width on
-    [``a_min``, ``a_max``] [m])."""
+    A preset gives its mixture as ``diameters`` (in metres) and volume ``fractions`` or as a
+    ``lognormal`` by volume (``sigma``, ``median`` in metres, ``bins`` of equal width on
+    ``a_min`` to ``a_max`` in metres)."""
     if name not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {name!r}")
     values = {**PRESETS[name], **changes}

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fipy_seg import validation as check
+from fipy_seg.base import checks as check
 from fipy_seg.dem.deck import ChuteSetup
 from fipy_seg.dem.frames import Frames
 

@@ -1,0 +1,2 @@
+"""Engines that solve the schemes' equations outside plain numpy.
+"""

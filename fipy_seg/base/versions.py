@@ -1,0 +1,38 @@
+"""Versions of fipy_seg and what it runs on, for results and the ``fipy-seg versions`` command.
+
+Read from the installed packages' metadata, so asking does not import FiPy: a result of a
+numpy-only solver records ``solver_suite: "none (FiPy not used)"``, a FiPy run the suite
+FiPy chose.
+"""
+
+from __future__ import annotations
+
+import sys
+from importlib import metadata
+
+PACKAGES = ("fipy", "numpy", "scipy", "meshio", "pyvista", "matplotlib")
+NO_SUITE = "none (FiPy not used)"
+"""The ``solver_suite`` a numpy-only solver records, whether or not FiPy is imported."""
+
+
+def _version(package: str) -> str:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def solver_suite() -> str:
+    """FiPy's solver suite if FiPy has been imported, else :data:`NO_SUITE`."""
+    fipy = sys.modules.get("fipy")
+    if fipy is None:
+        return NO_SUITE
+    return str(fipy.solvers.solver_suite)
+
+
+def versions(packages: tuple[str, ...] = ("fipy", "numpy", "scipy")) -> dict[str, str]:
+    """fipy_seg, the given packages, FiPy's solver suite and Python."""
+    out = {"fipy_seg": _version("fipy_seg")}
+    out.update({p: _version(p) for p in packages})
+    out.update(solver_suite=solver_suite(), python=sys.version.split()[0])
+    return out

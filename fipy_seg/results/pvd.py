@@ -1,0 +1,97 @@
+"""VTU files and their PVD time-series index (ParaView's collection).
+
+meshio writes the VTU files (atomically, :mod:`fipy_seg.base.atomic`); a PVD index is a few
+lines of XML.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from os import PathLike
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import meshio
+import numpy as np
+from numpy.typing import NDArray
+
+from fipy_seg.base.atomic import atomic_path, with_suffix
+
+
+def _with_data(base: meshio.Mesh, data: Mapping[str, NDArray]) -> meshio.Mesh:
+    ncells = len(base.cells[0].data)
+    cell_data = {}
+    for name, values in data.items():
+        values = np.asarray(values, dtype=float)
+        if values.shape[0] != ncells:
+            raise ValueError(f"cell array {name!r} has {values.shape[0]} rows, the mesh "
+                             f"{ncells} cells")
+        cell_data[name] = [values]
+    return meshio.Mesh(base.points, base.cells, cell_data=cell_data)
+
+
+def write_vtu(path: str | PathLike, mesh: meshio.Mesh,
+              data: Mapping[str, NDArray]) -> Path:
+    """Write ``mesh`` with named cell arrays (scalars (cells,) or vectors (cells, 3)) as VTU."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, _with_data(mesh, data), file_format="vtu")
+    return path
+
+
+def _pvd_text(entries: Sequence[tuple[float, Path]]) -> str:
+    rows = "\n".join(
+        f'    <DataSet timestep="{float(t)!r}" group="" part="0" file={quoteattr(f.name)}/>'
+        for t, f in entries)
+    return ('<?xml version="1.0"?>\n'
+            '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+            f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n")
+
+
+class SeriesWriter:
+    """A VTU per frame beside ``path`` (``<stem>_0000.vtu`` ...) and the PVD index ``path``,
+    rewritten after every frame, so a series can be opened while the run goes on.
+
+    ``data(phi)`` gives the cell arrays of a frame (see :func:`cell_data`).
+    """
+
+    def __init__(self, path: str | PathLike, mesh: meshio.Mesh,
+                 data: Callable[[NDArray], Mapping[str, NDArray]]) -> None:
+        self.path = with_suffix(path, ".pvd")
+        self.mesh, self.data = mesh, data
+        self.entries: list[tuple[float, Path]] = []
+
+    def write(self, time: float, phi: NDArray) -> Path:
+        vtu = self.path.with_name(f"{self.path.stem}_{len(self.entries):04d}.vtu")
+        write_vtu(vtu, self.mesh, self.data(phi))
+        self.entries.append((float(time), vtu))
+        with atomic_path(self.path) as tmp:
+            Path(tmp).write_text(_pvd_text(self.entries))
+        return vtu
+
+    @property
+    def files(self) -> list[Path]:
+        """The VTUs written so far and the index (last)."""
+        return [f for _, f in self.entries] + [self.path]
+
+
+def write_series(path: str | PathLike, mesh: meshio.Mesh, times: Sequence[float],
+                 frames: Sequence[Mapping[str, NDArray]]) -> list[Path]:
+    """One VTU per frame (cell arrays given) and the PVD index ``path``; returns the VTU
+    paths and the index (last)."""
+    if len(times) != len(frames):
+        raise ValueError(f"{len(times)} times for {len(frames)} frames")
+    writer = SeriesWriter(path, mesh, lambda frame: frame)
+    for t, frame in zip(times, frames):
+        writer.write(t, frame)
+    return writer.files
+
+
+def read_pvd(path: str | PathLike) -> list[tuple[float, Path]]:
+    """(time, VTU path) of every frame listed in a PVD index."""
+    import xml.etree.ElementTree as ET
+
+    path = Path(path)
+    root = ET.parse(path).getroot()
+    return [(float(ds.get("timestep")), path.parent / ds.get("file"))
+            for ds in root.iter("DataSet")]

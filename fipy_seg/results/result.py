@@ -1,0 +1,403 @@
+"""Results of a solve: fields on their grid, size classes, parameters and diagnostics.
+
+Every result carries its :class:`~fipy_seg.results.grid.Grid` (cell edges, mean velocity, shear), so
+saving, export, plots and the command line ask the result what it is and where it lives.
+Three kinds, one class each: :class:`ChuteResult` (a profile across a chute),
+:class:`HeapResult` (a planar bounded heap) and :class:`ConeResult` (an axisymmetric conical
+heap); the last two share :class:`LayerResult`.
+
+Plain numpy: this module never imports FiPy.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fipy_seg.base.versions import versions as _versions
+from fipy_seg.physics.sizes import SizeClasses
+from fipy_seg.results.grid import Grid
+
+BOUND_TOLERANCE = 1e-9
+"""The solvers keep 0 <= c <= 1 and sum c = 1 exactly for the discrete equations; a computed
+field meets them to the Newton tolerance (measured at most 3e-11). Beyond this a result warns."""
+
+
+class BoundsWarning(UserWarning):
+    """A result's concentrations leave [0, 1], or their sum leaves 1, by more than
+    :data:`BOUND_TOLERANCE`."""
+
+
+def mixture_diagnostics(phi: NDArray) -> dict[str, Any]:
+    """Invariants of a concentration field, shape (n, ...): max |sum_i c_i - 1|, min and max c,
+    and ``bounded`` (all three within :data:`BOUND_TOLERANCE`; if not, a
+    :class:`BoundsWarning` says by how much)."""
+    out = {
+        "max_sum_error": float(np.abs(phi.sum(axis=0) - 1.0).max()),
+        "min_concentration": float(phi.min()),
+        "max_concentration": float(phi.max()),
+    }
+    worst = max(out["max_sum_error"], -out["min_concentration"], out["max_concentration"] - 1)
+    out["bounded"] = bool(worst <= BOUND_TOLERANCE)
+    if not out["bounded"]:
+        warnings.warn(f"concentrations are off their bounds by up to {worst:.3g} (min "
+                      f"{out['min_concentration']:.3g}, max {out['max_concentration']:.12g}, sum "
+                      f"error {out['max_sum_error']:.3g}): more than the solver tolerance "
+                      f"{BOUND_TOLERANCE:g}", BoundsWarning, stacklevel=3)
+    return out
+
+
+def class_name(diameter: float, unit: str) -> str:
+    """The name of a size class in every output (CSV columns, NPZ, VTU arrays): ``1.5mm`` for
+    diameters in metres, ``a0.75`` for diameters in units of d0 (the chute)."""
+    return f"{diameter * 1e3:.6g}mm" if unit == "m" else f"a{diameter:.6g}"
+
+
+@dataclass(frozen=True)
+class SizeStatistics:
+    """What a user of a polydisperse deposit reads, for each of a set of mixtures.
+
+    Attributes
+    ----------
+    d10, d50, d90 : ndarray
+        Diameters below which 10, 50 and 90 % of the volume lies
+        (:meth:`~fipy_seg.physics.sizes.SizeClasses.quantile`) [the classes' length unit: m, or
+        d0 for the chute].
+    d32 : ndarray
+        Sauter mean diameter 1 / sum_i (c_i / a_i).
+    d_mean : ndarray
+        Volume-weighted mean diameter sum_i a_i c_i.
+    segregation_index : ndarray
+        (1/2) sum_i |c_i - f_i| against the feed (or overall) fractions f: 0 where the
+        mixture is as fed, 1 where it holds none of the feed's classes.
+    """
+
+    d10: NDArray
+    d50: NDArray
+    d90: NDArray
+    d32: NDArray
+    d_mean: NDArray
+    segregation_index: NDArray
+
+    DIAMETERS: ClassVar[tuple[str, ...]] = ("d10", "d50", "d90", "d32", "d_mean")
+
+    @classmethod
+    def of(cls, classes: SizeClasses, phi: NDArray) -> "SizeStatistics":
+        """The statistics of the mixtures phi (n, ...)."""
+        f = classes.fractions.reshape((-1,) + (1,) * (phi.ndim - 1))
+        return cls(d10=classes.quantile(phi, 0.1), d50=classes.quantile(phi, 0.5),
+                   d90=classes.quantile(phi, 0.9), d32=classes.sauter(phi),
+                   d_mean=np.tensordot(classes.diameters, phi, axes=1),
+                   segregation_index=0.5 * np.abs(phi - f).sum(axis=0))
+
+    def arrays(self, metres: bool = True) -> dict[str, NDArray]:
+        """Named arrays as in every output: diameters in mm (``d50_mm``), or in d0 for a
+        chute's dimensionless classes (``d50_over_d0``), and ``segregation_index``."""
+        suffix, scale = ("_mm", 1e3) if metres else ("_over_d0", 1.0)
+        out = {f"{name}{suffix}": scale * getattr(self, name) for name in self.DIAMETERS}
+        out["segregation_index"] = self.segregation_index
+        return out
+
+
+@dataclass(kw_only=True)
+class Bed:
+    """The bed a heap or cone lays down: layers deposited one after another.
+
+    Attributes
+    ----------
+    along : ndarray (nx,)
+        Cell centres along the layer (x or r) [m].
+    length : float
+        L or R [m]; ``along / length`` is x/L or r/R.
+    time : ndarray (layers + 1,)
+        Times [s] bounding each deposited layer.
+    height : ndarray (layers,)
+        Mid-height of each layer above the initial surface [m].
+    thickness : ndarray (layers, nx)
+        Thickness of each layer at each position [m].
+    phi : ndarray (n, layers, nx)
+        Composition of each layer (volume fractions, summing to 1).
+    """
+
+    along: NDArray
+    length: float
+    time: NDArray
+    height: NDArray
+    thickness: NDArray
+    phi: NDArray
+
+    @property
+    def x_over_L(self) -> NDArray:
+        return self.along / self.length
+
+    r_over_R = x_over_L
+
+    def volume(self, measure: NDArray) -> NDArray:
+        """Volume of each class in the bed (n,), for cell widths times the area measure
+        ``measure`` (nx,) (dx per unit gap, r dr per radian)."""
+        return np.einsum("nlx,lx,x->n", self.phi, self.thickness, measure)
+
+
+@dataclass(kw_only=True)
+class Result:
+    """What every result carries: classes, the field ``phi`` on ``grid``, inputs,
+    diagnostics, versions, any saved history and the S matrix. Construct with keywords.
+
+    Attributes
+    ----------
+    classes : SizeClasses
+        Diameters (metres, or units of d0 for the chute) and overall or feed fractions.
+    phi : ndarray (n, *grid.shape)
+        Volume fraction of each class; sums to 1 over the classes in every cell.
+    grid : Grid
+        Cell edges, mean velocity and shear.
+    parameters : dict
+        Inputs and solver settings.
+    diagnostics : dict
+        Iterations, residuals, invariants (``max_sum_error``, ``min_concentration``,
+        ``max_concentration``), conservation errors, the solver suite.
+    versions : dict
+        fipy_seg, FiPy and its solver suite, numpy, scipy, Python.
+    history : ndarray (frames, n, *grid.shape) or None
+        Saved states of a transient (over time) or marching (over distance) solve.
+    history_axis : ndarray (frames,) or None
+        Times or distances of ``history``.
+    history_name : str
+        ``"t"`` or ``"x"``; empty without history.
+    s : ndarray (n, n) or None
+        The S matrix used (same length unit as the diameters).
+    """
+
+    kind: ClassVar[str] = ""
+    classes: SizeClasses
+    phi: NDArray
+    grid: Grid
+    parameters: dict[str, Any]
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    versions: dict[str, str] = field(default_factory=_versions)
+    history: NDArray | None = None
+    history_axis: NDArray | None = None
+    history_name: str = ""
+    s: NDArray | None = None
+
+    def __post_init__(self) -> None:
+        if self.grid.kind != self.kind:
+            raise ValueError(f"a {type(self).__name__} needs a {self.kind} grid, got "
+                             f"{self.grid.kind}")
+        expect = (self.classes.n,) + self.grid.shape
+        if np.shape(self.phi) != expect:
+            raise ValueError(f"phi must have shape {expect}, got {np.shape(self.phi)}")
+
+    @property
+    def class_names(self) -> list[str]:
+        """One name per class, the same in CSV columns, NPZ files and VTU arrays."""
+        return [class_name(a, self.grid.unit) for a in self.classes.diameters]
+
+    @property
+    def mean_diameter(self) -> NDArray:
+        """Volume-weighted mean diameter sum_i a_i phi_i in every cell."""
+        return np.tensordot(self.classes.diameters, self.phi, axes=1)
+
+    @property
+    def sauter_diameter(self) -> NDArray:
+        """Sauter mean d32 = 1 / sum_i (phi_i / a_i) in every cell."""
+        return self.classes.sauter(self.phi)
+
+    @property
+    def segregation_index(self) -> NDArray:
+        """(1/2) sum_i |phi_i - f_i| in every cell: 0 where the mixture is as fed (or as
+        overall), up to 1 where it holds none of its share."""
+        f = self.classes.fractions.reshape((-1,) + (1,) * (self.phi.ndim - 1))
+        return 0.5 * np.abs(self.phi - f).sum(axis=0)
+
+    def cell_data(self, phi: NDArray | None = None) -> dict[str, NDArray]:
+        """Named cell arrays of the result (or of one frame ``phi``), in the grid's order,
+        as exported for ParaView. Names carry their units.
+
+        One volume fraction per class (``c_<class>``: ``c_1mm``; ``c_a0.5`` for the chute),
+        the size statistics of :class:`SizeStatistics` (``d10_mm``, ``d50_mm``, ``d90_mm``,
+        ``d32_mm``, ``d_mean_mm``; chute ``d50_over_d0`` ...), the segregation index
+        (1/2) sum_i |c_i - f_i|, the mean velocity
+        (``velocity_m_s``; chute ``velocity_over_us``) as 3-vectors in the x-y plane of the
+        mesh (y across the layer), and each class's percolation velocity across the layer,
+        positive upwards (``w_p_1mm_m_s``; chute ``w_p_a0.5_D_over_delta``), a scalar.
+        """
+        phi = self.phi if phi is None else np.asarray(phi)
+        flat = phi.reshape(self.classes.n, -1)
+        metres = self.grid.unit == "m"
+        v_unit, wp_unit = ("_m_s", "_m_s") if metres else ("_over_us", "_D_over_delta")
+        data = {f"c_{name}": flat[i] for i, name in enumerate(self.class_names)}
+        data.update(SizeStatistics.of(self.classes, flat).arrays(metres))
+        cells = flat.shape[1]
+        vel = np.zeros((cells, 3))
+        vel[:, :2] = self.grid.velocity.T
+        data[f"velocity{v_unit}"] = vel
+        wp = self.percolation_velocity(phi)
+        for i, name in enumerate(self.class_names):
+            data[f"w_p_{name}{wp_unit}"] = wp[i]
+        return data
+
+    def percolation_velocity(self, phi: NDArray | None = None) -> NDArray:
+        """w_p,i = gammadot sum_j S_ij c_j (eq. 2.4) in every cell, shape (n, cells)."""
+        phi = self.phi if phi is None else np.asarray(phi)
+        flat = phi.reshape(self.classes.n, -1)
+        s = np.zeros((self.classes.n,) * 2) if self.s is None else self.s
+        return (s @ flat) * self.grid.shear
+
+
+@dataclass(kw_only=True)
+class ChuteResult(Result):
+    """A chute concentration profile, phi (n, cells) over z/delta from -1 (base) to 0.
+
+    Diameters are a/d0; velocities in u_s; with history, ``history_name`` is ``"t"`` (time in
+    delta^2/D) or ``"x"`` (distance down the chute in u_s delta^2/D).
+    """
+
+    kind: ClassVar[str] = "chute"
+
+    @property
+    def z(self) -> NDArray:
+        """Cell centres, z/delta, from -1 (base) to 0 (free surface)."""
+        return self.grid.centres(0)
+
+    def _layer_average(self, z_lo: float, z_hi: float) -> NDArray:
+        # Cell values are piecewise constant, so the running integral is exact and piecewise
+        # linear between faces.
+        faces = self.grid.edges[0]
+        running = np.concatenate([np.zeros((self.classes.n, 1)),
+                                  np.cumsum(self.phi * self.grid.widths(0), axis=1)], axis=1)
+        at = np.array([[np.interp(v, faces, row) for v in (z_lo, z_hi)] for row in running])
+        return (at[:, 1] - at[:, 0]) / (z_hi - z_lo)
+
+    @property
+    def top_average(self) -> NDArray:
+        """<phi>_t = 2 int_{-1/2}^0 phi dz (eq. 3.10), shape (n,)."""
+        return self._layer_average(-0.5, 0.0)
+
+    @property
+    def bottom_average(self) -> NDArray:
+        """<phi>_b = 2 int_{-1}^{-1/2} phi dz (eq. 3.10), shape (n,)."""
+        return self._layer_average(-1.0, -0.5)
+
+    def at_depth(self, z: float) -> NDArray:
+        """phi_i at depth z (linear interpolation between cell centres), shape (n,)."""
+        if not -1.0 <= z <= 0.0:
+            raise ValueError(f"z must lie in [-1, 0], got {z!r}")
+        return np.array([np.interp(z, self.z, row) for row in self.phi])
+
+    def density_at(self, z: float) -> NDArray:
+        """c(z, a_i) = phi_i(z) / bin width: the paper's probability density per unit a/d0."""
+        return self.classes.density(self.at_depth(z))
+
+
+@dataclass(kw_only=True)
+class LayerResult(Result):
+    """A fed flowing layer (heap or cone): phi (n, nz, nx) and the deposit it lays down.
+
+    ``deposition_rate`` [m/s] is the speed at which the bed rises (the outflow through the
+    base per unit base area: q/L for the heap, Q/(pi R^2) for the cone); ``bed`` (transient
+    runs) holds the layers deposited (:class:`Bed`).
+    """
+
+    deposition_rate: float
+    bed: Bed | None = None
+
+    @property
+    def z(self) -> NDArray:
+        """Cell centres across the layer [m], -delta (base) .. 0 (surface)."""
+        return self.grid.across
+
+    @property
+    def along_over_length(self) -> NDArray:
+        """x/L (heap) or r/R (cone) of every column."""
+        return self.grid.along / self.grid.length
+
+    @property
+    def deposit(self) -> NDArray:
+        """Composition leaving into the static bed, c_i(s, -delta), shape (n, nx)."""
+        return self.phi[:, 0, :]
+
+    @property
+    def base_measure(self) -> NDArray:
+        """Base area of each column: dx (per unit gap) or r dr (per radian), shape (nx,)."""
+        measure = self.grid.along if self.grid.axisymmetric else 1.0
+        return measure * self.grid.widths(0)
+
+    def steady_bed(self, duration: float | None = None, layers: int = 10) -> Bed:
+        """The bed this steady state lays down in ``duration`` seconds (default: the time to
+        build 5 layer depths), as ``layers`` equal layers of the deposit's composition."""
+        from fipy_seg.base.checks import integer, optional, positive
+
+        delta = float(self.grid.edges[1][-1] - self.grid.edges[1][0])
+        duration = optional(positive, "duration", duration, "s") or 5 * delta / self.deposition_rate
+        layers = integer("layers", layers, 1)
+        time = np.linspace(0.0, duration, layers + 1)
+        step = self.deposition_rate * duration / layers
+        nx = self.grid.shape[1]
+        return Bed(along=self.grid.along, length=self.grid.length, time=time,
+                   height=(np.arange(layers) + 0.5) * step,
+                   thickness=np.full((layers, nx), step),
+                   phi=np.repeat(self.deposit[:, None, :], layers, axis=1))
+
+    @property
+    def deposit_statistics(self) -> SizeStatistics:
+        """d10, d50, d90, d32, mean diameter [m] and segregation index of the deposit along
+        the layer, each shape (nx,)."""
+        return SizeStatistics.of(self.classes, self.deposit)
+
+    def deposit_average(self) -> NDArray:
+        """Deposit averaged over the base area, shape (n,); equals the feed at steady state."""
+        w = self.base_measure
+        return self.deposit @ (w / w.sum())
+
+
+@dataclass(kw_only=True)
+class HeapResult(LayerResult):
+    """A quasi-2D bounded heap: x along the surface from the inlet to the end wall x = L."""
+
+    kind: ClassVar[str] = "heap"
+
+    @property
+    def x(self) -> NDArray:
+        """Cell-centre positions along the layer [m]."""
+        return self.grid.along
+
+    @property
+    def L(self) -> float:
+        """Layer length [m]."""
+        return self.grid.length
+
+    @property
+    def x_over_L(self) -> NDArray:
+        return self.along_over_length
+
+
+@dataclass(kw_only=True)
+class ConeResult(LayerResult):
+    """An axisymmetric conical heap: r from the feed-zone radius to the wall R; volumes per
+    radian."""
+
+    kind: ClassVar[str] = "cone"
+
+    @property
+    def r(self) -> NDArray:
+        """Cell-centre radii [m]."""
+        return self.grid.along
+
+    @property
+    def R(self) -> float:
+        """Wall radius [m]."""
+        return self.grid.length
+
+    @property
+    def r_over_R(self) -> NDArray:
+        return self.along_over_length
+
+
+RESULT_TYPES: dict[str, type[Result]] = {cls.kind: cls for cls in
+                                         (ChuteResult, HeapResult, ConeResult)}
+"""Result classes by kind (what saved files record)."""

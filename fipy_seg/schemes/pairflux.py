@@ -1,0 +1,248 @@
+"""Antisymmetric, exponentially fitted discretisation of the percolation flux on faces.
+
+On a face whose normal is the z direction, between a lower cell L and an upper cell U, the
+percolation flux of class i (paper eq. 2.4 times c_i) is split into pair fluxes
+
+    G_ij = gammadot_f S_ij  phi_i^(ij) phi_j^(ji),        J_i = sum_j G_ij      [m/s]
+
+where the rising member of the pair is taken with weight w from below and 1 - w from above,
+and the sinking member the other way round. G_ji = -G_ij exactly, so sum_i J_i = 0 on every
+face: the mixture constraint sum_i c_i = 1 holds to round-off, whatever the grid.
+
+The weight is the Scharfetter-Gummel (exponential fitting) weight of the pair's Peclet number
+P_ij = gammadot_f |S_ij| h_f / D:
+
+    w(P) = 1 / (1 - exp(-P)) - 1 / P  = 1/2 + (coth(P/2) - 2/P) / 2,
+
+which is 1/2 + P/12 + O(P^3) for small P (second order across the layer) and tends to 1
+(upwind, bounded) for large P. ``fitted=False`` gives plain pair-by-pair upwinding (w = 1,
+first order).
+
+Algebraically J_i = phi_i,L A_L,i + phi_i,U A_U,i with coefficients that depend on the other
+classes only, so each class's equation is linear in its own concentration given the others:
+the form a FiPy convection and diffusion term can carry (see :mod:`fipy_seg.backends.fipy.terms`).
+
+Plain numpy: this module never imports FiPy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def fitted_weight(peclet: NDArray) -> NDArray:
+    """Exponential-fitting weight w(P) = 1/(1 - e^-P) - 1/P for P >= 0 (w(0) = 1/2)."""
+    p = np.asarray(peclet, dtype=float)
+    small = p < 1e-3
+    ps = np.where(small, 1.0, p)
+    # -expm1(-P) = 1 - e^-P without cancellation; the series covers P -> 0.
+    big = 1.0 / -np.expm1(-ps) - 1.0 / ps
+    return np.where(small, 0.5 + p / 12.0 - p**3 / 720.0, big)
+
+
+def shared_weight(s_max: float, shear: NDArray, spacing: NDArray,
+                  diffusivity: float | NDArray, velocity: NDArray | float = 0.0) -> NDArray:
+    """One fitted weight per face for every pair and the mean flow through it:
+    w(P_f) with P_f = (gammadot_f max|S_ij| + |v_f|) h_f / D.
+
+    With this weight the downwind coefficient of every class on a face is at most
+    (1 - w) (gammadot max|S| + |v|) = (D/h) P (1 - w(P)) < D/h, which the diffusion
+    outweighs: each class's linearised operator is an M-matrix, so concentrations stay in
+    [0, 1] for any Peclet number (docs/numerics.md).
+    """
+    peclet = ((np.asarray(shear, float) * s_max + np.abs(np.asarray(velocity, float)))
+              * np.asarray(spacing, float) / np.asarray(diffusivity, float))
+    return fitted_weight(peclet)
+
+
+class PairFlux:
+    """Percolation flux through a set of z-faces, for all classes at once.
+
+    Parameters
+    ----------
+    s : ndarray, shape (n, n)
+        Antisymmetric S matrix [m] (or dimensionless).
+    shear : ndarray, shape (F,) or any face shape
+        Shear rate gammadot at each face [1/s] (or dimensionless, e.g. Gamma times the
+        profile's shear factor). Concentration arrays then have shape (n, *face shape).
+    spacing : ndarray, shape (F,)
+        Distance between the centres of the two cells of each face [m].
+    diffusivity : float or ndarray, shape (F,)
+        D at each face [m^2/s]; sets the pair Peclet numbers of the fitted weights.
+    fitted : bool
+        Exponentially fitted weights (second order) or pair-by-pair upwinding (first order).
+    weight : ndarray, shape (F,), optional
+        One weight per face shared by every pair (:func:`shared_weight`) instead of one per
+        pair; overrides ``fitted``.
+    """
+
+    def __init__(self, s: NDArray, shear: NDArray, spacing: NDArray,
+                 diffusivity: float | NDArray, fitted: bool = True,
+                 weight: NDArray | None = None) -> None:
+        s = np.asarray(s, dtype=float)
+        shear = np.asarray(shear, dtype=float)
+        s_full = s.reshape(s.shape + (1,) * shear.ndim)
+        m = s_full * shear
+        if weight is not None:
+            w = np.broadcast_to(np.asarray(weight, float), m.shape)
+        elif fitted:
+            peclet = np.abs(m) * (np.asarray(spacing, float) / np.asarray(diffusivity, float))
+            w = fitted_weight(peclet)
+        else:
+            w = np.ones_like(m)
+        # alpha_ij: weight of class i's lower-cell value in the pair (i, j).
+        alpha = np.where(s_full > 0, w, 1.0 - w)
+        self.k1 = m * alpha * (1.0 - alpha)
+        self.k2 = m * alpha**2
+        self.k3 = m * (1.0 - alpha) ** 2
+        self.n = s.shape[0]
+
+    def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
+        """Coefficients (A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i.
+
+        ``lower`` and ``upper`` (shape (n, F)) are the concentrations in the cells below and
+        above each face. A_L,i and A_U,i depend on the other classes only (S_ii = 0).
+        """
+        a_lower = (np.einsum("ij...,j...->i...", self.k1, lower)
+                   + np.einsum("ij...,j...->i...", self.k2, upper))
+        a_upper = (np.einsum("ij...,j...->i...", self.k3, lower)
+                   + np.einsum("ij...,j...->i...", self.k1, upper))
+        return a_lower, a_upper
+
+    def flux(self, lower: NDArray, upper: NDArray) -> NDArray:
+        """Percolation flux J_i through each face, shape (n, F), positive upwards."""
+        a_lower, a_upper = self.coefficients(lower, upper)
+        return lower * a_lower + upper * a_upper
+
+    def jacobian(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
+        """Derivatives dJ_i/d lower_j and dJ_i/d upper_j, each shape (n, n, F)."""
+        a_lower, a_upper = self.coefficients(lower, upper)
+        d_lower = lower[:, None] * self.k1 + upper[:, None] * self.k3
+        d_upper = lower[:, None] * self.k2 + upper[:, None] * self.k1
+        idx = np.arange(self.n)
+        d_lower[idx, idx] += a_lower
+        d_upper[idx, idx] += a_upper
+        return d_lower, d_upper
+
+    def jvp(self, lower: NDArray, upper: NDArray, d_lower: NDArray, d_upper: NDArray
+            ) -> NDArray:
+        """Directional derivative of the flux for changes d_lower, d_upper."""
+        a_lower, a_upper = self.coefficients(lower, upper)
+        b_lower, b_upper = self.coefficients(d_lower, d_upper)
+        return d_lower * a_lower + d_upper * a_upper + lower * b_lower + upper * b_upper
+
+    def take(self, index) -> "PairFlux":
+        """The flux on a subset of the faces: ``index`` applies to the face axes."""
+        out = object.__new__(PairFlux)
+        out.n = self.n
+        out.k1, out.k2, out.k3 = (k[(slice(None), slice(None)) + index]
+                                  for k in (self.k1, self.k2, self.k3))
+        return out
+
+
+class SharedWeightLogFlux:
+    """The pair-split flux of the log-ratio law with one fitted weight per face, in O(n F).
+
+    With a weight w_f shared by every pair of a face (from the largest pair Peclet number
+    P_f = gammadot_f max|S_ij| h_f / D), and classes sorted by size, the flux is
+
+        J_i = gammadot (p_i (S_< q)_i + q_i (S_> p)_i),
+        p = w c_L + (1 - w) c_U  (a rising member's face value),  q = (1 - w) c_L + w c_U,
+
+    where S_< and S_> are the strictly lower and upper triangles of S. For
+    S_ij = B min(a_i, a_j) ln(a_i/a_j) both triangular products are prefix sums:
+    (S_< x)_i = B (ln a_i sum_{j<i} a_j x_j - sum_{j<i} a_j ln a_j x_j) and
+    (S_> x)_i = B a_i (ln a_i sum_{j>i} x_j - sum_{j>i} ln a_j x_j). The pair fluxes still
+    cancel exactly, the scheme is still second order (w - 1/2 = O(h)), and a flux or a
+    Jacobian-vector product costs O(n F) instead of O(n^2 F).
+
+    Parameters
+    ----------
+    diameters : ndarray (n,)
+        Class diameters, any order (sorted internally).
+    B : float
+        Prefactor of the law.
+    shear, spacing, diffusivity
+        As for :class:`PairFlux`.
+    """
+
+    def __init__(self, diameters: NDArray, B: float, shear: NDArray, spacing: NDArray,
+                 diffusivity: float | NDArray, weight: NDArray | None = None) -> None:
+        a = np.asarray(diameters, dtype=float)
+        self.order = np.argsort(a)
+        self.inverse = np.argsort(self.order)
+        self.shear = np.asarray(shear, dtype=float)
+        trailing = (1,) * self.shear.ndim
+        self.a = a[self.order].reshape((-1,) + trailing)
+        self.ell = np.log(self.a)
+        self.B = float(B)
+        s_max = self.B * float(np.max(np.minimum(a[:, None], a[None, :])
+                                      * np.abs(np.log(a[:, None] / a[None, :]))))
+        self.w = (shared_weight(s_max, self.shear, spacing, diffusivity) if weight is None
+                  else np.asarray(weight, float))
+
+    def _triangles(self, x: NDArray, y: NDArray) -> tuple[NDArray, NDArray]:
+        """((S_< x)_i, (S_> y)_i) over sorted classes, x and y shape (n, F): sums over
+        j < i and j > i, from one cumulative sum."""
+        ax = self.a * x
+        both = np.stack([ax, self.ell * ax, y, self.ell * y])
+        sums = np.cumsum(both, axis=1)
+        low = sums[:2] - both[:2]                               # exclusive prefix sums
+        high = sums[2:, -1:] - sums[2:]                         # exclusive suffix sums
+        return (self.B * (self.ell * low[0] - low[1]),
+                self.B * self.a * (self.ell * high[0] - high[1]))
+
+    def _pq(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
+        w = self.w
+        return w * lower + (1 - w) * upper, (1 - w) * lower + w * upper
+
+    def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
+        """(A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i (input order)."""
+        lo, up = lower[self.order], upper[self.order]
+        p, q = self._pq(lo, up)
+        lq, up_p = self._triangles(q, p)
+        w = self.w
+        a_lower = self.shear * (w * lq + (1 - w) * up_p)
+        a_upper = self.shear * ((1 - w) * lq + w * up_p)
+        return a_lower[self.inverse], a_upper[self.inverse]
+
+    def flux(self, lower: NDArray, upper: NDArray) -> NDArray:
+        a_lower, a_upper = self.coefficients(lower, upper)
+        return lower * a_lower + upper * a_upper
+
+    def jvp(self, lower: NDArray, upper: NDArray, d_lower: NDArray, d_upper: NDArray
+            ) -> NDArray:
+        """Directional derivative of the flux, (n, F), for changes d_lower, d_upper."""
+        return self.linearize(lower, upper)(d_lower, d_upper)
+
+    def linearize(self, lower: NDArray, upper: NDArray):
+        """The Jacobian-vector product at (lower, upper) as a function of (d_lower, d_upper):
+        the products that do not depend on the direction are computed once."""
+        o, inverse = self.order, self.inverse
+        sorted_ = bool(np.all(o == np.arange(o.size)))
+        if not sorted_:
+            lower, upper = lower[o], upper[o]
+        p, q = self._pq(lower, upper)
+        sp_q, sp_p = self._triangles(q, p)
+        sp_q, sp_p = self.shear * sp_q, self.shear * sp_p
+        shear_p, shear_q = self.shear * p, self.shear * q
+
+        def jvp(d_lower: NDArray, d_upper: NDArray) -> NDArray:
+            if not sorted_:
+                d_lower, d_upper = d_lower[o], d_upper[o]
+            dp, dq = self._pq(d_lower, d_upper)
+            low, high = self._triangles(dq, dp)
+            out = dp * sp_q + shear_p * low + dq * sp_p + shear_q * high
+            return out if sorted_ else out[inverse]
+        return jvp
+
+    def take(self, index) -> "SharedWeightLogFlux":
+        """The flux on a subset of the faces: ``index`` applies to the face axes."""
+        out = object.__new__(SharedWeightLogFlux)
+        out.__dict__.update(self.__dict__)
+        out.shear, out.w = self.shear[index], self.w[index]
+        trailing = (1,) * out.shear.ndim
+        out.a = self.a.reshape((-1,) + trailing)
+        out.ell = self.ell.reshape((-1,) + trailing)
+        return out
