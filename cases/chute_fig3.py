@@ -33,7 +33,8 @@ QUICK = dict(bins=12, cells=40)
 
 def run(out: Path, sigma, a_min, a_max, bins, Gamma, cells, constraint, profile) -> dict:
     classes = bin_distribution(distribution("lognormal", sigma=sigma), bins, a_min, a_max)
-    result = solve_steady(classes, None, Gamma, constraint, cells=cells, profile=profile)
+    result = solve_steady(classes, None, Gamma=Gamma, constraint=constraint, cells=cells,
+                          profile=profile)
     return write_chute_outputs(result, out, "fig3",
                                rf"log-normal, $\sigma$ = {sigma:g}, $\Gamma$ = {Gamma:g}")
 

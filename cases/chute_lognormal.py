@@ -33,7 +33,7 @@ QUICK = dict(bins=12, cells=40)
 def run(out: Path, sigma, Gamma, bins, cells, constraint) -> dict:
     classes = bin_distribution(distribution("lognormal", sigma=sigma), bins,
                                np.exp(-3 * sigma), np.exp(3 * sigma))
-    result = solve_steady(classes, None, Gamma, constraint, cells=cells)
+    result = solve_steady(classes, None, Gamma=Gamma, constraint=constraint, cells=cells)
     return write_chute_outputs(result, out, "profile",
                                rf"log-normal, $\sigma$ = {sigma:g}, $\Gamma$ = {Gamma:g}")
 

@@ -16,12 +16,15 @@ The subpackages are the layers of the package, each importing only from those be
 9. :mod:`fipy_seg.dem`: the LIGGGHTS chute, its profiles and the model against it;
 10. :mod:`fipy_seg.apps`: cases, sweeps, benchmarks, the ``fipy-seg`` command.
 
-The geometries are here too: ``from fipy_seg import chute, heap, cone``.
+The geometries and their problems are here too: ``from fipy_seg import heap``;
+``p = heap.HeapProblem(A, F, L=..., delta=..., q=..., D=...)``, then
+``fipy_seg.solve_steady(p)`` or ``fipy_seg.solve(p, t_end)``.
 """
 
 __version__ = "0.3.0"
 
 from fipy_seg.geometries import chute, cone, heap  # noqa: E402
+from fipy_seg.geometries.solve import solve, solve_steady  # noqa: E402
 from fipy_seg.linalg.newton import ConvergenceError  # noqa: E402
 from fipy_seg.physics.percolation import (  # noqa: E402
     LogRatioLaw,
@@ -39,4 +42,4 @@ from fipy_seg.physics.sizes import (  # noqa: E402
 
 __all__ = ["ConvergenceError", "LogRatioLaw", "PercolationWarning", "TabulatedLaw", "s_matrix",
            "SizeClasses", "TabulatedDistribution", "bin_distribution", "discrete",
-           "distribution", "chute", "cone", "heap", "__version__"]
+           "distribution", "chute", "cone", "heap", "solve", "solve_steady", "__version__"]

@@ -162,11 +162,11 @@ def test_numpy_paths_import_no_fipy():
     names = ", ".join(f"fipy_seg.{m}" for m in NUMPY_ONLY)
     code = (f"import sys, warnings; warnings.simplefilter('ignore'); import {names}\n"
             "from fipy_seg.geometries import chute, heap\n"
-            "chute.solve_steady([1, 2], [0.5, 0.5], 10.0, cells=16)\n"
-            "chute.solve_periodic([1, 2], [0.5, 0.5], 10.0, cells=16, t_end=0.01, "
+            "chute.solve_steady([1, 2], [0.5, 0.5], Gamma=10.0, cells=16)\n"
+            "chute.solve_periodic([1, 2], [0.5, 0.5], Gamma=10.0, cells=16, t_end=0.01, "
             "steady_tol=None)\n"
-            "heap.solve_transient([1e-3, 2e-3], [0.5, 0.5], 0.4, 0.01, 5e-4, 1.4e-6, 0.05, "
-            "nx=8, nz=4)\n"
+            "heap.solve_transient([1e-3, 2e-3], [0.5, 0.5], L=0.4, delta=0.01, q=5e-4, "
+            "D=1.4e-6, t_end=0.05, nx=8, nz=4)\n"
             "assert 'fipy' not in sys.modules, 'FiPy was imported'\n")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr

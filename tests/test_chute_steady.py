@@ -28,7 +28,7 @@ def test_bidisperse_closed_form_second_order(gamma, m):
     cells = [40, 80, 160, 320]
     errors = []
     for n in cells:
-        r = solve_steady(a, [m, 1 - m], gamma, "mass", cells=n)
+        r = solve_steady(a, [m, 1 - m], Gamma=gamma, constraint="mass", cells=n)
         errors.append(np.abs(r.phi[0] - bidisperse_exact(r.z + 1, m, P)).max())
     order = observed_order(cells, errors)
     assert 1.8 < order < 2.2, (errors, order)
@@ -36,7 +36,7 @@ def test_bidisperse_closed_form_second_order(gamma, m):
 
 
 def test_tridisperse_reference_table():
-    r = solve_steady([1.0, 2.0, 3.0], [1 / 3] * 3, 10.0, "mass", cells=400)
+    r = solve_steady([1.0, 2.0, 3.0], [1 / 3] * 3, Gamma=10.0, constraint="mass", cells=400)
     # the table includes the walls: extrapolate from the cell centres with the same profile
     for zeta, *expected in TRIDISPERSE_TABLE:
         got = np.array([np.interp(zeta - 1, r.z, row, left=np.nan, right=np.nan) for row in r.phi])
@@ -50,7 +50,7 @@ def test_tridisperse_reference_table():
 
 def test_invariants_and_outputs():
     c = bin_distribution(distribution("lognormal", sigma=0.3), 20, 0.5, 2.0)
-    r = solve_steady(c, None, 175.0, "mass")
+    r = solve_steady(c, None, Gamma=175.0, constraint="mass")
     assert r.phi.shape == (20, 100) and r.z.shape == (100,)
     assert r.z[0] == pytest.approx(-1 + 0.005) and r.z[-1] == pytest.approx(-0.005)
     np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, atol=1e-10)
@@ -66,18 +66,18 @@ def test_invariants_and_outputs():
 @pytest.mark.parametrize("profile", ["linear", "bagnold"])
 def test_flux_constraint(profile):
     a, f = [1.0, 1.5, 2.0], [0.2, 0.5, 0.3]
-    r = solve_steady(a, f, 50.0, "flux", cells=100, profile=profile)
+    r = solve_steady(a, f, Gamma=50.0, constraint="flux", cells=100, profile=profile)
     u = chute_profile(profile).velocity(r.z)
     np.testing.assert_allclose(r.phi @ u / u.sum(), f, atol=1e-12)  # eq. 3.7
-    mass = solve_steady(a, f, 50.0, "mass", cells=100, profile=profile)
+    mass = solve_steady(a, f, Gamma=50.0, constraint="mass", cells=100, profile=profile)
     # the flux constraint weights the fast surface: the bed below holds more fines
     assert r.phi[0, 0] > mass.phi[0, 0]
 
 
 def test_no_segregation_without_percolation():
-    r = solve_steady([1.0, 2.0, 3.0], [0.2, 0.3, 0.5], 100.0, B=0.0)
+    r = solve_steady([1.0, 2.0, 3.0], [0.2, 0.3, 0.5], Gamma=100.0, B=0.0)
     np.testing.assert_allclose(r.phi, np.array([[0.2], [0.3], [0.5]]) * np.ones(100), atol=1e-14)
-    r = solve_steady([1.0, 2.0, 3.0], [0.2, 0.3, 0.5], 0.0)
+    r = solve_steady([1.0, 2.0, 3.0], [0.2, 0.3, 0.5], Gamma=0.0)
     np.testing.assert_allclose(r.phi, np.array([[0.2], [0.3], [0.5]]) * np.ones(100), atol=1e-14)
 
 
@@ -85,7 +85,7 @@ def test_upwind_option_is_first_order():
     a = [1.0, 2.0]
     P = 30 * abs(s_matrix(a)[0, 1])
     cells = [40, 80, 160]
-    err = [np.abs(solve_steady(a, [0.5, 0.5], 30.0, cells=n, fitted=False).phi[0]
+    err = [np.abs(solve_steady(a, [0.5, 0.5], Gamma=30.0, cells=n, fitted=False).phi[0]
                   - bidisperse_exact(-1 + (np.arange(n) + 0.5) / n + 1, 0.5, P)).max()
            for n in cells]
     assert 0.8 < observed_order(cells, err) < 1.2
@@ -105,7 +105,7 @@ def _bvp_reference(classes, gamma, z):
     def bc(ya, yb):
         return np.concatenate([ya[n:], yb[n:] - f])
 
-    guess = solve_steady(classes, None, gamma, "mass", cells=800)
+    guess = solve_steady(classes, None, Gamma=gamma, constraint="mass", cells=800)
     mesh = np.concatenate([[-1.0], guess.z, [0.0]])
     phi0 = np.array([np.interp(mesh, guess.z, row) for row in guess.phi])
     m0 = np.concatenate([np.zeros((n, 1)), np.cumsum(phi0[:, 1:] * np.diff(mesh), axis=1)], axis=1)
@@ -119,7 +119,7 @@ def _bvp_reference(classes, gamma, z):
 def test_default_resolution_accuracy_bar(n, gamma):
     """The issue's bar: L1 distance between distributions < 0.01 at every depth, default cells."""
     c = bin_distribution(distribution("lognormal", sigma=0.3), n, 0.5, 2.0)
-    r = solve_steady(c, None, gamma, "mass")
+    r = solve_steady(c, None, Gamma=gamma, constraint="mass")
     ref = _bvp_reference(c, gamma, r.z)
     l1 = np.abs(r.phi - ref).sum(axis=0).max()
     assert l1 < 0.01
@@ -152,7 +152,7 @@ def test_bad_input_is_rejected_before_solving(kwargs, error, match):
 
 def test_fractions_within_tolerance_are_renormalised():
     with pytest.warns(UserWarning, match="renormalised"):
-        r = solve_steady([1.0, 2.0], [0.5, 0.5 + 1e-9], 10.0)
+        r = solve_steady([1.0, 2.0], [0.5, 0.5 + 1e-9], Gamma=10.0)
     np.testing.assert_allclose(r.phi.mean(axis=1), [0.5, 0.5], atol=1e-9)
 
 
@@ -166,30 +166,31 @@ def test_default_resolution_accuracy_bar_table1(name):
     from fipy_seg.base.paper import TABLE1
 
     c = bin_distribution(distribution(name), 50, *TABLE1[name])
-    r = solve_steady(c, None, 200.0, "flux")
+    r = solve_steady(c, None, Gamma=200.0, constraint="flux")
     cells = r.z.size
-    ref = solve_steady(c, None, 200.0, "flux", cells=8 * cells).phi.reshape(50, cells, 8).mean(2)
+    ref = solve_steady(c, None, Gamma=200.0, constraint="flux", cells=8 * cells).phi.reshape(50,
+    cells, 8).mean(2)
     assert np.abs(r.phi - ref).sum(axis=0).max() < 0.01
 
 
 def test_krylov_path_equals_direct_for_two_classes_and_converges_at_second_order():
     """method="krylov" shares one fitted weight per face: for two classes that is exactly the
     pair weight, so both methods solve the same equations."""
-    d = solve_steady([1.0, 2.0], [0.3, 0.7], 100.0, cells=80)
-    k = solve_steady([1.0, 2.0], [0.3, 0.7], 100.0, cells=80, method="krylov")
+    d = solve_steady([1.0, 2.0], [0.3, 0.7], Gamma=100.0, cells=80)
+    k = solve_steady([1.0, 2.0], [0.3, 0.7], Gamma=100.0, cells=80, method="krylov")
     np.testing.assert_allclose(k.phi, d.phi, atol=1e-12)
     c = bin_distribution(distribution("lognormal", sigma=0.3), 20, 0.5, 2.0)
-    ref = solve_steady(c, None, 175.0, cells=800, method="krylov").phi
+    ref = solve_steady(c, None, Gamma=175.0, cells=800, method="krylov").phi
     cells = [50, 100, 200]
     errors = []
     for n in cells:
-        r = solve_steady(c, None, 175.0, cells=n, method="krylov")
+        r = solve_steady(c, None, Gamma=175.0, cells=n, method="krylov")
         np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, atol=1e-12)
         np.testing.assert_allclose(r.phi.mean(axis=1), c.fractions, atol=1e-12)
         errors.append(np.abs(r.phi - ref.reshape(20, n, -1).mean(axis=2)).sum(axis=0).max())
     assert 1.8 < observed_order(cells, errors) < 2.3, errors
-    direct = solve_steady(c, None, 175.0, cells=200).phi
-    assert np.abs(solve_steady(c, None, 175.0, cells=200, method="krylov").phi
+    direct = solve_steady(c, None, Gamma=175.0, cells=200).phi
+    assert np.abs(solve_steady(c, None, Gamma=175.0, cells=200, method="krylov").phi
                   - direct).sum(axis=0).max() < 2 * errors[-1] + 1e-3
 
 
@@ -198,9 +199,9 @@ def test_krylov_needs_the_default_law():
 
     a = [1.0, 2.0]
     with pytest.raises(ValueError, match="method='krylov' needs the default law"):
-        solve_steady(a, [0.5, 0.5], 10.0, law=TabulatedLaw(a, s_matrix(a)), method="krylov")
+        solve_steady(a, [0.5, 0.5], Gamma=10.0, law=TabulatedLaw(a, s_matrix(a)), method="krylov")
     with pytest.raises(ValueError, match="method must be one of"):
-        solve_steady(a, [0.5, 0.5], 10.0, method="lu")
+        solve_steady(a, [0.5, 0.5], Gamma=10.0, method="lu")
 
 
 def test_gmres_helper_solves_a_nonsymmetric_system():

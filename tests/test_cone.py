@@ -26,22 +26,24 @@ def test_flow_is_discretely_divergence_free_in_cylindrical_form():
     assert g.deposition_rate() == pytest.approx(GEOM["Q"] / (np.pi * GEOM["R"] ** 2), rel=1e-12)
 
 
+@pytest.mark.fipy
 def test_fipy_mesh_carries_the_same_flow():
     """The FiPy engine's cylindrical mesh: face velocities times FiPy's face areas balance the
     inlet source and the base sink in every cell."""
     from fipy_seg.backends.fipy.compat import face_areas
-    from fipy_seg.backends.fipy.engine import _LayerMesh
+    from fipy_seg.backends.fipy.engine import LayerMesh
 
     g = cone.ConeGeometry(GEOM["R"], GEOM["r_feed"], GEOM["delta"], GEOM["Q"], 2.3, 24, 8)
-    lm = _LayerMesh(g)
+    lm = LayerMesh(g.edges, g.z_edges, cylindrical=True)
+    f = g.fluxes()
     mesh = lm.mesh
-    flux = (lm.face_velocity(1.0) * np.asarray(mesh.faceNormals)).sum(axis=0) * face_areas(mesh)
+    flux = (lm.velocity(f) * np.asarray(mesh.faceNormals)).sum(axis=0) * face_areas(mesh)
     cells = np.asarray(mesh.faceCellIDs.filled(-1))
     interior = cells[1] >= 0
     net = np.zeros(mesh.numberOfCells)
     np.add.at(net, cells[0, interior], flux[interior])
     np.add.at(net, cells[1, interior], -flux[interior])
-    net += lm.volume * (lm.sink(1.0) - lm.source(np.ones(1), 1.0)[0])
+    net += lm.volume * (lm.sink(f) - lm.source(f, np.ones(1))[0])
     np.testing.assert_allclose(net, 0.0, atol=1e-14 * GEOM["Q"])
 
 

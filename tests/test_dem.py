@@ -228,7 +228,7 @@ def _model_profiles(B=0.26, gamma_dot=40.0, D=3e-6, delta=0.012, cells=240):
     a = np.array([1e-3, 2e-3, 3e-3])
     d0 = 2e-3
     gamma = d0 * gamma_dot * delta / D
-    r = solve_steady(a / d0, [1 / 3] * 3, gamma, "mass", cells=cells, B=B)
+    r = solve_steady(a / d0, [1 / 3] * 3, Gamma=gamma, constraint="mass", cells=cells, B=B)
     z = (r.z + 1) * delta
     nz = z.size
     p = Profiles(z=z, dz=delta / cells, c=r.phi, phi=np.full(nz, 0.6), u=gamma_dot * z,
@@ -256,6 +256,7 @@ def test_calibration_recovers_B_from_a_model_steady_state(B):
     assert compare.distances(compare.on_dem_slabs(model, p), p, a)["L1_max"] < 0.02
 
 
+@pytest.mark.dem
 def test_tiny_preset_end_to_end(tmp_path):
     if shutil.which("liggghts") is None:
         if os.environ.get("FIPY_SEG_REQUIRE_LIGGGHTS"):

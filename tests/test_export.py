@@ -28,48 +28,21 @@ def heap_result():
 
 @pytest.fixture(scope="module")
 def chute_series():
-    return solve_periodic([1.0, 2.0], [0.5, 0.5], 10.0, cells=16, t_end=0.01, steady_tol=None,
+    return solve_periodic([1.0, 2.0], [0.5, 0.5], Gamma=10.0, cells=16, t_end=0.01, steady_tol=None,
                           record=True, progress=False)
 
 
-def _fipy_meshes():
-    from fipy_seg.backends.fipy.suite import fp
-
-    return [lambda: fp.Grid1D(nx=5, dx=0.2) + ((-1.0,),),
-            lambda: fp.Grid2D(nx=4, ny=3, dx=0.5, dy=0.25),
-            lambda: fp.CylindricalGrid2D(nr=3, nz=2, dr=0.5, dz=1.0) + ((0.5,), (0.0,)),
-            lambda: fp.Grid3D(nx=3, ny=2, nz=2, dx=1.0, dy=0.5, dz=0.25)]
-
-
-@pytest.mark.parametrize("index", range(4))
-def test_fipy_mesh_round_trip_through_vtu(tmp_path, index):
-    from fipy_seg.backends.fipy.compat import meshio_mesh
-
-    mesh = _fipy_meshes()[index]()
-    m = meshio_mesh(mesh)
-    values = np.arange(mesh.numberOfCells, dtype=float) ** 2
-    vectors = np.column_stack([values, -values, 2 * values])
-    path = export.write_vtu(tmp_path / "m.vtu", m, {"v": values, "vec": vectors})
-    back = meshio.read(path)
-    np.testing.assert_array_equal(back.points, m.points)
-    np.testing.assert_array_equal(back.cells[0].data, m.cells[0].data)
-    grid = pv.read(path)
-    np.testing.assert_array_equal(grid.cell_data["v"], values)
-    np.testing.assert_array_equal(grid.cell_data["vec"], vectors)
-    dim = mesh.dim
-    np.testing.assert_allclose(np.asarray(grid.cell_centers().points)[:, :dim],
-                               np.asarray(mesh.cellCenters).T, atol=1e-12)
-
-
+@pytest.mark.fipy
 def test_result_grids_order_cells_as_fipy_does(heap_result):
     """A result's own grid (no FiPy) has FiPy's cell order: its VTK cell centres are the
     FiPy mesh's cell centres, graded grids included."""
-    from fipy_seg.backends.fipy.engine import _LayerMesh
+    from fipy_seg.backends.fipy.engine import LayerMesh
 
     widths = np.geomspace(1.0, 3.0, 12)
     geom = heap.HeapGeometry(FIG1["L"], FIG1["delta"], FIG1["q"], 2.3, None, 5,
                              widths * FIG1["L"] / widths.sum())
-    fipy_centres = _LayerMesh(geom).cell_centres.T
+    mesh = LayerMesh(geom.edges, geom.z_edges, cylindrical=False).mesh
+    fipy_centres = np.asarray(mesh.cellCenters).T + [0.0, -FIG1["delta"]]
     vtk_centres = pv.wrap(geom.grid().meshio()).cell_centers().points[:, :2]
     np.testing.assert_allclose(vtk_centres, fipy_centres, atol=1e-12)
 
@@ -156,7 +129,7 @@ def test_stale_temporary_files_of_a_killed_write_are_cleaned(tmp_path):
 
 
 def test_saved_result_round_trip(tmp_path, heap_result, chute_series):
-    for result in (heap_result, chute_series, solve_steady([1, 2], [0.5, 0.5], 5.0)):
+    for result in (heap_result, chute_series, solve_steady([1, 2], [0.5, 0.5], Gamma=5.0)):
         path = save_result(result, tmp_path / type(result).__name__)
         back = load_result(path)
         assert type(back) is type(result)
@@ -232,16 +205,21 @@ def test_stopped_and_resumed_run_matches_the_uninterrupted_run(tmp_path):
     full = heap.solve_transient(**args)
     ckpt = tmp_path / "ckpt.npz"
 
-    def stop_at(t):                          # simulate a crash part-way through the run
+    from fipy_seg.geometries.fed_layer import LayerTransient
+
+    stage = LayerTransient.stage
+
+    def crashing(self, sigma, rhs, guess, t):     # a crash part-way through the run
         if t > 0.2:
             raise KeyboardInterrupt
+        return stage(self, sigma, rhs, guess, t)
 
-    with pytest.raises(KeyboardInterrupt):
-        heap.solve_transient(**args, rate=lambda t: (stop_at(t), 1.0)[1], checkpoint=ckpt,
-                             checkpoint_every=3)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(LayerTransient, "stage", crashing)
+        with pytest.raises(KeyboardInterrupt):
+            heap.solve_transient(**args, checkpoint=ckpt, checkpoint_every=3)
     assert ckpt.exists()
-    resumed = heap.solve_transient(**args, rate=lambda t: 1.0, checkpoint=ckpt,
-                                   checkpoint_every=3, resume=True)
+    resumed = heap.solve_transient(**args, checkpoint=ckpt, checkpoint_every=3, resume=True)
     np.testing.assert_allclose(resumed.phi, full.phi, rtol=0, atol=1e-12)
     assert resumed.diagnostics["steps"] == full.diagnostics["steps"]
 

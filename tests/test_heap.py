@@ -13,7 +13,6 @@ from fipy_seg import heap
 from fipy_seg.apps import accuracy
 from fipy_seg.base.paper import FIGURE1_FEED, FIGURE1_HEAP, FIGURE1_MIXTURE
 from fipy_seg.physics.kinematics import heap_feed_rate, heap_shear_rate, heap_velocity
-from fipy_seg.schemes.flowing_layer import LayerScheme
 
 FIG1 = FIGURE1_HEAP
 A = np.array(FIGURE1_MIXTURE["diameters"])
@@ -147,7 +146,7 @@ def test_first_order_along_the_flow_is_worse():
                    for d, f in zip(r.deposit, fine.deposit))
 
     second = heap.solve_steady(A, THIRDS, **FIG1, nx=200, nz=40)
-    first = heap.solve_steady(A, THIRDS, **FIG1, nx=200, nz=40, second_order=False)
+    first = heap.solve_steady(A, THIRDS, **FIG1, nx=200, nz=40, along="upwind")
     assert err(first) > 3 * err(second)
 
 
@@ -156,6 +155,7 @@ def test_krylov_and_direct_column_solvers_solve_the_same_equations():
     f = np.full(8, 1 / 8)
     direct = heap.solve_steady(d, f, **FIG1, nx=40, nz=10, method="direct")
     krylov = heap.solve_steady(d, f, **FIG1, nx=40, nz=10, method="krylov")
+    # each column to a scaled Newton residual of 1e-11: measured 1.2e-10 apart
     np.testing.assert_allclose(krylov.phi, direct.phi, atol=1e-9)
     assert krylov.parameters["column_solver"] == "krylov"
 
@@ -195,31 +195,7 @@ def test_the_transient_reaches_the_direct_steady_state():
     np.testing.assert_allclose(tr.deposit_average(), [0.2, 0.3, 0.5], atol=1e-8)
 
 
-def test_the_two_engines_take_the_same_implicit_step():
-    """FiPy's implicit Euler step and the scheme's implicit stage R(c) + V (c - c0)/dt = 0 are
-    one discrete equation: from the same state they agree to the sweep tolerance."""
-    start = heap.solve_transient(A, [0.2, 0.3, 0.5], **SMALL, t_end=0.3, progress=False)
-    c0 = start.phi
-    dt = 0.05
-    # one step: the deferred correction along the graded layer takes 76 sweeps here (19 on
-    # the uniform grid), more than the default allows before it halves the step
-    fipy = heap.solve_transient(A, [0.2, 0.3, 0.5], **SMALL, t_end=dt, initial=c0,
-                                engine="fipy", dt0=dt, dt_max=dt, tol=1e-13, max_sweeps=200,
-                                progress=False)
-    assert fipy.diagnostics["steps"] == 1
-    # on the graded grid of SMALL (FiPy's Grid2D takes the cell sizes)
-    geom = heap.HeapGeometry(FIG1["L"], FIG1["delta"], FIG1["q"], 2.3, None, None,
-                             widths=fipy.grid.widths(0), heights=fipy.grid.widths(1))
-    assert geom.nx > 24 and geom.nz > 6
-    from fipy_seg.physics.mixture import prepare_mixture
-
-    _, s, _ = prepare_mixture(A, [0.2, 0.3, 0.5])
-    scheme = LayerScheme(geom.fluxes(), s, FIG1["D"], rtol=1e-13)
-    volume = scheme.volume
-    numpy = scheme.stage(np.array([0.2, 0.3, 0.5]), 1 / dt, volume * c0 / dt, c0)
-    np.testing.assert_allclose(fipy.phi, numpy, atol=1e-10)
-
-
+@pytest.mark.fipy
 @pytest.mark.slow
 def test_the_fipy_engine_reaches_the_same_steady_state():
     """To steady state on FiPy: the direct solve's (on 24 x 6 equal cells: the graded grid

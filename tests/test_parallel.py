@@ -15,7 +15,6 @@ import pytest
 from fipy_seg import heap
 from fipy_seg.apps import mpirun
 from fipy_seg.physics.kinematics import heap_feed_rate
-from fipy_seg.results.result import BoundsWarning
 from fipy_seg.results.storage import load_result
 
 CASE = Path(__file__).resolve().parent.parent / "cases" / "heap_tridisperse.py"
@@ -23,6 +22,8 @@ CASE = Path(__file__).resolve().parent.parent / "cases" / "heap_tridisperse.py"
 # one and two ranks, so the runs agree to the solver tolerance
 GRID = dict(nx=40, nz=8, grading="uniform")
 T_END = 1.0
+
+pytestmark = [pytest.mark.mpi, pytest.mark.fipy]
 
 
 def _launcher(ranks):
@@ -53,9 +54,11 @@ def test_heap_case_under_mpirun_matches_the_serial_transient(tmp_path):
                                   engine="fipy", **GRID)
     assert serial.diagnostics["ranks"] == 1
     assert serial.diagnostics["steps"] == parallel.diagnostics["steps"]
-    # sweeps stop at a change below 1e-10 and GMRES at a relative residual of 1e-12
-    np.testing.assert_allclose(parallel.deposit, serial.deposit, rtol=0, atol=1e-8)
-    np.testing.assert_allclose(parallel.phi, serial.phi, rtol=0, atol=1e-8)
+    # each stage's sweeps stop at a change below 1e-10, GMRES at a relative residual of
+    # 1e-12 against LU serially: the two runs take the same steps and part by 6.8e-8
+    # (measured; slow Picard contraction makes a stage's error larger than its last change)
+    np.testing.assert_allclose(parallel.deposit, serial.deposit, rtol=0, atol=5e-7)
+    np.testing.assert_allclose(parallel.phi, serial.phi, rtol=0, atol=5e-7)
     assert parallel.diagnostics["max_sum_error"] < 1e-8
 
 
@@ -97,15 +100,13 @@ def test_cone_case_under_mpirun_exports_whole_meshes_once(tmp_path):
                                atol=1e-12)
     [(_, layer3d)] = load(tmp_path / "cone_layer3d.vtu")
     assert layer3d.n_cells == 40 * 8 * 8
-    # the FiPy path solves the classes one by one, each sweep to a change of 1e-10: the sum
-    # drifts by about 2e-9 here, above the bound tolerance, and both runs say so
-    with pytest.warns(BoundsWarning):
-        serial = cone.solve_transient([1e-3, 2e-3, 3e-3], [1 / 3] * 3, R=0.5, r_feed=0.03,
-                                      delta=0.01, Q=8.7e-4, D=1.4e-6, t_end=0.5, dt_max=5.0,
-                                      progress=False, engine="fipy", **grid)
-    assert parallel.diagnostics["max_sum_error"] == pytest.approx(
-        serial.diagnostics["max_sum_error"], rel=0.1)
-    np.testing.assert_allclose(parallel.deposit, serial.deposit, rtol=0, atol=1e-8)
+    # the TR-BDF2 stages on FiPy keep the sum within the bound tolerance (the implicit Euler
+    # sweeps of before drifted by 2e-9 here and warned): no warning on either run
+    serial = cone.solve_transient([1e-3, 2e-3, 3e-3], [1 / 3] * 3, R=0.5, r_feed=0.03,
+                                  delta=0.01, Q=8.7e-4, D=1.4e-6, t_end=0.5, dt_max=5.0,
+                                  progress=False, engine="fipy", **grid)
+    assert max(parallel.diagnostics["max_sum_error"], serial.diagnostics["max_sum_error"]) < 1e-9
+    np.testing.assert_allclose(parallel.deposit, serial.deposit, rtol=0, atol=5e-7)
 
 
 GRADED_CONE = """
@@ -181,9 +182,9 @@ def test_checkpoint_written_on_two_ranks_resumes_serially(tmp_path):
     subprocess.run([sys.executable, "-c", CHECKPOINTED, str(serial_file)], check=True,
                    capture_output=True, timeout=600)
     with np.load(parallel_file) as p, np.load(serial_file) as s:
-        assert p["values"].shape == s["values"].shape == (3, 40 * 8)
-        np.testing.assert_allclose(p["values"], s["values"], rtol=0, atol=1e-8)
-        assert float(p["time"]) == pytest.approx(0.5) and int(p["steps"]) == int(s["steps"])
+        assert p["y"].shape == s["y"].shape == (3, 8, 40)
+        np.testing.assert_allclose(p["y"], s["y"], rtol=0, atol=5e-7)
+        assert float(p["t"]) == pytest.approx(0.5) and int(p["steps"]) == int(s["steps"])
     args = dict(L=0.467, delta=0.01, q=5.2e-4, D=1.4e-6, t_end=1.0, dt_max=5.0, nx=40, nz=8,
                 grading="uniform", progress=False, resume=True, engine="fipy")
     from_parallel = heap.solve_transient([1e-3, 2e-3, 3e-3], [1 / 3] * 3, **args,
@@ -191,4 +192,4 @@ def test_checkpoint_written_on_two_ranks_resumes_serially(tmp_path):
     from_serial = heap.solve_transient([1e-3, 2e-3, 3e-3], [1 / 3] * 3, **args,
                                        checkpoint=str(serial_file))
     assert from_parallel.diagnostics["time"] == pytest.approx(1.0)
-    np.testing.assert_allclose(from_parallel.phi, from_serial.phi, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(from_parallel.phi, from_serial.phi, rtol=0, atol=5e-7)

@@ -89,10 +89,11 @@ def chute_row(group: str, n: int, cells: int | None, method: str = "auto",
     from fipy_seg.geometries.chute import solve_steady
 
     c = _chute_classes(n)
-    res, wall = _timed(lambda: solve_steady(c, None, gamma, "mass", cells=cells, method=method))
+    res, wall = _timed(lambda: solve_steady(c, None, Gamma=gamma, constraint="mass",
+                                            cells=cells, method=method))
     cells = res.z.size
-    ref = solve_steady(c, None, gamma, "mass", cells=8 * cells, method=method)
-    used = res.parameters["method"].rsplit("-", 1)[-1]
+    ref = solve_steady(c, None, Gamma=gamma, constraint="mass", cells=8 * cells, method=method)
+    used = res.parameters["column_solver"]
     return dict(group=group, solver=f"chute steady ({used})", n=n, cells=cells,
                 setting=f"Gamma {gamma:g}", wall_s=wall, steps="",
                 iterations=res.diagnostics["newton_iterations"], error=_l1(res.phi, ref.phi))
@@ -103,8 +104,10 @@ def chute_transient_row(label: str, n: int, kind: str, engine: str) -> dict:
 
     c = _chute_classes(n)
     solve = solve_periodic if kind == "periodic" else solve_marching
-    res, wall = _timed(lambda: solve(c, None, 30.0, cells=100, engine=engine, progress=False))
-    ref = solve_steady(c, None, 30.0, "mass" if kind == "periodic" else "flux", cells=100)
+    res, wall = _timed(lambda: solve(c, None, Gamma=30.0, cells=100, engine=engine,
+                                     progress=False))
+    ref = solve_steady(c, None, Gamma=30.0,
+                       constraint="mass" if kind == "periodic" else "flux", cells=100)
     d = res.diagnostics
     return dict(group="chute transient", solver=label, n=n, cells=100,
                 setting=f"{kind}, {engine}", wall_s=wall, steps=d["steps"],

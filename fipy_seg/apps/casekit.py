@@ -255,7 +255,8 @@ def chute_panels(out: Path, runs: Mapping[str, tuple], constraint: str, cells: i
 
     results = {}
     for label, (classes, gamma) in runs.items():
-        results[label] = solve_steady(classes, None, gamma, constraint, cells=cells)
+        results[label] = solve_steady(classes, None, Gamma=gamma, constraint=constraint,
+                                      cells=cells)
         stem = _stem(label)
         save_result(results[label], out / f"{stem}.npz")
         write_chute_csv(results[label], out / f"{stem}.csv")

@@ -2,14 +2,21 @@
 
 A sweep runs a case (``cases/*.py``, :mod:`fipy_seg.apps.cases`) once for every point
 of a parameter grid (the Cartesian product of the values given per parameter), each point in
-its own folder ``<out>/<point id>/`` holding the case's files and a ``summary.json``, and keeps
-an index table ``<out>/index.csv`` (one row per point: its parameters, status, wall time,
-folder and the case's scalar headline numbers).
+its own folder ``<out>/<point id>/`` holding the case's files, a ``point.json`` (what the
+folder holds: the case, the point's grid values and all its parameters) and a
+``summary.json``, and keeps an index table ``<out>/index.csv``: one row per point ever run
+into ``out`` (its parameters, status, wall time, folder and the case's scalar headline
+numbers). A later sweep into the same folder adds its points to the index; a point run again
+replaces its own row.
 
-* **Resumable.** A point is done when its folder holds a ``summary.json`` with the same case
-  and parameters; a rerun of the same sweep skips it. A point runs in ``<id>.partial/`` and
-  is renamed into place only when it succeeds, so an interrupted or failed point leaves no
-  folder that looks finished (and is run again next time).
+* **Point ids** (:func:`point_id`) are readable and unique: ``Gamma-10.0_sigma-0.4_c080b55a``,
+  the grid values in parameter-name order, then 8 hex digits of a SHA-256 of the exact
+  values, so two points whose values read alike still get two folders.
+* **Resumable.** A point is done when its folder's ``point.json`` and ``summary.json`` hold
+  the same case and exactly the same parameters; a rerun of the same sweep skips it. A point
+  runs in ``<id>.partial/`` and is renamed into place only when it succeeds, so an
+  interrupted or failed point leaves no folder that looks finished (and is run again next
+  time).
 * **Executors**, all through :class:`concurrent.futures.Executor`: ``"process"`` (a local
   process pool, the default), ``"serial"`` (one by one in this process) and ``"dask"`` (a
   Dask ``distributed`` cluster at ``address``, or a local one;
@@ -18,27 +25,38 @@ folder and the case's scalar headline numbers).
 
 Workers import the case script by path, so on a cluster the checkout must be visible at the
 same path on every node (a shared file system) and fipy_seg installed in the workers' Python.
+Local workers (the process pool, a local Dask cluster) start by importing the script that
+started the sweep (multiprocessing's spawn), so a script must call :func:`run_sweep` under
+``if __name__ == "__main__":``; a call outside it is refused at once with a ``RuntimeError``
+saying so, and a pool that breaks (a worker that died) stops the sweep with one such error
+rather than failing every point.
 """
 
 from __future__ import annotations
 
 import ast
 import csv
+import hashlib
+import inspect
 import itertools
 import json
 import os
 import re
 import shutil
+import sys
 import threading
 import time
+import tokenize
 import traceback
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from os import PathLike
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from tqdm.auto import tqdm
@@ -60,6 +78,17 @@ EXECUTORS = ("process", "serial", "dask")
 
 SUMMARY = "summary.json"
 INDEX = "index.csv"
+POINT = "point.json"
+"""In every point's folder: the case, the point's grid values and all its parameters."""
+
+HASH_DIGITS = 8
+"""Hex digits of the SHA-256 of the exact values that end every point id."""
+
+READABLE_CHARS = 100
+"""Longest readable part of a point id (file names stop at 255 bytes)."""
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.,+-]+")
+"""Runs of characters kept out of folder names (shell and file-system specials, spaces)."""
 
 
 def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
@@ -75,9 +104,36 @@ def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
 
 
 def point_id(point: Mapping[str, Any]) -> str:
-    """A folder name for a grid point, readable: ``Gamma-10_sigma-0.4``."""
-    text = "_".join(f"{name}-{value}" for name, value in point.items()) or "defaults"
-    return re.sub(r"[^\w.+-]+", "", text.replace(" ", ""))[:120]
+    """The folder name of a grid point: readable, and unique through a hash of its values.
+
+    ``name-value`` for each parameter in name order, joined by ``_``, then ``_`` and the first
+    :data:`HASH_DIGITS` hex digits of the SHA-256 of the point as JSON with sorted keys (the
+    exact values: ``10.0`` and ``10`` differ), e.g. ``Gamma-10.0_sigma-0.4_c080b55a``. A
+    sequence reads ``1.0,11.5``; each run of characters other than ASCII letters, digits and
+    ``_ . , + -`` becomes ``~``; the readable part is cut at :data:`READABLE_CHARS` and is
+    ``defaults`` for a point with no parameters.
+
+    Parameters
+    ----------
+    point : mapping
+        Parameter name -> value of one grid point.
+
+    Returns
+    -------
+    str
+        The id. The readable part alone can repeat (cut, or values that read alike); the hash
+        keeps ids of different points apart. The same values in any order give the same id.
+    """
+    text = "_".join(f"{name}-{_readable(point[name])}" for name in sorted(point))
+    text = _UNSAFE.sub("~", text)[:READABLE_CHARS] or "defaults"
+    exact = json.dumps(dict(point), sort_keys=True, separators=(",", ":"), default=str)
+    return f"{text}_{hashlib.sha256(exact.encode()).hexdigest()[:HASH_DIGITS]}"
+
+
+def _readable(value: Any) -> str:
+    if isinstance(value, (tuple, list)):
+        return ",".join(_readable(v) for v in value)
+    return str(value)
 
 
 def parse_grid(items: Sequence[str], parameters: Mapping[str, Parameter]
@@ -105,7 +161,8 @@ def parse_grid(items: Sequence[str], parameters: Mapping[str, Parameter]
 
 @dataclass
 class SweepReport:
-    """What a sweep did: the index rows (one per point, in grid order) and the counts."""
+    """What a sweep did: its points' index rows (one per point, in grid order), the counts,
+    and the rows that earlier sweeps into the same folder left in the index."""
 
     out: Path
     rows: list[dict[str, Any]]
@@ -113,10 +170,25 @@ class SweepReport:
     skipped: int = 0
     failed: int = 0
     errors: dict[str, str] = field(default_factory=dict)
+    earlier: list[dict[str, str]] = field(default_factory=list)
 
     @property
     def index(self) -> Path:
         return self.out / INDEX
+
+    @property
+    def index_rows(self) -> list[dict[str, Any]]:
+        """The rows ``index.csv`` holds: the earlier rows in their order, each replaced by this
+        sweep's row of the same id, then this sweep's other points; one row per id."""
+        new = {row["id"]: row for row in self.rows if row}
+        merged, seen = [], set()
+        for row in self.earlier:
+            pid = row.get("id")
+            if pid in seen:
+                continue
+            seen.add(pid)
+            merged.append(new.get(pid, row))
+        return merged + [row for pid, row in new.items() if pid not in seen]
 
 
 def _canonical(value: Any) -> Any:
@@ -124,29 +196,61 @@ def _canonical(value: Any) -> Any:
     return json.loads(json.dumps(value, default=str))
 
 
-def _done(folder: Path, case: str, params: Mapping[str, Any]) -> dict | None:
-    """The saved summary of a finished point, or None if the point has to run."""
+def _read_json(path: Path) -> dict | None:
     try:
-        saved = json.loads((folder / SUMMARY).read_text())
+        saved = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    if saved.get("case") != case or saved.get("parameters") != _canonical(dict(params)):
+    return saved if isinstance(saved, dict) else None
+
+
+def _done(folder: Path, case: str, point: Mapping[str, Any], params: Mapping[str, Any]
+          ) -> dict | None:
+    """The saved summary of a finished point, or None if the point has to run.
+
+    Finished means the folder says it holds exactly this point: its ``point.json`` and
+    ``summary.json`` give this case and these parameters (a folder name alone could be shared).
+    """
+    holds, saved = _read_json(folder / POINT), _read_json(folder / SUMMARY)
+    if holds is None or saved is None:
+        return None
+    exact = _canonical(dict(params))
+    if (holds.get("case"), holds.get("point"), holds.get("parameters")) != \
+            (case, _canonical(dict(point)), exact):
+        return None
+    if saved.get("case") != case or saved.get("parameters") != exact:
         return None
     return saved
 
 
-def run_point(case_path: str, params: dict[str, Any], folder: str) -> dict[str, Any]:
+def _check_folder(folder: Path, point: Mapping[str, Any]) -> None:
+    """``ValueError`` if ``folder`` holds another point (two points with one id: the hash
+    collided), rather than overwriting that point's results."""
+    holds = _read_json(folder / POINT)
+    if holds is not None and holds.get("point") != _canonical(dict(point)):
+        raise ValueError(f"{folder} holds the point {holds.get('point')}, not {dict(point)}: "
+                         "two points share a folder id; sweep into another folder")
+
+
+def run_point(case_path: str, params: dict[str, Any], folder: str,
+              point: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run one case with ``params`` (all its parameters) into ``folder``, atomically.
 
     The case writes into ``<folder>.partial``, which becomes ``folder`` when it succeeds;
     the returned record (also ``summary.json``) holds the case name, parameters, the case's
-    summary and the wall time. Runs in a worker: everything it needs is in its arguments.
+    summary and the wall time. ``point.json`` (the case, ``point``: the grid values, by
+    default all of ``params``, and ``params``) is written first, so that even an unfinished
+    folder says what it holds. Runs in a worker: everything it needs is in its arguments.
     """
     module = load_case(case_path)
     folder = Path(folder)
     partial = folder.with_name(folder.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
+    holds = {"id": folder.name, "case": Path(case_path).stem,
+             "point": _canonical(params if point is None else point),
+             "parameters": _canonical(params)}
+    (partial / POINT).write_text(json.dumps(holds, indent=1))
     start = time.perf_counter()
     try:
         summary = module.run(partial, **params)
@@ -243,17 +347,29 @@ def _executor(kind: str, workers: int | None, address: str | None):
 
 
 def _outcomes(kind: str, workers: int | None, address: str | None, path: Path,
-              pending: dict[int, dict], folders: list[Path]) -> Iterator[tuple[int, Any]]:
-    """(point index, record or the exception it raised), as the points finish."""
+              pending: dict[int, tuple[dict, dict, Path]]) -> Iterator[tuple[int, Any]]:
+    """(point index, record or the exception it raised), as the points finish; ``pending``
+    maps a point's index to its grid values, all its parameters and its folder."""
     if kind == "serial":
-        for k, params in pending.items():
-            yield k, _attempt(run_point, str(path), params, str(folders[k]))
+        for k, (point, params, folder) in pending.items():
+            yield k, _attempt(run_point, str(path), params, str(folder), point)
         return
     with _executor(kind, workers, address) as pool:
-        futures = {pool.submit(run_point, str(path), params, str(folders[k])): k
-                   for k, params in pending.items()}
+        futures = {pool.submit(run_point, str(path), params, str(folder), point): k
+                   for k, (point, params, folder) in pending.items()}
+        left = len(futures)
         for future in as_completed(futures):
-            yield futures[future], _attempt(future.result)
+            try:
+                outcome = future.result()
+            except BrokenProcessPool:
+                # a dead worker breaks the whole pool: every point still queued would fail
+                # the same way, so stop with the likely reasons instead of one "failed" row
+                # each (BrokenProcessPool's own text says no more than this message)
+                raise RuntimeError(_broken_pool_message(left, len(futures))) from None
+            except Exception as err:  # noqa: BLE001 - one bad point must not stop a sweep
+                outcome = err
+            left -= 1
+            yield futures[future], outcome
 
 
 def _attempt(fn, *args) -> Any:
@@ -261,6 +377,100 @@ def _attempt(fn, *args) -> Any:
         return fn(*args)
     except Exception as err:  # noqa: BLE001 - one bad point must not stop a sweep
         return err
+
+
+GUARD_EXAMPLE = 'if __name__ == "__main__":\n    run_sweep(...)'
+"""How a script must call :func:`run_sweep` when the sweep runs on local worker processes."""
+
+_WHY_GUARD = ("Worker processes start by importing the script that started the sweep "
+              "(multiprocessing's spawn start method), so a call outside the guard runs the "
+              "sweep again in every worker and the pool breaks before any point runs. Call it "
+              "under the guard:\n\n" + "".join(f"    {line}\n" for line in
+                                              GUARD_EXAMPLE.splitlines()))
+
+
+def _broken_pool_message(left: int, total: int) -> str:
+    return (f"the sweep's process pool broke: a worker process ended abruptly, {left} of "
+            f"{total} points did not run (the finished ones are kept; a rerun resumes). A "
+            "worker ends so when it is killed (out of memory, a crash inside the case: run "
+            "one point with executor='serial' to see it) or when it cannot start, most often "
+            "because the script calls run_sweep outside an `if __name__ == \"__main__\":` "
+            "block. " + _WHY_GUARD)
+
+
+def _check_main_guard(executor: str, address: str | None) -> None:
+    """``RuntimeError`` if this call would run again in every worker the sweep starts.
+
+    Workers started by multiprocessing's spawn method (the process pool, a local Dask
+    cluster) first run the main script again, as ``__mp_main__``. A call of run_sweep outside
+    ``if __name__ == "__main__":`` then repeats in each of them and breaks the pool before
+    any point runs (every point used to fail with ``BrokenProcessPool``). Refused here, before
+    any work: in a worker that is importing the script (a module-level frame of
+    ``__mp_main__`` calls this), and in the main process when the main script's module-level
+    statement that leads here lies outside every guard.
+    """
+    # (file, line, globals) of the module-level statements on the stack, innermost first;
+    # no frame objects are kept, so no reference cycle through this function's locals
+    calls = []
+    frame = inspect.currentframe()
+    while frame is not None:
+        if frame.f_code.co_name == "<module>":
+            calls.append((frame.f_code.co_filename, frame.f_lineno, frame.f_globals))
+        frame = frame.f_back
+    del frame
+    for filename, line, names in calls:
+        if names.get("__name__") == "__mp_main__":
+            raise RuntimeError(f"run_sweep is called while a worker process imports the main "
+                               f"script ({filename}, line {line}), outside an "
+                               "`if __name__ == \"__main__\":` block. " + _WHY_GUARD)
+    if executor == "serial" or (executor == "dask" and address is not None):
+        return                                # no local worker processes to start
+    main = sys.modules.get("__main__")
+    if main is None or not _spawn_reruns(main):
+        return
+    for filename, line, names in calls:
+        if names is vars(main):
+            if _outside_guard(filename, line):
+                raise RuntimeError(f"run_sweep(executor={executor!r}) is called from "
+                                   f"{filename}, line {line}, outside an "
+                                   "`if __name__ == \"__main__\":` block. " + _WHY_GUARD)
+            return
+
+
+def _spawn_reruns(main: ModuleType) -> bool:
+    """Whether multiprocessing's spawn runs the main module again in each new process (the
+    rules of ``multiprocessing.spawn.get_preparation_data`` and ``_fixup_main_from_*``: not
+    a package's ``__main__``, not an interactive session without a file, not IPython)."""
+    name = getattr(getattr(main, "__spec__", None), "name", None)
+    if name is not None:
+        return name != "__main__" and not name.endswith(".__main__")
+    path = getattr(main, "__file__", None)
+    return path is not None and Path(path).stem != "ipython"
+
+
+def _outside_guard(filename: str, line: int) -> bool:
+    """Whether ``line`` of the script ``filename`` lies outside every
+    ``if __name__ == "__main__":`` block (False when the source cannot be read: no verdict,
+    so the broken-pool error is the fallback)."""
+    try:
+        with tokenize.open(filename) as fh:
+            tree = ast.parse(fh.read())
+    except (OSError, SyntaxError, ValueError):
+        return False
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Compare) \
+                and len(node.test.ops) == 1:
+            sides = (node.test.left, node.test.comparators[0])
+            names = [isinstance(n, ast.Name) and n.id == "__name__" for n in sides]
+            mains = [isinstance(n, ast.Constant) and n.value == "__main__" for n in sides]
+            if sorted(names) != [False, True] or [not n for n in names] != mains:
+                continue
+            op = node.test.ops[0]
+            block = node.body if isinstance(op, ast.Eq) else \
+                node.orelse if isinstance(op, ast.NotEq) else []
+            if block and block[0].lineno <= line <= block[-1].end_lineno:
+                return False
+    return True
 
 
 def run_sweep(case: str | PathLike, grid: Mapping[str, Sequence[Any]],
@@ -293,12 +503,24 @@ def run_sweep(case: str | PathLike, grid: Mapping[str, Sequence[Any]],
     Returns
     -------
     SweepReport
-        ``rows`` (the index, one dict per point), counts ran/skipped/failed and the error of
-        each failed point. Failed points are recorded, not raised; the index is rewritten
-        (atomically) as points finish.
+        ``rows`` (this sweep's index rows, one dict per point, in grid order), counts
+        ran/skipped/failed and the error of each failed point. Failed points are recorded,
+        not raised; ``index.csv`` (the rows of earlier sweeps into ``out`` merged with these,
+        :attr:`SweepReport.index_rows`) is rewritten atomically as points finish.
+
+    Raises
+    ------
+    RuntimeError
+        The call would run again in every local worker (a script without
+        ``if __name__ == "__main__":``, see :data:`GUARD_EXAMPLE`), checked before any work;
+        or the process pool broke while the sweep ran (the points finished are kept).
+    ValueError
+        Bad names, values, executor or workers; ``out/index.csv`` is not a sweep index; a
+        point's folder holds another point.
     """
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
+    _check_main_guard(executor, address)
     workers = optional(integer, "workers", workers, 1)
     path = find_case(str(case))
     module = load_case(path)
@@ -323,21 +545,21 @@ def run_sweep(case: str | PathLike, grid: Mapping[str, Sequence[Any]],
 def _sweep(out: Path, path: Path, points: list[dict], ids: list[str], base: dict,
            executor: str, workers: int | None, address: str | None,
            progress: bool | None) -> SweepReport:
-    report = SweepReport(out, [{}] * len(points))
+    report = SweepReport(out, [{}] * len(points), earlier=_earlier_rows(out))
     pending = {}
     for k, (point, pid) in enumerate(zip(points, ids)):
         params = {**base, **point}
-        saved = _done(out / pid, path.stem, params)
+        saved = _done(out / pid, path.stem, point, params)
         if saved is not None:
             report.rows[k] = _row(pid, point, "done", saved)
             report.skipped += 1
         else:
-            pending[k] = params
+            _check_folder(out / pid, point)
+            pending[k] = (point, params, out / pid)
     bar = tqdm(total=len(points), initial=report.skipped, unit="case", leave=False,
                disable=None if progress is None else not progress)
     try:
-        for k, outcome in _outcomes(executor, workers, address, path, pending,
-                                    [out / pid for pid in ids]):
+        for k, outcome in _outcomes(executor, workers, address, path, pending):
             if isinstance(outcome, Exception):
                 report.errors[ids[k]] = "".join(traceback.format_exception_only(outcome)).strip()
                 report.rows[k] = _row(ids[k], points[k], "failed", None, report.errors[ids[k]])
@@ -370,14 +592,39 @@ def _cell(value: Any) -> Any:
         json.dumps(value)
 
 
+def _earlier_rows(out: Path) -> list[dict[str, str]]:
+    """The rows of the index earlier sweeps left in ``out`` (kept when it is rewritten);
+    ``ValueError`` if ``out/index.csv`` is some other table, rather than overwriting it."""
+    if not (out / INDEX).exists():
+        return []
+    # cells beyond the header (key None) cannot be written back under any column
+    rows = [{k: v for k, v in row.items() if k is not None} for row in load_index(out)]
+    if rows and "id" not in rows[0]:
+        raise ValueError(f"{out / INDEX} is not a sweep index (no id column); "
+                         "sweep into another folder")
+    return rows
+
+
+def _merge_columns(columns: list[str], more: Sequence[str]) -> list[str]:
+    """``columns`` and the names of ``more`` it lacks, each put before the next name of
+    ``more`` that ``columns`` has, so that a new parameter lands among the parameters and
+    ``error`` and ``folder`` stay last."""
+    merged = list(columns)
+    for k, name in enumerate(more):
+        if name not in merged:
+            later = next((merged.index(n) for n in more[k + 1:] if n in merged), len(merged))
+            merged.insert(later, name)
+    return merged
+
+
 def _write_index(report: SweepReport) -> None:
-    rows = [r for r in report.rows if r]
+    rows = report.index_rows
     columns: list[str] = []
-    for row in rows:
-        columns += [c for c in row if c not in columns]
+    for names in dict.fromkeys(tuple(row) for row in rows):
+        columns = _merge_columns(columns, names)
     with atomic_path(report.index) as tmp:
         with open(tmp, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=columns)
+            writer = csv.DictWriter(fh, fieldnames=columns, restval="")
             writer.writeheader()
             writer.writerows(rows)
 
@@ -386,8 +633,3 @@ def load_index(out: str | PathLike) -> list[dict[str, str]]:
     """The rows of a sweep's ``index.csv`` (strings, as CSV holds them)."""
     with open(Path(out) / INDEX, newline="") as fh:
         return list(csv.DictReader(fh))
-
-
-def load_point(out: str | PathLike, pid: str) -> dict[str, Any]:
-    """The ``summary.json`` record of one finished point."""
-    return json.loads((Path(out) / pid / SUMMARY).read_text())

@@ -193,7 +193,8 @@ def model_profile(p: Profiles, diameters: NDArray, law: PercolationLaw | None = 
         scaled = law
     else:                                             # a table in metres -> units of d0
         scaled = TabulatedLaw(np.asarray(law.diameters) / d0, np.asarray(law.table) / d0)
-    result = solve_steady(np.asarray(diameters) / d0, fractions, gamma, "mass", cells=cells,
+    result = solve_steady(np.asarray(diameters) / d0, fractions, Gamma=gamma, constraint="mass",
+    cells=cells,
                           profile=prof, law=scaled)
     return result, {"d0": d0, "Gamma": gamma, "shear_rate": shear_mean, "D": d_mean}
 

@@ -20,11 +20,12 @@ Three solvers, all on the same discretisation (:mod:`fipy_seg.schemes.pairflux`)
   role of time, ``u(zeta) d phi/dx + ... = ...`` with x in units of u_s delta^2 / D (u_s the
   surface velocity); its far-downstream limit satisfies the flux constraint.
 
-The transients run on the adaptive TR-BDF2 engine (:mod:`fipy_seg.stepping.trbdf2`,
-``engine="numpy"``, the default) or on FiPy (``engine="fipy"``: implicit Euler with sweeps,
-:mod:`fipy_seg.backends.fipy.terms`; the reference path and the MPI route). Only the FiPy engine
-imports
-FiPy.
+A :class:`ChuteProblem` holds the mixture, the closures, the profile, the grid and the
+scheme options, validated once; :func:`steady` and :func:`transient` solve it, and the three
+functions above are conveniences that build it. The transients take adaptive TR-BDF2 steps
+(:mod:`fipy_seg.stepping.trbdf2`) whose implicit stages are solved by the numpy cell solver
+(``engine="numpy"``, the default) or by FiPy sweeps (``engine="fipy"``,
+:mod:`fipy_seg.backends.fipy.engine`; the MPI route). Only the FiPy engine imports FiPy.
 """
 
 from __future__ import annotations
@@ -47,11 +48,16 @@ from fipy_seg.schemes.chute_cells import (
     ZeroFluxSystem,
     solve_zero_flux,
 )
-from fipy_seg.stepping.settings import MarchSettings, check_run_length, march_settings
-from fipy_seg.stepping.trbdf2 import integrate
+from fipy_seg.stepping.settings import (
+    MarchSettings,
+    check_run_length,
+    march_settings,
+    split_run_options,
+)
+from fipy_seg.stepping.trbdf2 import StageCounts, fingerprint, integrate
 
-__all__ = ["solve_steady", "solve_periodic", "solve_marching", "gamma_number", "CONSTRAINTS",
-           "MIN_CELLS", "ENGINES"]
+__all__ = ["ChuteProblem", "steady", "transient", "solve_steady", "solve_periodic",
+           "solve_marching", "gamma_number", "CONSTRAINTS", "MIN_CELLS", "ENGINES"]
 
 CONSTRAINTS = ("mass", "flux")
 """``"mass"``: eq. 3.9, a periodic chute; ``"flux"``: eq. 3.7, a long chute with inflow."""
@@ -102,52 +108,16 @@ def _choose_method(method: str, n: int, law: PercolationLaw, fitted: bool) -> st
     return method
 
 
-def prepare(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None, Gamma: Any,
-            cells: Any, constraint: str = "mass", profile: str | ChuteProfile = "linear",
-            B: Any = 0.26, law: PercolationLaw | None = None, fitted: Any = True,
-            method: str = "auto") -> tuple[SizeClasses, np.ndarray, ChuteProfile,
-                                           PercolationLaw, dict]:
-    """Validate chute inputs before any work; return (classes, S matrix, profile, law,
-    parameters).
-
-    ``diameters`` may be a :class:`SizeClasses` (then ``fractions`` must be None); ``cells``
-    None picks :func:`default_cells` (times :data:`KRYLOV_CELLS` on the Krylov path), stored
-    in ``parameters["cells"]`` with the method. Raises ``TypeError``/``ValueError`` naming
-    the argument and the expected range, also for a problem too large to build
-    (:func:`fipy_seg.base.checks.problem_size`).
-    """
-    classes, s, law = prepare_mixture(diameters, fractions, B, law)
-    Gamma = check.nonnegative("Gamma", Gamma)
-    if cells is not None:
-        cells = check.integer("cells", cells, MIN_CELLS)
-    check.choice("constraint", constraint, CONSTRAINTS)
-    prof = chute_profile(profile)
-    method = _choose_method(method, classes.n, law, check.flag("fitted", fitted))
-    automatic = cells is None
-    if automatic:
-        cells = default_cells(s, Gamma, prof)
-        if method == "krylov":
-            cells = _multiple_of_8(KRYLOV_CELLS * cells)
-    check.problem_size(cells, classes.n, BYTES_PER_UNKNOWN * (classes.n if method == "direct"
-                                                               else 1), automatic,
-                       "pass cells= to set the grid explicitly")
-    params = {"Gamma": Gamma, "cells": int(cells), "constraint": constraint,
-              "profile": prof.name, "law": repr(law), "method": method, "fitted": fitted}
-    return classes, s, prof, law, params
-
-
-def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None,
-                 Gamma: float = 10.0, constraint: str = "mass", cells: int | None = None,
-                 profile: str | ChuteProfile = "linear", B: float = 0.26,
-                 law: PercolationLaw | None = None, fitted: bool = True,
-                 tol: float = 1e-10, method: str = "auto") -> ChuteResult:
-    """Steady, fully developed chute profile (eq. 3.6 with eq. 3.9 or 3.7).
+class ChuteProblem:
+    """A chute (module docstring): mixture, closures, velocity profile, grid and scheme
+    options, validated on construction and immutable (assigning an attribute raises
+    ``AttributeError``).
 
     Parameters
     ----------
     diameters : array_like (n,) or SizeClasses
         Dimensionless diameters a_i/d0 (n >= 2), or binned classes from
-        :func:`fipy_seg.physics.sizes.bin_distribution`.
+        :func:`fipy_seg.physics.sizes.bin_distribution` (then ``fractions`` is None).
     fractions : array_like (n,)
         Overall volume fractions f_i (sum 1; renormalised with a warning within 1e-6).
     Gamma : float
@@ -168,36 +138,101 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
         Any antisymmetric S(a_i, a_j) (dimensionless, in units of d0); overrides ``B``.
     fitted : bool
         Exponentially fitted pair fluxes (second order) or pair upwinding (first order).
-    tol : float
-        Newton converges when every equation's residual, relative to the size of its terms,
-        is below this; otherwise ``ConvergenceError``.
     method : {"auto", "direct", "krylov"}
         "direct": Newton with the sparse LU of the dense-block Jacobian (any law; cost grows
-        as n^2-n^3 in classes). "krylov": for the default law only, one fitted weight per face
-        (:class:`fipy_seg.schemes.pairflux.SharedWeightLogFlux`, still second order and identical
-        for
-        two classes) and Newton-Krylov with O(n) flux and Jacobian products; its default
-        cells are :data:`KRYLOV_CELLS` times more for the same accuracy. "auto" (default):
-        "krylov" from :data:`KRYLOV_FROM` classes up where the law allows it, else "direct".
+        as n^2-n^3 in classes). "krylov": for the default law only, one fitted weight per
+        face (:class:`fipy_seg.schemes.pairflux.SharedWeightLogFlux`, still second order and
+        identical for two classes) and Newton-Krylov with O(n) flux and Jacobian products;
+        its default cells are :data:`KRYLOV_CELLS` times more for the same accuracy. "auto"
+        (default): "krylov" from :data:`KRYLOV_FROM` classes up where the law allows it,
+        else "direct". ``column_solver`` holds what it resolved to.
 
-    Returns
-    -------
-    ChuteResult
-        ``.z`` cell centres (-1 base .. 0 surface), ``.phi`` (n, cells), ``.mean_diameter``,
-        ``.top_average``/``.bottom_average`` (eq. 3.10), and diagnostics.
+    Raises
+    ------
+    TypeError, ValueError
+        Naming the argument and the expected range, also for a problem too large to build
+        (:func:`fipy_seg.base.checks.problem_size`).
     """
-    classes, s, prof, law, params = prepare(diameters, fractions, Gamma, cells, constraint,
-                                            profile, B, law, fitted, method)
-    tol = check.positive("tol", tol)
-    cells, method = params["cells"], params["method"]
-    weight = prof.velocity if constraint == "flux" else np.ones_like
-    krylov = (classes.diameters, law.B) if method == "krylov" else None
-    phi, report = solve_zero_flux(s, classes.fractions, float(Gamma), prof.shear, weight,
-                                  cells, fitted=fitted, tol=tol, krylov_law=krylov)
-    params.update(method=f"steady-newton-{method}", tol=tol)
-    return _result(phi, classes, s, params, weight, prof, newton_iterations=report.iterations,
-                   residual=report.residual, continuation_steps=report.continuation_steps,
-                   grids=report.grids)
+
+    def __init__(self, diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None,
+                 *, Gamma: float = 10.0, constraint: str = "mass", cells: int | None = None,
+                 profile: str | ChuteProfile = "linear", B: float = 0.26,
+                 law: PercolationLaw | None = None, fitted: bool = True,
+                 method: str = "auto") -> None:
+        self.classes, self.s, self.law = prepare_mixture(diameters, fractions, B, law)
+        self.Gamma = check.nonnegative("Gamma", Gamma)
+        if cells is not None:
+            cells = check.integer("cells", cells, MIN_CELLS)
+        self.constraint = check.choice("constraint", constraint, CONSTRAINTS)
+        self.profile = chute_profile(profile)
+        self.fitted = check.flag("fitted", fitted)
+        self.method = check.choice("method", method, ("auto", "direct", "krylov"))
+        self.column_solver = _choose_method(method, self.classes.n, self.law, self.fitted)
+        automatic = cells is None
+        if automatic:
+            cells = default_cells(self.s, self.Gamma, self.profile)
+            if self.column_solver == "krylov":
+                cells = _multiple_of_8(KRYLOV_CELLS * cells)
+        check.problem_size(cells, self.classes.n,
+                           BYTES_PER_UNKNOWN * (self.classes.n
+                                                if self.column_solver == "direct" else 1),
+                           automatic, "pass cells= to set the grid explicitly")
+        self.cells = int(cells)
+        self._frozen = True
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if getattr(self, "_frozen", False):
+            raise AttributeError(f"a ChuteProblem is immutable; build a new one (it cannot "
+                                 f"change {name!r})")
+        object.__setattr__(self, name, value)
+
+    @property
+    def record(self) -> dict[str, Any]:
+        """The problem's parameters as plain values (a result's ``parameters``)."""
+        return {"Gamma": self.Gamma, "cells": self.cells, "constraint": self.constraint,
+                "profile": self.profile.name, "law": repr(self.law), "method": self.method,
+                "column_solver": self.column_solver, "fitted": self.fitted}
+
+    def fingerprint(self) -> str:
+        """A hash of the record and the mixture (checkpoints of another problem are
+        refused)."""
+        return fingerprint({"kind": "chute", **self.record,
+                            "diameters": self.classes.diameters.tolist(),
+                            "fractions": self.classes.fractions.tolist()})
+
+    @property
+    def z(self) -> np.ndarray:
+        """Cell centres across the layer, z/delta in (-1, 0)."""
+        return -1.0 + (np.arange(self.cells) + 0.5) / self.cells
+
+    def weight(self, constraint: str | None = None) -> np.ndarray:
+        """Per-cell weight of the constraint (and the transient coefficient): 1 for the
+        mass constraint, u(z)/u_s for the flux constraint."""
+        if (constraint or self.constraint) == "flux":
+            return np.asarray(self.profile.velocity(self.z), float)
+        return np.ones(self.cells)
+
+    def cell_system(self, weight: np.ndarray, tol: float) -> ChuteCells:
+        """The chute's cell balances (numpy engine) with transient coefficient ``weight``."""
+        c = self.classes
+        if self.column_solver == "krylov":
+            faces = KrylovZeroFluxSystem(c.diameters, self.law.B, c.fractions, self.Gamma,
+                                         self.profile.shear, np.ones_like, self.cells)
+        else:
+            faces = ZeroFluxSystem(self.s, c.fractions, self.Gamma, self.profile.shear,
+                                   np.ones_like, self.cells, self.fitted)
+        return ChuteCells(faces, weight, tol)
+
+    def result(self, phi: np.ndarray, parameters: dict, weight: np.ndarray,
+               **diagnostics: Any) -> ChuteResult:
+        """A result of this problem, with the error of the constraint that ``weight``
+        defines."""
+        grid = chute_grid(phi.shape[1], self.Gamma, self.profile)
+        constraint_error = phi @ weight / weight.sum() - self.classes.fractions
+        diagnostics.update(mixture_diagnostics(phi),
+                           constraint_error=float(np.abs(constraint_error).max()))
+        return ChuteResult(grid=grid, phi=phi, classes=self.classes, parameters=parameters,
+                           diagnostics=diagnostics, s=self.s)
 
 
 def chute_grid(cells: int, Gamma: float, profile: ChuteProfile) -> Grid:
@@ -209,86 +244,115 @@ def chute_grid(cells: int, Gamma: float, profile: ChuteProfile) -> Grid:
                 Gamma * profile.shear(z))
 
 
-def _result(phi: np.ndarray, classes: SizeClasses, s: np.ndarray, params: dict, weight,
-            prof: ChuteProfile, **diagnostics) -> ChuteResult:
-    grid = chute_grid(phi.shape[1], params["Gamma"], prof)
-    w = np.asarray(weight(grid.along), dtype=float) * np.ones(phi.shape[1])
-    constraint_error = phi @ w / w.sum() - classes.fractions
-    diagnostics.update(mixture_diagnostics(phi),
-                       constraint_error=float(np.abs(constraint_error).max()))
-    return ChuteResult(grid=grid, phi=phi, classes=classes, parameters=params,
-                       diagnostics=diagnostics, s=s)
+def steady(problem: ChuteProblem, tol: float = 1e-10) -> ChuteResult:
+    """The steady profile of ``problem`` (direct Newton solve with grid sequencing and
+    continuation in Gamma, :func:`fipy_seg.schemes.chute_cells.solve_zero_flux`); ``tol``:
+    every equation's residual relative to the size of its terms."""
+    tol = check.positive("tol", tol)
+    p, c = problem, problem.classes
+    weight = p.profile.velocity if p.constraint == "flux" else np.ones_like
+    krylov = (c.diameters, p.law.B) if p.column_solver == "krylov" else None
+    phi, report = solve_zero_flux(p.s, c.fractions, float(p.Gamma), p.profile.shear, weight,
+                                  p.cells, fitted=p.fitted, tol=tol, krylov_law=krylov)
+    parameters = dict(p.record, solve="steady-newton", tol=tol)
+    return p.result(phi, parameters, p.weight(), newton_iterations=report.iterations,
+                    residual=report.residual, continuation_steps=report.continuation_steps,
+                    grids=report.grids)
 
 
-def _cell_system(classes: SizeClasses, s: np.ndarray, prof: ChuteProfile, law, params: dict,
-                 weight: np.ndarray, tol: float) -> ChuteCells:
-    """The chute's cell balances on the method's discretisation."""
-    cells, gamma = params["cells"], params["Gamma"]
-    if params["method"] == "krylov":
-        faces = KrylovZeroFluxSystem(classes.diameters, law.B, classes.fractions, gamma,
-                                     prof.shear, np.ones_like, cells)
-    else:
-        faces = ZeroFluxSystem(s, classes.fractions, gamma, prof.shear, np.ones_like, cells,
-                               params["fitted"])
-    return ChuteCells(faces, weight, tol)
-
-
-def _transient(classes, s, prof, law, params: dict, weight: np.ndarray, t_end, steady_tol,
-               engine: str, settings: MarchSettings, label: str):
-    """Run a chute transient on either engine; returns (phi, report-like diagnostics,
-    times, frames)."""
-    cells = params["cells"]
-    initial = np.repeat(classes.fractions[:, None], cells, axis=1)
+def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
+              engine: str = "numpy", settings: MarchSettings | None = None,
+              **options: Any) -> ChuteResult:
+    """A transient of ``problem`` from well mixed: with the mass constraint a periodic chute
+    in time t [delta^2/D] (no-flux walls; :func:`solve_periodic`), with the flux constraint a
+    march down a long chute in x [u_s delta^2/D] (:func:`solve_marching`, without its
+    development length)."""
+    marching = problem.constraint == "flux"
+    unit, name = ("u_s delta^2/D", "x_end") if marching else ("delta^2/D", "t_end")
+    t_end, steady_tol = check_run_length(t_end, steady_tol, unit, name)
+    check.choice("engine", engine, ENGINES)
+    settings = march_settings(settings, engine=engine, **options)
+    p, n = problem, problem.classes.n
+    weight = p.weight()
+    initial = np.repeat(p.classes.fractions[:, None], p.cells, axis=1)
     if engine == "numpy":
-        system = _cell_system(classes, s, prof, law, params, weight, settings.tol)
-        phi, rep = integrate(system, initial, t_end, steady_tol, settings,
-                             problem={"kind": "chute", **params,
-                                      "fractions": classes.fractions.tolist()}, label=label)
-        return phi, rep.diagnostics(), rep.times, rep.frames
-    from fipy_seg.backends.fipy.engine import run_chute_fipy
+        system = p.cell_system(weight, settings.tol)
+    else:
+        from fipy_seg.backends.fipy.engine import chute_stages
 
-    return run_chute_fipy(classes, s, prof, params, weight, t_end, steady_tol, settings)
+        system = chute_stages(p.classes, p.s, p.profile, p.Gamma, p.cells, weight, p.fitted,
+                              p.column_solver == "krylov", settings.sweep_tol,
+                              settings.max_sweeps)
+    phi, rep = integrate(system, initial, t_end, steady_tol, settings, key=p.fingerprint(),
+                         label="x" if marching else "t")
+    label = "x" if marching else "t"
+    parameters = dict(p.record, solve=f"{'marching' if marching else 'periodic'}-transient",
+                      engine=engine, **{name: t_end}, steady_tol=steady_tol)
+    counts = (StageCounts(newton_iterations=system.iterations) if engine == "numpy"
+              else system.counts())
+    diagnostics = rep.diagnostics(counts)
+    if marching:
+        flux = np.array([f @ weight for f in rep.frames]) if rep.frames else None
+        if flux is not None:
+            diagnostics["flux_error"] = float(np.abs(flux / flux[0] - 1.0).max())
+    else:
+        diagnostics["mass_error"] = float(np.abs(phi.mean(axis=1) / p.classes.fractions
+                                                 - 1.0).max())
+    res = p.result(phi, parameters, weight, **diagnostics)
+    if rep.frames:
+        res.history = np.array(rep.frames).reshape(-1, n, p.cells)
+        res.history_axis = np.array(rep.times)
+        res.history_name = label
+    return res
 
 
-def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None,
-                   Gamma: float = 10.0, cells: int | None = None,
-                   profile: str | ChuteProfile = "linear",
-                   B: float = 0.26, law: PercolationLaw | None = None, fitted: bool = True,
+def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None, *,
+                 tol: float = 1e-10, **problem: Any) -> ChuteResult:
+    """Steady, fully developed chute profile (eq. 3.6 with eq. 3.9 or 3.7): the
+    :class:`ChuteProblem` of these arguments (``Gamma``, ``constraint``, ``cells``,
+    ``profile``, ``B``, ``law``, ``fitted``, ``method``) solved by :func:`steady`.
+
+    Returns
+    -------
+    ChuteResult
+        ``.z`` cell centres (-1 base .. 0 surface), ``.phi`` (n, cells), ``.mean_diameter``,
+        ``.top_average``/``.bottom_average`` (eq. 3.10), and diagnostics.
+    """
+    return steady(ChuteProblem(diameters, fractions, **problem), tol)
+
+
+def _fixed_constraint(problem: dict, name: str, constraint: str) -> None:
+    if "constraint" in problem:
+        raise TypeError(f"{name} solves the {constraint} constraint and takes no constraint "
+                        "argument; transient(ChuteProblem(..., constraint=...)) takes either")
+
+
+def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None, *,
                    t_end: float | None = None, steady_tol: float | None = 1e-9,
-                   engine: str = "numpy", method: str = "auto",
-                   settings: MarchSettings | None = None, **options: Any) -> ChuteResult:
+                   engine: str = "numpy", settings: MarchSettings | None = None,
+                   **options: Any) -> ChuteResult:
     """Transient periodic chute: well mixed at t = 0, no-flux base and surface.
 
     Time is in units of delta^2 / D. Runs to ``t_end`` or until the steady residual
     max |dphi/dt| falls below ``steady_tol`` (the default: steady state, which satisfies the
-    mass constraint eq. 3.9). ``engine`` "numpy" (adaptive TR-BDF2, the default) or "fipy"
-    (FiPy sweeps, the reference path); ``settings`` and ``options`` (any field of
-    :class:`~fipy_seg.stepping.settings.MarchSettings`: ``record``, ``output_every``, ``dt0``,
-    ``checkpoint``, ``resume``, ``progress`` ...) set how it marches. Other arguments as in
-    :func:`solve_steady`. The mass of each class is conserved to round-off;
-    ``diagnostics["mass_error"]`` reports the largest relative change.
+    mass constraint eq. 3.9). ``engine``: the stage solver of the adaptive TR-BDF2 steps,
+    "numpy" (the default) or "fipy" (FiPy sweeps). ``options``: the :class:`ChuteProblem`'s
+    parameters (``Gamma``, ``cells``, ``profile``, ``B``, ``law``, ``fitted``, ``method``;
+    the constraint is "mass") and the fields of
+    :class:`~fipy_seg.stepping.settings.MarchSettings` (``record``, ``output_every``,
+    ``dt0``, ``checkpoint``, ``resume``, ``progress`` ...). The mass of each class is
+    conserved to round-off; ``diagnostics["mass_error"]`` reports the largest relative
+    change.
     """
-    classes, s, prof, law, params = prepare(diameters, fractions, Gamma, cells, "mass",
-                                            profile, B, law, fitted, method)
-    t_end, steady_tol = check_run_length(t_end, steady_tol, "delta^2/D")
-    check.choice("engine", engine, ENGINES)
-    settings = march_settings(settings, **options)
-    weight = np.ones(params["cells"])
-    phi, diag, times, frames = _transient(classes, s, prof, law, params, weight, t_end,
-                                          steady_tol, engine, settings, "t")
-    params.update(method=f"periodic-transient-{engine}", t_end=t_end, steady_tol=steady_tol)
-    res = _result(phi, classes, s, params, np.ones_like, prof,
-                  mass_error=float(np.abs(phi.mean(axis=1) / classes.fractions - 1.0).max()),
-                  **diag)
-    return _with_history(res, times, frames, "t")
+    problem, options = split_run_options(ChuteProblem, options)
+    _fixed_constraint(problem, "solve_periodic", "mass")
+    p = ChuteProblem(diameters, fractions, **problem, constraint="mass")
+    return transient(p, t_end, steady_tol, engine, settings, **options)
 
 
-def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None,
-                   Gamma: float = 10.0, cells: int | None = None,
-                   profile: str | ChuteProfile = "linear",
-                   B: float = 0.26, law: PercolationLaw | None = None, fitted: bool = True,
+def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None, *,
                    x_end: float | None = None, steady_tol: float | None = 1e-9,
-                   development: float = 0.95, engine: str = "numpy", method: str = "auto",
+                   development: float = 0.95, engine: str = "numpy",
                    settings: MarchSettings | None = None, **options: Any) -> ChuteResult:
     """March down a long chute from a well-mixed inlet (x plays the role of time).
 
@@ -298,33 +362,24 @@ def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
     constraint eq. 3.7. The developing profile is in ``history`` (over ``history_axis`` = x,
     every step unless ``output_every`` is set); ``diagnostics["development_length"]`` is the
     distance at which the L1 distance to the fully developed profile (:func:`solve_steady`
-    with ``constraint="flux"``) has fallen to ``1 - development`` of its inlet value (NaN if
-    not reached by ``x_end``). Engines and marching options as in :func:`solve_periodic`.
+    with ``constraint="flux"``) has fallen to ``1 - development`` of its inlet value (0 when
+    the inlet is already developed, NaN if not reached by ``x_end``). Engines and options as
+    in :func:`solve_periodic` (the constraint is "flux").
     """
     development = check.in_range("development", development, 0.0, 1.0)
-    classes, s, prof, law, params = prepare(diameters, fractions, Gamma, cells, "flux",
-                                            profile, B, law, fitted, method)
-    x_end, steady_tol = check_run_length(x_end, steady_tol, "u_s delta^2/D", "x_end")
-    check.choice("engine", engine, ENGINES)
-    settings = march_settings(settings, **options)
-    settings = march_settings(settings, record=True)
-    cells = params["cells"]
-    z = -1.0 + (np.arange(cells) + 0.5) / cells
-    weight = prof.velocity(z)
-    phi, diag, times, frames = _transient(classes, s, prof, law, params, weight, x_end,
-                                          steady_tol, engine, settings, "x")
+    problem, options = split_run_options(ChuteProblem, options)
+    _fixed_constraint(problem, "solve_marching", "flux")
+    p = ChuteProblem(diameters, fractions, **problem, constraint="flux")
+    settings = march_settings(settings, engine=engine, **options)
+    res = transient(p, x_end, steady_tol, engine, march_settings(settings, record=True))
     # the limit on the march's own discretisation
-    limit = solve_steady(classes, None, Gamma, "flux", cells, prof, law=law, fitted=fitted,
-                         method=params["method"]).phi
-    distance = np.array([np.abs(f - limit).sum(axis=0).max() for f in frames])
-    params.update(method=f"marching-{engine}", x_end=x_end, steady_tol=steady_tol,
-                  development=development)
-    flux = np.array([f @ weight for f in frames])
-    res = _result(phi, classes, s, params, prof.velocity, prof,
-                  flux_error=float(np.abs(flux / flux[0] - 1.0).max()),
-                  development_length=_crossing(np.array(times), distance / distance[0],
-                                               1.0 - development), **diag)
-    return _with_history(res, times, frames, "x")
+    limit = steady(p).phi
+    distance = np.array([np.abs(f - limit).sum(axis=0).max() for f in res.history])
+    res.parameters["development"] = development
+    res.diagnostics["development_length"] = (
+        0.0 if distance[0] == 0 else
+        _crossing(res.history_axis, distance / distance[0], 1.0 - development))
+    return res
 
 
 def _crossing(x: np.ndarray, y: np.ndarray, level: float) -> float:
@@ -336,11 +391,3 @@ def _crossing(x: np.ndarray, y: np.ndarray, level: float) -> float:
     if k == 0:
         return float(x[0])
     return float(np.interp(level, [y[k], y[k - 1]], [x[k], x[k - 1]]))
-
-
-def _with_history(res: ChuteResult, times, frames, name: str) -> ChuteResult:
-    if len(frames):
-        res.history = np.array(frames)
-        res.history_axis = np.array(times)
-        res.history_name = name
-    return res

@@ -25,17 +25,17 @@ from numpy.typing import ArrayLike, NDArray
 from fipy_seg.base import checks as check
 from fipy_seg.geometries.fed_layer import (
     LayerGeometry,
+    LayerProblem,
     cell_edges,
-    prepare_layer,
     solve_layer_steady,
     solve_layer_transient,
 )
 from fipy_seg.physics.kinematics import cone_shear_rate, cone_stream_function, cone_velocity
 from fipy_seg.physics.percolation import PercolationLaw
 from fipy_seg.results.result import ConeResult
-from fipy_seg.stepping.settings import MarchSettings
+from fipy_seg.stepping.settings import MarchSettings, split_run_options
 
-__all__ = ["ConeGeometry", "solve_steady", "solve_transient"]
+__all__ = ["ConeGeometry", "ConeProblem", "solve_steady", "solve_transient"]
 
 
 class ConeGeometry(LayerGeometry):
@@ -90,48 +90,55 @@ class ConeGeometry(LayerGeometry):
         return cone_shear_rate(r, z, rate * self.Q, self.R, self.delta, self.k)
 
 
-def _prepare(diameters, feed_fractions, R, r_feed, delta, Q, D, k, B, nr, nz, law, grading,
-             widths, heights):
-    """Validated (classes, S, law, D, geometry, parameters) of a cone solve."""
-    classes, s, law, D, geom, params = prepare_layer(
-        lambda: ConeGeometry(R, r_feed, delta, Q, k, nr, nz, widths, heights), diameters,
-        feed_fractions, B, law, D, grading, widths, heights)
-    params = dict(R=geom.R, r_feed=geom.r_feed, delta=geom.delta, Q=geom.Q, k=geom.k,
-                  nr=geom.nx, **params)
-    return classes, s, law, D, geom, params
-
-
-def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike, R: float, r_feed: float,
-                 delta: float, Q: float, D: float, k: float = 2.3, B: float = 0.26,
-                 nr: int = 200, nz: int = 40, law: PercolationLaw | None = None,
-                 fitted: bool = True, second_order: bool = True, tol: float = 1e-11,
-                 method: str = "auto",
-                 grading: str | float = "auto", widths: ArrayLike | None = None,
-                 heights: ArrayLike | None = None) -> ConeResult:
-    """Steady segregation in the flowing layer of a conical heap (direct solve).
+class ConeProblem(LayerProblem):
+    """A conical heap's flowing layer (module docstring): geometry, mixture, closures and
+    scheme options, validated on construction and immutable.
 
     Parameters
     ----------
-    diameters : array_like (n,)
-        Class diameters [m].
-    feed_fractions : array_like (n,)
-        Feed volume fractions (sum 1).
+    diameters, feed_fractions
+        As in :class:`~fipy_seg.geometries.heap.HeapProblem`.
     R, r_feed : float
-        Wall and feed-zone radii [m].
+        Wall and feed-zone radii [m], 0 < r_feed < R.
     delta : float
         Flowing-layer depth [m].
     Q : float
         Volumetric feed rate [m^3/s].
     D : float
         Diffusion coefficient [m^2/s].
-    k, B, law, fitted, second_order, tol, method, grading
-        As in :func:`fipy_seg.geometries.heap.solve_steady`.
     nr, nz : int
         Cells along r and across the layer in its bulk: spacings (R - r_feed) / nr and
         delta / nz (``grading`` adds cells near the feed, the base and the surface).
     widths, heights : array_like, optional
         Your own cell widths along r (sum R - r_feed) and heights across the layer from the
         base up (sum delta) [m]; they override ``nr``, ``nz`` and ``grading``.
+    k, B, law, rate, grading, fitted, along, method
+        As in :class:`~fipy_seg.geometries.heap.HeapProblem`; ``rate(t)`` is a factor on Q.
+    """
+
+    kind = "cone"
+    result_type = ConeResult
+
+    def __init__(self, diameters: ArrayLike, feed_fractions: ArrayLike | Callable | None = None,
+                 *, R: float, r_feed: float, delta: float, Q: float, D: float,
+                 k: float = 2.3, B: float = 0.26, law: PercolationLaw | None = None,
+                 rate: Callable[[float], float] | None = None, nr: int = 200, nz: int = 40,
+                 grading: str | float = "auto", widths: ArrayLike | None = None,
+                 heights: ArrayLike | None = None, fitted: bool = True, along: str = "linear",
+                 method: str = "auto") -> None:
+        geom = ConeGeometry(R, r_feed, delta, Q, k, nr, nz, widths, heights)
+        self._setup(geom, diameters, feed_fractions, D, B, law, rate, grading, widths, heights,
+                    fitted, along, method,
+                    dict(R=geom.R, r_feed=geom.r_feed, delta=geom.delta, Q=geom.Q, k=geom.k,
+                         nr=geom.nx))
+
+
+def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike | None = None, *, R: float,
+                 r_feed: float, delta: float, Q: float, D: float, tol: float = 1e-11,
+                 **problem: Any) -> ConeResult:
+    """Steady segregation in the flowing layer of a conical heap (direct solve): a
+    :class:`ConeProblem` of these arguments (and ``problem``: any other of its parameters)
+    marched as :func:`fipy_seg.geometries.heap.solve_steady` does.
 
     Returns
     -------
@@ -139,34 +146,20 @@ def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike, R: float, r_fe
         ``.r_over_R`` (columns,), ``.deposit`` (n, columns), ``.phi`` (n, rows, columns)
         (the grid's cells: ``.grid.edges``), diagnostics.
     """
-    classes, s, law, D, geom, params = _prepare(diameters, feed_fractions, R, r_feed, delta, Q,
-                                                D, k, B, nr, nz, law, grading, widths,
-                                                heights)
-    params["method"] = "cone-steady-march"
-    return solve_layer_steady(geom, classes, s, law, D, params, ConeResult,
-                              check.flag("fitted", fitted),
-                              check.flag("second_order", second_order),
-                              check.positive("tol", tol), method)
+    p = ConeProblem(diameters, feed_fractions, R=R, r_feed=r_feed, delta=delta, Q=Q, D=D,
+                    **problem)
+    return solve_layer_steady(p, tol)
 
 
 def solve_transient(diameters: ArrayLike,
-                    feed_fractions: ArrayLike | Callable[[float], ArrayLike], R: float,
-                    r_feed: float, delta: float, Q: float, D: float, t_end: float | None,
-                    k: float = 2.3, B: float = 0.26,
-                    rate: Callable[[float], float] | None = None, nr: int = 200,
-                    nz: int = 40, law: PercolationLaw | None = None,
-                    initial: NDArray | None = None, fitted: bool = True,
-                    along: str = "linear", steady_tol: float | None = None,
-                    engine: str = "numpy", method: str = "auto",
-                    grading: str | float = "auto", widths: ArrayLike | None = None,
-                    heights: ArrayLike | None = None, settings: MarchSettings | None = None,
-                    **options: Any) -> ConeResult:
-    """Transient conical heap; arguments as in :func:`fipy_seg.geometries.heap.solve_transient` with
-    the cone's geometry (R, r_feed, delta, Q, nr, nz); the bed rises at Q(t) / (pi R^2)."""
-    classes, s, law, D, geom, params = _prepare(diameters, feed_fractions, R, r_feed, delta, Q,
-                                                D, k, B, nr, nz, law, grading, widths,
-                                                heights)
-    params["method"] = "cone-transient"
-    return solve_layer_transient(geom, classes, s, law, D, params, ConeResult, feed_fractions,
-                                 t_end, steady_tol, rate, initial, check.flag("fitted", fitted),
-                                 along, engine, method, settings, **options)
+                    feed_fractions: ArrayLike | Callable[[float], ArrayLike] | None = None, *,
+                    t_end: float | None, steady_tol: float | None = None,
+                    initial: NDArray | None = None, engine: str = "numpy",
+                    settings: MarchSettings | None = None, **options: Any) -> ConeResult:
+    """Transient conical heap; arguments as in
+    :func:`fipy_seg.geometries.heap.solve_transient` with the :class:`ConeProblem`'s
+    parameters (``R``, ``r_feed``, ``delta``, ``Q``, ``D`` required; ``nr``, ``nz`` ...);
+    the bed rises at Q(t) / (pi R^2)."""
+    problem, options = split_run_options(ConeProblem, options)
+    return solve_layer_transient(ConeProblem(diameters, feed_fractions, **problem), t_end,
+                                 steady_tol, initial, engine, settings, **options)

@@ -1,30 +1,29 @@
-"""Fed flowing layers on a structured (along, z) grid: what the planar heap and the cone share.
+"""Fed flowing layers on a structured (along, z) grid: what the bounded heap and the cone share.
 
-A geometry supplies cell edges along the flow (graded spacings allowed), the layer depth and
-the number of rows, a stream function Psi(s, z) giving the volumetric flux between two points
-in the grid's area measure (per unit gap width, or per radian), the point velocity and the
-shear rate. From them this module builds, for any such geometry:
+A geometry (:class:`LayerGeometry`) supplies cell edges along the flow (graded spacings
+allowed) and across the layer, a stream function Psi(s, z) giving the volumetric flux between
+two points in the grid's area measure (per unit gap width, or per radian), the point velocity
+and the shear rate. From them come the face-integrated fluxes of
+:class:`~fipy_seg.schemes.flowing_layer.LayerFluxes` (differences of Psi: the discrete flow is
+divergence-free cell by cell, the inflow equals the outflow), the one set of arrays both
+engines consume, and the :class:`~fipy_seg.results.grid.Grid` a result carries.
 
-* the face-integrated fluxes of :class:`~fipy_seg.schemes.flowing_layer.LayerFluxes` (differences of
-  Psi: the discrete flow is divergence-free cell by cell, the inflow equals the outflow),
-* the :class:`~fipy_seg.results.grid.Grid` a result carries,
-
-and runs the steady (:func:`solve_layer_steady`) and transient (:func:`solve_layer_transient`)
-solves shared by :mod:`fipy_seg.geometries.heap` and :mod:`fipy_seg.geometries.cone`. The transient
-runs on the
-adaptive TR-BDF2 engine (:mod:`fipy_seg.stepping.trbdf2`, each implicit stage a march of
-:mod:`fipy_seg.schemes.flowing_layer`) or on FiPy (``engine="fipy"``,
-:mod:`fipy_seg.backends.fipy.engine`);
-both carry the same discretisation and reach the same steady state.
+A :class:`LayerProblem` (:class:`~fipy_seg.geometries.heap.HeapProblem`,
+:class:`~fipy_seg.geometries.cone.ConeProblem`) is the geometry, the mixture, the closures
+(the percolation law and D) and the scheme options, validated once and immutable, with a
+record (the result's parameters) and a fingerprint (checkpoints). :func:`solve_layer_steady`
+marches its steady state column by column; :func:`solve_layer_transient` steps it with the
+adaptive TR-BDF2 controller of :mod:`fipy_seg.stepping.trbdf2`, each implicit stage solved by
+the numpy column solver (:mod:`fipy_seg.schemes.flowing_layer`, ``engine="numpy"``) or by FiPy
+sweeps (:mod:`fipy_seg.backends.fipy.engine`, ``engine="fipy"``).
 
 Plain numpy: this module never imports FiPy (the FiPy engine is imported when asked for).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from functools import lru_cache
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,20 +31,22 @@ from numpy.typing import NDArray
 from fipy_seg.base import checks as check
 from fipy_seg.physics.mixture import prepare_mixture
 from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw
-from fipy_seg.physics.sizes import SizeClasses
 from fipy_seg.results.grid import Grid
 from fipy_seg.results.pvd import SeriesWriter
 from fipy_seg.results.result import Bed, LayerResult, mixture_diagnostics
 from fipy_seg.schemes.flowing_layer import LayerFluxes, LayerScheme, MarchReport
 from fipy_seg.schemes.grading import refined_sizes
 from fipy_seg.stepping.settings import MarchSettings, check_run_length, march_settings
-from fipy_seg.stepping.trbdf2 import integrate
+from fipy_seg.stepping.trbdf2 import StageCounts, fingerprint, integrate
 
 MIN_CELLS = 4
 """Fewest cells accepted along each axis."""
 
 ENGINES = ("numpy", "fipy")
+"""Stage solvers of the transients: the numpy column solver, or FiPy sweeps."""
+
 METHODS = ("auto", "direct", "krylov")
+"""Column solvers (``"auto"``: :func:`choose_method`)."""
 GRADINGS = ("auto", "uniform")
 
 KRYLOV_FROM = 20
@@ -174,29 +175,6 @@ def cell_edges(start: float, stop: float, cells: Any, sizes: Any, name: str,
     return _edges(start, w * ((stop - start) / w.sum()))
 
 
-def prepare_layer(geometry: Callable[[], LayerGeometry], diameters: Any, feed_fractions: Any,
-                  B: Any, law: PercolationLaw | None, D: Any, grading: Any, widths: Any,
-                  heights: Any) -> tuple[SizeClasses, NDArray, PercolationLaw, float,
-                                         LayerGeometry, dict]:
-    """Validated (classes, S, law, D, geometry, parameters) of a heap or cone solve: the
-    mixture (the feed at t = 0 when ``feed_fractions`` is a function), D, the geometry
-    ``geometry()`` graded by :func:`grade` (where no ``widths`` or ``heights`` were given)
-    and its size checked against the machine's memory."""
-    first = feed_fractions(0.0) if callable(feed_fractions) else feed_fractions
-    classes, s, law = prepare_mixture(diameters, first, B, law,
-                                      "feed_fractions(0)" if callable(feed_fractions)
-                                      else "feed_fractions")
-    D = check.positive("D", D, "m^2/s")
-    geom = geometry()
-    first = grade(geom, grading, s, D, widths is None, heights is None)
-    check.problem_size(geom.nx * geom.nz, classes.n, BYTES_PER_UNKNOWN, False, "")
-    params = dict(D=D, law=repr(law), nz=geom.nz,
-                  grading=grading if isinstance(grading, str) else float(grading),
-                  first_cell=first, own_widths=widths is not None,
-                  own_heights=heights is not None)
-    return classes, s, law, D, geom, params
-
-
 def grade(geom: LayerGeometry, grading: Any, s: NDArray, D: float, along: bool,
           across: bool) -> float | None:
     """Refine ``geom``'s grid where the sublayers form; returns the first cell size asked
@@ -242,95 +220,234 @@ def choose_method(method: str, n: int, law: PercolationLaw) -> str:
     return method
 
 
-def _scheme(geom: LayerGeometry, classes: SizeClasses, s: NDArray, law: PercolationLaw,
-            D: float, method: str, fitted: bool, second_order: bool, tol: float,
-            rate: float = 1.0) -> LayerScheme:
-    krylov = (classes.diameters, law.B) if method == "krylov" else None
-    return LayerScheme(geom.fluxes(rate), s, D, method=method, law=krylov, rtol=tol,
-                       fitted=fitted, second_order=second_order)
 
 
-def _result(phi: NDArray, classes: SizeClasses, s: NDArray, geom: LayerGeometry,
-            params: dict, diagnostics: dict, result_type: type[LayerResult],
-            rate: float = 1.0, **extra: Any) -> LayerResult:
-    phi = phi.reshape(classes.n, geom.nz, geom.nx)
-    return result_type(grid=geom.grid(rate), phi=phi, classes=classes, parameters=params,
-                       diagnostics={**diagnostics, **mixture_diagnostics(phi)}, s=s,
-                       deposition_rate=geom.deposition_rate(rate), **extra)
+ALONG = ("linear", "upwind")
+"""Face values along the layer: the positive linear upwind extrapolation (second order), or
+upwinding (first order)."""
+
+PROBE_TIMES = tuple(np.concatenate([[0.0], np.geomspace(1e-4, 1e6, 61),
+                                    np.arange(1, 1201) * 0.05]).tolist())
+"""Times [s] at which a feed or rate given as a function is evaluated for the problem's
+fingerprint: a checkpoint made with one function is refused with another that differs at any
+of these times (every 0.05 s up to 60 s, and from 1e-4 s to 1e6 s on a log scale)."""
 
 
-def _balance(scheme: LayerScheme, phi: NDArray, inflow: NDArray) -> list[float]:
-    """Per class, (outflow - inflow) / inflow of a steady state."""
+class LayerProblem:
+    """A fed flowing layer: geometry, mixture, closures and scheme options, validated once.
+
+    Subclasses (:class:`~fipy_seg.geometries.heap.HeapProblem`,
+    :class:`~fipy_seg.geometries.cone.ConeProblem`) build the geometry from their own
+    parameters and call :meth:`_setup`; afterwards the problem cannot be changed (assigning
+    an attribute raises ``AttributeError``).
+
+    Attributes
+    ----------
+    geometry : LayerGeometry
+        The (graded) grid and kinematics.
+    classes : SizeClasses
+        Diameters [m] and the feed's volume fractions at t = 0.
+    law : PercolationLaw
+        S(a_i, a_j) [m]; ``s`` is its matrix.
+    D : float
+        Diffusion coefficient [m^2/s].
+    fitted : bool
+        Fitted shared weights across the layer (second order) or upwinding.
+    along : {"linear", "upwind"}
+        Face values along the layer (:data:`ALONG`).
+    column_solver : {"direct", "krylov"}
+        The column solver ``method`` resolved to.
+    """
+
+    kind: ClassVar[str]
+    result_type: ClassVar[type[LayerResult]]
+    geometry: LayerGeometry
+
+    def _setup(self, geometry: LayerGeometry, diameters: Any, feed_fractions: Any, D: Any,
+               B: Any, law: PercolationLaw | None, rate: Any, grading: Any, widths: Any,
+               heights: Any, fitted: Any, along: Any, method: Any,
+               inputs: dict[str, Any]) -> None:
+        first = feed_fractions(0.0) if callable(feed_fractions) else feed_fractions
+        self.classes, self.s, self.law = prepare_mixture(
+            diameters, first, B, law,
+            "feed_fractions(0)" if callable(feed_fractions) else "feed_fractions")
+        self.D = check.positive("D", D, "m^2/s")
+        if rate is not None:
+            check.function("rate", rate)
+        self.fitted = check.flag("fitted", fitted)
+        self.along = check.choice("along", along, ALONG)
+        self.method = check.choice("method", method, METHODS)
+        self.column_solver = choose_method(method, self.classes.n, self.law)
+        self.first_cell = grade(geometry, grading, self.s, self.D, widths is None,
+                                heights is None)
+        check.problem_size(geometry.nx * geometry.nz, self.classes.n, BYTES_PER_UNKNOWN,
+                           False, "")
+        self.geometry = geometry
+        self._feed, self._rate = feed_fractions, rate
+        self._record = dict(inputs, D=self.D, law=repr(self.law), nz=geometry.nz,
+                            grading=grading if isinstance(grading, str) else float(grading),
+                            first_cell=self.first_cell, own_widths=widths is not None,
+                            own_heights=heights is not None, fitted=self.fitted,
+                            along=self.along, method=self.method,
+                            column_solver=self.column_solver,
+                            time_dependent_feed=self.time_dependent)
+        self._fluxes = lru_cache(maxsize=8)(geometry.fluxes)
+        self._frozen = True
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if getattr(self, "_frozen", False):
+            raise AttributeError(f"a {type(self).__name__} is immutable; build a new one "
+                                 f"(it cannot change {name!r})")
+        object.__setattr__(self, name, value)
+
+    # -- the feed ----------------------------------------------------------------------
+    @property
+    def time_dependent(self) -> bool:
+        """Whether the feed composition or rate is a function of time."""
+        return callable(self._feed) or self._rate is not None
+
+    def feed(self, t: float) -> NDArray:
+        """The feed's volume fractions at time t [s] (checked when given as a function)."""
+        if callable(self._feed):
+            return check.fractions(f"feed_fractions({t:g})", self._feed(t), n=self.classes.n)
+        return self.classes.fractions
+
+    def rate(self, t: float) -> float:
+        """The factor on the nominal feed rate at time t [s] (1 without ``rate``)."""
+        if self._rate is None:
+            return 1.0
+        return check.nonnegative(f"rate({t:g})", self._rate(t))
+
+    def fluxes(self, t: float) -> LayerFluxes:
+        """The scheme's face fluxes at time t: the kinematics follow the feed rate."""
+        return self._fluxes(self.rate(t))
+
+    def inflow(self, t: float) -> NDArray:
+        """Volume flux of each class fed in at time t (n,) [m^3/s per unit width/radian]."""
+        return self.fluxes(t).qx[0].sum() * self.feed(t)
+
+    def outflow(self, y: NDArray, t: float) -> NDArray:
+        """Volume flux of each class into the bed per column (n, nx) at state y."""
+        return self.fluxes(t).base_outflow(y)
+
+    # -- record and fingerprint ------------------------------------------------------------
+    @property
+    def record(self) -> dict[str, Any]:
+        """The problem's parameters as plain values (a result's ``parameters``); a record,
+        never read to decide anything."""
+        return dict(self._record)
+
+    def fingerprint(self) -> str:
+        """A hash of the record, the grid and the feed (a function's values at
+        :data:`PROBE_TIMES`): checkpoints of another problem are refused."""
+        feed = [self.feed(t).tolist() for t in PROBE_TIMES] if callable(self._feed) \
+            else self.classes.fractions.tolist()
+        rate = [self.rate(t) for t in PROBE_TIMES] if self._rate is not None else None
+        key = {"kind": self.kind, **self._record, "feed": feed, "rate": rate,
+               "edges": self.geometry.edges.tolist(), "z_edges": self.geometry.z_edges.tolist(),
+               "diameters": self.classes.diameters.tolist()}
+        return fingerprint(key)
+
+    # -- pieces of the solves --------------------------------------------------------------
+    def scheme(self, rate: float = 1.0, tol: float = 1e-11) -> LayerScheme:
+        """The numpy scheme of the layer at feed-rate factor ``rate``."""
+        krylov = (self.classes.diameters, self.law.B) if self.column_solver == "krylov" \
+            else None
+        return LayerScheme(self._fluxes(rate), self.s, self.D, method=self.column_solver,
+                           law=krylov, rtol=tol, fitted=self.fitted,
+                           second_order=self.along == "linear")
+
+    def initial_state(self, initial: Any) -> NDArray:
+        """``initial`` checked (volume fractions on the grid's cells), or the feed at t = 0
+        everywhere; shape (n, nz, nx)."""
+        g, n = self.geometry, self.classes.n
+        if initial is None:
+            return np.broadcast_to(self.classes.fractions[:, None, None],
+                                   (n, g.nz, g.nx)).copy()
+        initial = check.real_array("initial", initial).reshape(-1)
+        if initial.size != n * g.nz * g.nx:
+            raise ValueError(f"initial must hold (classes, rows, columns) = {(n, g.nz, g.nx)} "
+                             f"values (the grid's cells: a result's .phi has this shape; "
+                             f"grading='uniform' gives nz x nx), got {initial.size}")
+        initial = initial.reshape(n, g.nz, g.nx)
+        if initial.min() < 0 or np.abs(initial.sum(axis=0) - 1).max() > 1e-8:
+            raise ValueError("initial must be volume fractions: >= 0 and summing to 1 in every "
+                             f"cell (min {initial.min():.3g}, largest sum error "
+                             f"{np.abs(initial.sum(axis=0) - 1).max():.3g})")
+        return initial
+
+    def result(self, phi: NDArray, parameters: dict, diagnostics: dict,
+               **extra: Any) -> LayerResult:
+        """A result of this problem (the grid with the nominal feed's kinematics)."""
+        g = self.geometry
+        phi = np.asarray(phi).reshape(self.classes.n, g.nz, g.nx)
+        return self.result_type(grid=g.grid(), phi=phi, classes=self.classes,
+                                parameters=parameters,
+                                diagnostics={**diagnostics, **mixture_diagnostics(phi)},
+                                s=self.s, deposition_rate=g.deposition_rate(), **extra)
+
+
+def solve_layer_steady(problem: LayerProblem, tol: float = 1e-11) -> LayerResult:
+    """The steady state of a fed layer, marched column by column with Newton's method
+    (:meth:`~fipy_seg.schemes.flowing_layer.LayerScheme.march`); ``tol`` is each column's
+    scaled Newton residual."""
+    tol = check.positive("tol", tol)
+    scheme = problem.scheme(1.0, tol)
+    phi, rep = scheme.march(problem.classes.fractions)
+    inflow = problem.inflow(0.0)
     outflow = scheme.base_outflow(phi).sum(axis=1)
-    return ((outflow - inflow) / np.maximum(inflow, 1e-300)).tolist()
-
-
-def solve_layer_steady(geom: LayerGeometry, classes: SizeClasses, s: NDArray,
-                       law: PercolationLaw, D: float, params: dict,
-                       result_type: type[LayerResult], fitted: bool = True,
-                       second_order: bool = True, tol: float = 1e-11,
-                       method: str = "auto") -> LayerResult:
-    """Direct steady solve of a fed layer
-    (:meth:`fipy_seg.schemes.flowing_layer.LayerScheme.march`)."""
-    method = choose_method(method, classes.n, law)
-    scheme = _scheme(geom, classes, s, law, D, method, fitted, second_order, tol)
-    phi, rep = scheme.march(classes.fractions)
-    params = dict(params, fitted=fitted, second_order=second_order, tol=tol,
-                  column_solver=method)
-    inflow = geom.inflow_total() * classes.fractions
     diagnostics = {"newton_iterations": rep.iterations,
                    "max_newton_iterations_per_column": rep.max_iterations,
                    "residual": rep.residual, "repaired_columns": rep.repaired_columns,
                    "gmres_iterations": rep.gmres_iterations,
-                   "mass_balance": _balance(scheme, phi, inflow)}
-    return _result(phi, classes, s, geom, params, diagnostics, result_type)
+                   "mass_balance": ((outflow - inflow) / np.maximum(inflow, 1e-300)).tolist()}
+    parameters = dict(problem.record, solve=f"{problem.kind}-steady-march", tol=tol)
+    return problem.result(phi, parameters, diagnostics)
 
 
 class LayerTransient:
-    """A fed layer as a :class:`fipy_seg.stepping.trbdf2.TransientSystem`: V dc/dt + R(c, t) = 0
-    with the feed composition and rate of time t; each implicit stage is a column march."""
+    """A fed layer on the numpy engine, as a :class:`fipy_seg.stepping.trbdf2.TransientSystem`:
+    V dc/dt + R(c, t) = 0 with the feed composition and rate of time t; each implicit stage
+    is one Newton solve of the layer (:meth:`~fipy_seg.schemes.flowing_layer.LayerScheme.stage`)."""
 
-    def __init__(self, geom: LayerGeometry, classes: SizeClasses, s: NDArray,
-                 law: PercolationLaw, D: float, method: str, fitted: bool, second_order: bool,
-                 tol: float, feed: Callable[[float], NDArray], rate: Callable[[float], float]):
-        self.geom, self.feed, self.rate = geom, feed, rate
-        self.inflow_total = geom.inflow_total()
-        self.mass = np.broadcast_to(geom.volumes.T, (classes.n, geom.nz, geom.nx))
+    engine = "numpy"
+    is_root = True
+
+    def __init__(self, problem: LayerProblem, tol: float) -> None:
+        g = problem.geometry
+        self.problem = problem
+        self.mass = np.broadcast_to(g.volumes.T, (problem.classes.n, g.nz, g.nx))
         # the kinematics scale with the feed rate: one scheme per rate met (cached)
-        self._scheme = lru_cache(maxsize=8)(
-            lambda r: _scheme(geom, classes, s, law, D, method, fitted, second_order, tol, r))
+        self._scheme = lru_cache(maxsize=8)(lambda r: problem.scheme(r, tol))
         self.report = MarchReport()
 
     def residual(self, y: NDArray, t: float) -> NDArray:
-        return self._scheme(self.rate(t)).residual(y, self.feed(t))
+        p = self.problem
+        return self._scheme(p.rate(t)).residual(y, p.feed(t))
 
     def stage(self, sigma: float, rhs: NDArray, guess: NDArray, t: float) -> NDArray:
-        return self._scheme(self.rate(t)).stage(self.feed(t), sigma, rhs, guess, self.report)
+        p = self.problem
+        return self._scheme(p.rate(t)).stage(p.feed(t), sigma, rhs, guess, self.report)
 
     def outflow(self, y: NDArray, t: float) -> NDArray:
-        return self._scheme(self.rate(t)).base_outflow(y)
+        return self.problem.outflow(y, t)
 
     def inflow(self, t: float) -> NDArray:
-        return self.rate(t) * self.inflow_total * self.feed(t)
+        return self.problem.inflow(t)
+
+    def counts(self) -> StageCounts:
+        return StageCounts(newton_iterations=self.report.iterations,
+                           gmres_iterations=self.report.gmres_iterations)
 
 
-def _forcing(classes: SizeClasses, feed_fractions, rate) -> tuple[Callable, Callable]:
-    """Checked feed(t) and rate(t) functions (constant when not callable)."""
-    if callable(feed_fractions):
-        def feed(t: float) -> NDArray:
-            return check.fractions("feed_fractions(t)", feed_fractions(t), n=classes.n)
-    else:
-        def feed(t: float) -> NDArray:
-            return classes.fractions
-    if rate is None:
-        def rate_of(t: float) -> float:
-            return 1.0
-    else:
-        check.function("rate", rate)
+def _fipy_system(problem: LayerProblem, settings: MarchSettings):
+    from fipy_seg.backends.fipy.engine import layer_stages
 
-        def rate_of(t: float) -> float:
-            return check.nonnegative(f"rate({t:g})", rate(t))
-    return feed, rate_of
+    g = problem.geometry
+    return layer_stages(g.edges, g.z_edges, problem.kind == "cone", problem.s, problem.D,
+                        problem.fluxes, problem.feed, problem.fitted, problem.along,
+                        settings.sweep_tol, settings.max_sweeps, problem.outflow,
+                        problem.inflow)
 
 
 def bed_from_layers(geom: LayerGeometry, layers: list) -> Bed | None:
@@ -349,80 +466,45 @@ def bed_from_layers(geom: LayerGeometry, layers: list) -> Bed | None:
                phi=phi)
 
 
-def solve_layer_transient(geom: LayerGeometry, classes: SizeClasses, s: NDArray,
-                          law: PercolationLaw, D: float, params: dict,
-                          result_type: type[LayerResult], feed_fractions, t_end: Any,
-                          steady_tol: Any = None, rate: Callable[[float], float] | None = None,
-                          initial: NDArray | None = None, fitted: bool = True,
-                          along: str = "linear", engine: str = "numpy", method: str = "auto",
+def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = None,
+                          initial: Any = None, engine: str = "numpy",
                           settings: MarchSettings | None = None, **options: Any) -> LayerResult:
-    """Transient of a fed layer; arguments as in :func:`fipy_seg.geometries.heap.solve_transient`.
-    The
-    result's grid holds the kinematics of the nominal feed (rate 1)."""
+    """Transient of a fed layer from ``initial`` (default: the feed everywhere) to ``t_end``
+    [s] or until max |dc/dt| < ``steady_tol`` [1/s], on the ``engine``'s stage solver
+    ("numpy" or "fipy"), with ``settings`` and ``options`` (fields of
+    :class:`~fipy_seg.stepping.settings.MarchSettings`). The result's grid holds the
+    kinematics of the nominal feed (rate 1)."""
     t_end, steady_tol = check_run_length(t_end, steady_tol, "s")
     check.choice("engine", engine, ENGINES)
-    check.choice("along", along, ("linear", "upwind"))
-    settings = march_settings(settings, **options)
-    cells = geom.nx * geom.nz
-    if initial is None:
-        initial = np.repeat(classes.fractions[:, None], cells, axis=1)
-    else:
-        initial = check.real_array("initial", initial).reshape(-1)
-        if initial.size != classes.n * cells:
-            raise ValueError(f"initial must hold (classes, rows, columns) = "
-                             f"{(classes.n, geom.nz, geom.nx)} values (the grid's cells: a "
-                             f"result's .phi has this shape; grading='uniform' gives nz x nx), "
-                             f"got {initial.size}")
-        initial = initial.reshape(classes.n, cells)
-        if initial.min() < 0 or np.abs(initial.sum(axis=0) - 1).max() > 1e-8:
-            raise ValueError("initial must be volume fractions: >= 0 and summing to 1 in every "
-                             f"cell (min {initial.min():.3g}, largest sum error "
-                             f"{np.abs(initial.sum(axis=0) - 1).max():.3g})")
-    feed, rate_of = _forcing(classes, feed_fractions, rate)
-    method = choose_method(method, classes.n, law)
-    time_dependent = callable(feed_fractions) or rate is not None
-    params = dict(params, fitted=fitted, along=along, tol=settings.tol, t_end=t_end,
-                  steady_tol=steady_tol, time_dependent_feed=time_dependent, engine=engine,
-                  column_solver=method)
-    key = {k: v for k, v in params.items() if k not in ("t_end",)}
-    key.update(feed=None if callable(feed_fractions) else classes.fractions.tolist(),
-               edges=geom.edges.tolist(), nz=geom.nz)
-    template = _result(initial, classes, s, geom, params, {}, result_type)
-    writer = (SeriesWriter(settings.series, geom.grid().meshio(), template.cell_data)
-              if settings.series is not None else None)
+    settings = march_settings(settings, engine=engine, **options)
+    g, n = problem.geometry, problem.classes.n
+    y0 = problem.initial_state(initial)
+    parameters = dict(problem.record, solve=f"{problem.kind}-transient", engine=engine,
+                      tol=settings.tol if engine == "numpy" else settings.sweep_tol,
+                      t_end=t_end, steady_tol=steady_tol)
+    system = (LayerTransient(problem, settings.tol) if engine == "numpy"
+              else _fipy_system(problem, settings))
+    writer = None
+    if settings.series is not None and system.is_root:
+        template = problem.result(y0, parameters, {})
+        writer = SeriesWriter(settings.series, g.grid().meshio(), template.cell_data)
 
     def on_output(t: float, y: NDArray) -> None:
         if writer is not None:
             writer.write(t, y)
 
-    if engine == "numpy":
-        system = LayerTransient(geom, classes, s, law, D, method, fitted, along == "linear",
-                                settings.tol, feed, rate_of)
-        y, rep = integrate(system, initial.reshape(classes.n, geom.nz, geom.nx), t_end,
-                           steady_tol, settings, problem=key, on_output=on_output)
-        diagnostics = {**rep.diagnostics(), "newton_iterations": system.report.iterations,
-                       "gmres_iterations": system.report.gmres_iterations}
-        times, frames, layers = rep.times, rep.frames, rep.layers
-    else:
-        from fipy_seg.backends.fipy.engine import run_layer_fipy
-
-        y, diagnostics, times, frames, layers = run_layer_fipy(
-            geom, classes, s, D, initial, feed, rate_of, time_dependent, fitted, along, t_end,
-            steady_tol, settings, key, on_output)
-    inventory = (initial.reshape(y.shape) * geom.volumes.T).sum(axis=(1, 2)), \
-        (y * geom.volumes.T).sum(axis=(1, 2))
-    if "fed_volume" in diagnostics:
-        fed = np.array(diagnostics["fed_volume"])
-        gain = np.array(diagnostics["deposited_volume"]) + inventory[1] - inventory[0]
-        diagnostics["conservation_error"] = ((gain - fed) / np.maximum(fed, 1e-300)).tolist()
-    result = _result(y, classes, s, geom, params, diagnostics, result_type,
-                     bed=bed_from_layers(geom, layers))
-    if settings.series is not None:
+    y, rep = integrate(system, y0, t_end, steady_tol, settings, key=problem.fingerprint(),
+                       on_output=on_output)
+    diagnostics = rep.diagnostics(system.counts())
+    inventory = [(v * g.volumes.T).sum(axis=(1, 2)) for v in (y0, y)]
+    fed = np.array(diagnostics["fed_volume"])
+    gain = np.array(diagnostics["deposited_volume"]) + inventory[1] - inventory[0]
+    diagnostics["conservation_error"] = ((gain - fed) / np.maximum(fed, 1e-300)).tolist()
+    result = problem.result(y, parameters, diagnostics, bed=bed_from_layers(g, rep.layers))
+    if writer is not None:
         result.diagnostics["series"] = str(writer.path)
-    if len(frames):
-        result.history = np.array(frames).reshape(-1, classes.n, geom.nz, geom.nx)
-        result.history_axis = np.array(times)
+    if rep.frames:
+        result.history = np.array(rep.frames).reshape(-1, n, g.nz, g.nx)
+        result.history_axis = np.array(rep.times)
         result.history_name = "t"
     return result
-
-

@@ -31,17 +31,17 @@ from numpy.typing import ArrayLike, NDArray
 from fipy_seg.base import checks as check
 from fipy_seg.geometries.fed_layer import (
     LayerGeometry,
+    LayerProblem,
     cell_edges,
-    prepare_layer,
     solve_layer_steady,
     solve_layer_transient,
 )
 from fipy_seg.physics.kinematics import heap_shear_rate, heap_stream_function, heap_velocity
 from fipy_seg.physics.percolation import PercolationLaw
 from fipy_seg.results.result import HeapResult
-from fipy_seg.stepping.settings import MarchSettings
+from fipy_seg.stepping.settings import MarchSettings, split_run_options
 
-__all__ = ["HeapGeometry", "solve_steady", "solve_transient"]
+__all__ = ["HeapGeometry", "HeapProblem", "solve_steady", "solve_transient"]
 
 
 class HeapGeometry(LayerGeometry):
@@ -90,34 +90,16 @@ class HeapGeometry(LayerGeometry):
         return heap_shear_rate(x, z, rate * self.q, self.L, self.delta, self.k)
 
 
-def _prepare(diameters, feed_fractions, L, delta, q, D, k, B, nx, nz, law, grading, widths,
-             heights):
-    """Validated (classes, S, law, D, geometry, parameters) of a heap solve."""
-    classes, s, law, D, geom, params = prepare_layer(
-        lambda: HeapGeometry(L, delta, q, k, nx, nz, widths, heights), diameters,
-        feed_fractions, B, law, D, grading, widths, heights)
-    params = dict(L=geom.L, delta=geom.delta, q=geom.q, k=geom.k, nx=geom.nx, **params)
-    return classes, s, law, D, geom, params
-
-
-def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike, L: float, delta: float,
-                 q: float, D: float, k: float = 2.3, B: float = 0.26, nx: int = 200,
-                 nz: int = 40, law: PercolationLaw | None = None, fitted: bool = True,
-                 second_order: bool = True, tol: float = 1e-11, method: str = "auto",
-                 grading: str | float = "auto", widths: ArrayLike | None = None,
-                 heights: ArrayLike | None = None) -> HeapResult:
-    """Steady segregation in the flowing layer of a bounded heap (direct solve).
-
-    Marches the steady balance along the flow column by column with Newton's method
-    (:mod:`fipy_seg.schemes.flowing_layer`); :func:`solve_transient` run to steady state reaches the
-    same discrete solution.
+class HeapProblem(LayerProblem):
+    """A bounded heap's flowing layer (module docstring): geometry, mixture, closures and
+    scheme options, validated on construction and immutable.
 
     Parameters
     ----------
-    diameters : array_like (n,)
-        Class diameters [m].
-    feed_fractions : array_like (n,)
-        Volume fractions of the feed (sum 1).
+    diameters : array_like (n,) or SizeClasses
+        Class diameters [m] (or binned classes, then ``feed_fractions`` is None).
+    feed_fractions : array_like (n,) or callable
+        Volume fractions of the feed (sum 1), or a function of time t [s] returning them.
     L, delta : float
         Flowing-layer length [m] (the heap width W for figure 1) and depth [m].
     q : float
@@ -129,28 +111,61 @@ def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike, L: float, delt
         Velocity-profile decay constant (dimensionless; 2.3).
     B : float
         Prefactor of S = B min(a_i, a_j) ln(a_i/a_j); ``law`` overrides it (S in metres).
+    law : callable, optional
+        Any antisymmetric S(a_i, a_j) [m].
+    rate : callable, optional
+        ``rate(t)`` >= 0, a factor on q at time t [s] (the kinematics follow it
+        quasi-steadily; D stays constant).
     nx, nz : int
         Cells along and across the layer in its bulk: spacings L / nx and delta / nz.
     grading : {"auto", "uniform"} or float
         Where the feed enters, and at the base and the surface, the sublayers of one class
         are l = D / (max|S| gammadot_inlet) thick, much thinner than delta / nz: "auto"
         refines the grid there from a first cell of size l, growing by
-        :data:`fipy_seg.schemes.grading.GROWTH` up to the bulk spacing (adding cells: the
-        result's grid has them all); a number is that first cell size [m]; "uniform" keeps
-        nx x nz equal cells. docs/numerics.md shows what it buys.
-    fitted, second_order : bool
-        Fitted weights across the layer; linear upwind extrapolation along it. Either off
-        gives first order in that direction.
-    tol : float
-        Each column's Newton solve converges when its residual, relative to the fluxes
-        through its cells, is below this (else ``ConvergenceError``).
-    method : {"auto", "direct", "krylov"}
-        Column solver: sparse LU of dense n x n blocks (any law), or Newton-Krylov with O(n)
-        products (the default law; "auto" from 20 classes up). Both solve the same equations.
+        :data:`fipy_seg.schemes.grading.GROWTH` up to the bulk spacing (adding cells);
+        a number is that first cell size [m]; "uniform" keeps nx x nz equal cells.
     widths, heights : array_like, optional
         Your own cell widths along the layer (sum L) and heights across it from the base up
         (sum delta) [m]; they override ``nx`` and ``grading`` along the layer, ``nz`` and
         ``grading`` across it.
+    fitted : bool
+        Fitted weights across the layer (second order) or upwinding (first order).
+    along : {"linear", "upwind"}
+        Face values along the layer: linear upwind extrapolation (second order) or
+        upwinding (first order).
+    method : {"auto", "direct", "krylov"}
+        Column solver: sparse LU of dense n x n blocks (any law), or Newton-Krylov with O(n)
+        products (the default law; "auto" from 20 classes up). Both solve the same equations.
+    """
+
+    kind = "heap"
+    result_type = HeapResult
+
+    def __init__(self, diameters: ArrayLike, feed_fractions: ArrayLike | Callable | None = None,
+                 *, L: float, delta: float, q: float, D: float, k: float = 2.3,
+                 B: float = 0.26, law: PercolationLaw | None = None,
+                 rate: Callable[[float], float] | None = None, nx: int = 200, nz: int = 40,
+                 grading: str | float = "auto", widths: ArrayLike | None = None,
+                 heights: ArrayLike | None = None, fitted: bool = True, along: str = "linear",
+                 method: str = "auto") -> None:
+        geom = HeapGeometry(L, delta, q, k, nx, nz, widths, heights)
+        self._setup(geom, diameters, feed_fractions, D, B, law, rate, grading, widths, heights,
+                    fitted, along, method,
+                    dict(L=geom.L, delta=geom.delta, q=geom.q, k=geom.k, nx=geom.nx))
+
+
+def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike | None = None, *, L: float,
+                 delta: float, q: float, D: float, tol: float = 1e-11,
+                 **problem: Any) -> HeapResult:
+    """Steady segregation in the flowing layer of a bounded heap (direct solve).
+
+    Builds a :class:`HeapProblem` (its parameters: ``k``, ``B``, ``law``, ``nx``, ``nz``,
+    ``grading``, ``widths``, ``heights``, ``fitted``, ``along``, ``method``) and marches the
+    steady balance along the flow column by column with Newton's method
+    (:mod:`fipy_seg.schemes.flowing_layer`); :func:`solve_transient` run to steady state
+    reaches the same discrete solution. ``tol``: each column's Newton solve converges when
+    its residual, relative to the fluxes through its cells, is below this (else
+    ``ConvergenceError``).
 
     Returns
     -------
@@ -159,49 +174,32 @@ def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike, L: float, delt
         (the grid's cells, more than nx x nz when graded: ``.grid.edges``), diagnostics
         (Newton iterations, final scaled residual, per-class mass balance, invariants).
     """
-    classes, s, law, D, geom, params = _prepare(diameters, feed_fractions, L, delta, q, D, k,
-                                                B, nx, nz, law, grading, widths,
-                                                heights)
-    params["method"] = "heap-steady-march"
-    return solve_layer_steady(geom, classes, s, law, D, params, HeapResult,
-                              check.flag("fitted", fitted),
-                              check.flag("second_order", second_order),
-                              check.positive("tol", tol), method)
+    p = HeapProblem(diameters, feed_fractions, L=L, delta=delta, q=q, D=D, **problem)
+    return solve_layer_steady(p, tol)
 
 
 def solve_transient(diameters: ArrayLike,
-                    feed_fractions: ArrayLike | Callable[[float], ArrayLike], L: float,
-                    delta: float, q: float, D: float, t_end: float | None, k: float = 2.3,
-                    B: float = 0.26, rate: Callable[[float], float] | None = None,
-                    nx: int = 200, nz: int = 40, law: PercolationLaw | None = None,
-                    initial: NDArray | None = None, fitted: bool = True,
-                    along: str = "linear", steady_tol: float | None = None,
-                    engine: str = "numpy", method: str = "auto",
-                    grading: str | float = "auto", widths: ArrayLike | None = None,
-                    heights: ArrayLike | None = None, settings: MarchSettings | None = None,
-                    **options: Any) -> HeapResult:
+                    feed_fractions: ArrayLike | Callable[[float], ArrayLike] | None = None, *,
+                    t_end: float | None, steady_tol: float | None = None,
+                    initial: NDArray | None = None, engine: str = "numpy",
+                    settings: MarchSettings | None = None, **options: Any) -> HeapResult:
     """Transient heap from ``initial`` (default: the feed everywhere).
 
-    Runs to ``t_end`` [s], or with ``t_end=None`` until the steady residual max |dc/dt| falls
-    below ``steady_tol`` [1/s]. ``feed_fractions`` may be a function of time t [s] returning
-    the feed composition, and ``rate(t)`` >= 0 a factor on q (the kinematics follow the feed
-    quasi-steadily; D stays constant). ``along`` is the face value along the layer
-    ("linear": the scheme of :func:`solve_steady`; "upwind": first order). ``engine``:
-    "numpy" (adaptive TR-BDF2, the default) or "fipy" (FiPy sweeps; the reference path and
-    the MPI route). ``settings`` and ``options`` (any field of
-    :class:`~fipy_seg.stepping.settings.MarchSettings`: ``output_every`` [s], ``record``, ``series``
-    (a path: a PVD time series written while the run goes), ``checkpoint``, ``resume``,
-    ``progress``, ``dt0``, ``rtol`` ...) set how it marches. Other arguments as in
-    :func:`solve_steady`.
+    ``options`` are the :class:`HeapProblem`'s parameters (``L``, ``delta``, ``q``, ``D``
+    required; ``feed_fractions`` may be a function of time t [s] returning the feed
+    composition, ``rate(t)`` >= 0 a factor on q) and the fields of
+    :class:`~fipy_seg.stepping.settings.MarchSettings` (``output_every`` [s], ``record``,
+    ``series`` (a path: a PVD time series written while the run goes), ``checkpoint``,
+    ``resume``, ``progress``, ``dt0``, ``rtol`` ...). Runs to ``t_end`` [s], or with
+    ``t_end=None`` until the steady residual max |dc/dt| falls below ``steady_tol`` [1/s].
+    ``engine``: the stage solver of the adaptive TR-BDF2 steps, "numpy" (the default) or
+    "fipy" (FiPy sweeps; the MPI route); both take the same steps under the same error
+    control.
 
-    The result carries ``.bed`` (:class:`~fipy_seg.results.result.Bed`): the layers laid down, one
-    per output interval, and ``diagnostics`` the fed and deposited volumes per class and the
-    conservation error (bed + change of the layer's inventory - fed) / fed.
+    The result carries ``.bed`` (:class:`~fipy_seg.results.result.Bed`): the layers laid
+    down, one per output interval, and ``diagnostics`` the fed and deposited volumes per
+    class and the conservation error (bed + change of the layer's inventory - fed) / fed.
     """
-    classes, s, law, D, geom, params = _prepare(diameters, feed_fractions, L, delta, q, D, k,
-                                                B, nx, nz, law, grading, widths,
-                                                heights)
-    params["method"] = "heap-transient"
-    return solve_layer_transient(geom, classes, s, law, D, params, HeapResult, feed_fractions,
-                                 t_end, steady_tol, rate, initial, check.flag("fitted", fitted),
-                                 along, engine, method, settings, **options)
+    problem, options = split_run_options(HeapProblem, options)
+    return solve_layer_transient(HeapProblem(diameters, feed_fractions, **problem), t_end,
+                                 steady_tol, initial, engine, settings, **options)

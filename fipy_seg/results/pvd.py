@@ -75,18 +75,6 @@ class SeriesWriter:
         return [f for _, f in self.entries] + [self.path]
 
 
-def write_series(path: str | PathLike, mesh: meshio.Mesh, times: Sequence[float],
-                 frames: Sequence[Mapping[str, NDArray]]) -> list[Path]:
-    """One VTU per frame (cell arrays given) and the PVD index ``path``; returns the VTU
-    paths and the index (last)."""
-    if len(times) != len(frames):
-        raise ValueError(f"{len(times)} times for {len(frames)} frames")
-    writer = SeriesWriter(path, mesh, lambda frame: frame)
-    for t, frame in zip(times, frames):
-        writer.write(t, frame)
-    return writer.files
-
-
 def read_pvd(path: str | PathLike) -> list[tuple[float, Path]]:
     """(time, VTU path) of every frame listed in a PVD index."""
     import xml.etree.ElementTree as ET

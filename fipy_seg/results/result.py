@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fipy_seg.base.versions import versions as _versions
+from fipy_seg.physics.percolation import percolation_velocities
 from fipy_seg.physics.sizes import SizeClasses
 from fipy_seg.results.grid import Grid
 
@@ -244,9 +245,8 @@ class Result:
     def percolation_velocity(self, phi: NDArray | None = None) -> NDArray:
         """w_p,i = gammadot sum_j S_ij c_j (eq. 2.4) in every cell, shape (n, cells)."""
         phi = self.phi if phi is None else np.asarray(phi)
-        flat = phi.reshape(self.classes.n, -1)
         s = np.zeros((self.classes.n,) * 2) if self.s is None else self.s
-        return (s @ flat) * self.grid.shear
+        return percolation_velocities(s, phi.reshape(self.classes.n, -1), self.grid.shear)
 
 
 @dataclass(kw_only=True)

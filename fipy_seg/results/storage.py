@@ -1,26 +1,32 @@
 """Writing results to files: atomic writes, tables (CSV), and saved results (NPZ + JSON).
 
 A saved result is an NPZ holding the fields, the grid (:class:`~fipy_seg.results.grid.Grid`), the
-size classes, the S matrix, any history and bed, and ``meta_json`` (kind, parameters,
+size classes, the S matrix, any history and bed, and ``meta_json`` (format, kind, parameters,
 diagnostics, versions), plus the same JSON beside it for reading. :func:`load_result` checks
-all of it and names the file and the problem in one ``ValueError``; files of the earlier
-layout (no grid) still load, their grid rebuilt from the parameters.
+every array against the format before it builds anything (shapes against the grid and the
+number of classes, finiteness, ranges, sums, ordering, an antisymmetric S) and names the
+file, the field and what was expected in one :class:`ResultFileError` (a ``ValueError``);
+files of the first layout (format 1: no grid) still load, their grid rebuilt from the
+parameters.
 """
 
 from __future__ import annotations
 
 import json
 import zipfile
+import zlib
 from os import PathLike
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
+from fipy_seg.base import checks as check
 from fipy_seg.base.atomic import atomic_path, with_suffix
 from fipy_seg.physics.sizes import SizeClasses
-from fipy_seg.results.grid import Grid, uniform_edges
-from fipy_seg.results.result import RESULT_TYPES, Bed, ChuteResult, LayerResult, Result
+from fipy_seg.results.grid import KINDS, Grid, uniform_edges
+from fipy_seg.results.result import (BOUND_TOLERANCE, RESULT_TYPES, Bed, ChuteResult,
+                                     LayerResult, Result)
 
 
 def _write_table(path: str | PathLike, header: list[str], columns: list[np.ndarray]) -> Path:
@@ -55,6 +61,14 @@ def write_deposit_csv(result: LayerResult, path: str | PathLike) -> Path:
 _OPTIONAL = ("history", "history_axis", "s")
 _BED = ("along", "time", "height", "thickness", "phi")
 
+FORMAT = 2
+"""The layout :func:`save_result` writes (``meta_json["format"]``)."""
+
+FORMATS = {1: "the first release's: no grid, no format key; the grid is rebuilt from the "
+              "parameters",
+           2: "the grid, the deposition rate and any bed saved with the fields"}
+"""The layouts :func:`load_result` reads, by ``format`` number."""
+
 
 def save_result(result: Result, path: str | PathLike) -> Path:
     """Save a result as NPZ plus a readable JSON sidecar; returns the NPZ path (``.npz`` is
@@ -68,7 +82,7 @@ def save_result(result: Result, path: str | PathLike) -> Path:
                    if getattr(result, name) is not None})
     if result.classes.edges is not None:
         arrays["edges"] = result.classes.edges
-    meta = {"kind": result.kind, "format": 2, "parameters": result.parameters,
+    meta = {"kind": result.kind, "format": FORMAT, "parameters": result.parameters,
             "diagnostics": result.diagnostics, "versions": result.versions,
             "history_name": result.history_name}
     if isinstance(result, LayerResult):
@@ -108,69 +122,455 @@ def _legacy_grid(kind: str, params: dict, data, meta: dict) -> Grid:
                 np.stack([u.ravel(), w.ravel()]), (k / delta * u).ravel(), length)
 
 
+# -- loading: every field checked against the format before anything is built -------------
+
+CONCENTRATION_TOLERANCE = BOUND_TOLERANCE
+"""How far a saved concentration may leave [0, 1], and its sum over the classes leave 1, in any
+cell of ``phi``, ``history`` or ``bed_phi`` (1e-9). The solvers meet both to the Newton
+tolerance (at most 3e-11 measured; the bed is normalised by construction) and warn beyond
+:data:`~fipy_seg.results.result.BOUND_TOLERANCE`. A result kept despite that warning records
+how far off it is in its diagnostics (``max_sum_error``, ``min_concentration``,
+``max_concentration``; FiPy's class-by-class sweeps drift 2e-9): its file is held to what it
+records instead, and never to more than :data:`RECORDED_ERROR_LIMIT`."""
+
+RECORDED_ERROR_LIMIT = check.FRACTION_TOLERANCE
+"""The most a file's own diagnostics widen :data:`CONCENTRATION_TOLERANCE` (1e-6): the package
+refuses input fractions further than this from summing to 1, so a field further off is no
+mixture, whatever its file says."""
+
+SAVED_FRACTION_TOLERANCE = BOUND_TOLERANCE
+"""How far saved overall or feed fractions may leave [0, 1] and their sum leave 1 (1e-9): every
+solve renormalises its fractions on input, so they sum to 1 to round-off."""
+
+ANTISYMMETRY_TOLERANCE = 1e-6
+"""Largest |S_ij + S_ji| of a saved S matrix, relative to max |S|: what
+:func:`~fipy_seg.physics.percolation.s_matrix` accepts of a law (it keeps the exactly
+antisymmetric part, which is what is saved)."""
+
+LENGTH_TOLERANCE = 1e-9
+"""Relative agreement of a length saved twice (the last cell edge along a layer and L or R,
+the bed's length and positions against the grid's): edges are built to end at L to round-off,
+and cell sizes given by a user must add up to L within this."""
+
+
+class ResultFileError(ValueError):
+    """A file :func:`load_result` refuses: not a readable NPZ, or not a valid fipy_seg result.
+
+    The message names the file, the field and what was expected. ``path`` is the file and
+    ``field`` the NPZ array or ``meta_json`` entry at fault (None when the file is no
+    readable NPZ at all).
+    """
+
+    def __init__(self, path: Path, field: str | None, message: str) -> None:
+        super().__init__(f"{path}: {message}")
+        self.path = path
+        self.field = field
+        self.message = message
+
+    def __reduce__(self) -> tuple[type, tuple[Path, str | None, str]]:
+        # rebuilt from its three parts (a worker process hands it back pickled)
+        return type(self), (self.path, self.field, self.message)
+
+
+_ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")
+"""The starts np.load takes for an NPZ (a zip archive, or an empty one)."""
+
+_READ_ERRORS = (OSError, EOFError, ValueError, KeyError, RuntimeError, NotImplementedError,
+                zipfile.BadZipFile, zlib.error)
+"""What reading a damaged zip or .npy member raises (truncation, bad CRC, bad header,
+encrypted or unknown compression, object arrays)."""
+
+
+def _finite(value: Any) -> float | None:
+    """``value`` as a float if it is a finite real number (not a bool), else None."""
+    if not check.is_number(value):
+        return None
+    try:
+        v = float(value)
+    except OverflowError:                       # a JSON integer of 400 digits
+        return None
+    return v if np.isfinite(v) else None
+
+
+def _reason(err: BaseException) -> str:
+    """What went wrong reading an archive, without numpy's advice on pickles: loading an
+    untrusted file with ``allow_pickle`` can run any code, so no message suggests it."""
+    text = str(err) or type(err).__name__
+    if "pickle" in text.lower():
+        return "it holds pickled Python objects, which are never loaded from a file"
+    return text
+
+
+def _read_archive(path: Path) -> dict[str, np.ndarray]:
+    """Every array of the NPZ at ``path``, read without unpickling anything."""
+    def refuse(why: str) -> NoReturn:
+        raise ResultFileError(path, None, f"not a readable NPZ file ({why})") from None
+
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+    except OSError as err:
+        refuse(f"cannot be opened: {err.strerror or err}")
+    if not magic:
+        refuse("the file is empty")
+    if magic[:4] not in _ZIP_MAGIC:
+        # np.load would take anything else for a pickle and suggest loading it unsafely
+        refuse("a single .npy array, not an archive of them" if magic == b"\x93NUMPY"
+               else "not a zip archive of .npy arrays")
+    contents = {}
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            for name in data.files:
+                try:
+                    value = data[name]
+                except _READ_ERRORS as err:
+                    refuse(f"array {name!r} cannot be read: {_reason(err)}")
+                if not isinstance(value, np.ndarray):
+                    refuse(f"member {name!r} is not a .npy array")
+                contents[name] = value
+    except ResultFileError:
+        raise
+    except _READ_ERRORS as err:
+        refuse(f"truncated or corrupt: {_reason(err)}")
+    return contents
+
+
+class _Reader:
+    """The arrays of one file, checked a field at a time; every refusal names the file, the
+    field and what was expected."""
+
+    def __init__(self, path: Path, data: dict[str, np.ndarray]) -> None:
+        self.path = path
+        self.data = data
+
+    def fail(self, field: str, text: str) -> NoReturn:
+        raise ResultFileError(self.path, field,
+                              f"not a valid fipy_seg result: {text}") from None
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def array(self, name: str, shape: tuple[int, ...] | None = None, ndim: int | None = None,
+              what: str = "") -> np.ndarray:
+        """The array ``name`` as floats: present, of real numbers, of ``shape`` (or ``ndim``
+        dimensions) and finite. ``what`` says what it holds, for the messages."""
+        about = f" ({what})" if what else ""
+        if name not in self.data:
+            self.fail(name, f"missing array {name!r}{about}")
+        value = self.data[name]
+        if value.dtype.kind not in "fiu":
+            self.fail(name, f"{name} must hold real numbers{about}, got dtype {value.dtype}")
+        if shape is not None and value.shape != tuple(shape):
+            self.fail(name, f"{name} must have shape {tuple(shape)}{about}, got {value.shape}")
+        if ndim is not None and value.ndim != ndim:
+            self.fail(name, f"{name} must be a {ndim}-dimensional array{about}, got shape "
+                            f"{value.shape}")
+        value = np.asarray(value, dtype=float)
+        if not np.all(np.isfinite(value)):
+            first = np.unravel_index(np.argmin(np.isfinite(value)), value.shape)
+            self.fail(name, f"{name} holds non-finite values (nan or inf, first at index "
+                            f"{tuple(int(i) for i in first)}); expected finite numbers")
+        return value
+
+    def text(self, name: str, what: str) -> str:
+        """The 0-d string array ``name``."""
+        if name not in self.data:
+            self.fail(name, f"missing array {name!r} ({what})")
+        value = self.data[name]
+        if value.shape != () or value.dtype.kind != "U":
+            self.fail(name, f"{name} must be a single string ({what}), got an array of dtype "
+                            f"{value.dtype} and shape {value.shape}")
+        return str(value)
+
+    def number(self, field: str, value: Any, low: float, what: str,
+               strict: bool = False) -> float:
+        """A finite number >= ``low`` (> ``low`` when ``strict``) read from the metadata."""
+        v = _finite(value)
+        if v is None or not (v > low if strict else v >= low):
+            self.fail(field, f"{field} must be a finite number {'>' if strict else '>='} "
+                             f"{low:g} ({what}), got {value!r:.60}")
+        return v
+
+    def mixture(self, name: str, c: np.ndarray, tol: float, axis: int = 0,
+                occupied: np.ndarray | None = None) -> None:
+        """Volume fractions ``c`` along ``axis`` (the classes): each in [0, 1] and their sum 1,
+        within ``tol``; where ``occupied`` is False (bed cells nothing was laid in) a sum of
+        0 is allowed too."""
+        low, high = float(c.min()), float(c.max())
+        if low < -tol or high > 1.0 + tol:
+            self.fail(name, f"{name} must lie in [0, 1] within {tol:.3g}, got values from "
+                            f"{low:.6g} to {high:.6g}")
+        total = c.sum(axis=axis)
+        off = np.abs(total - 1.0)
+        if occupied is not None:
+            # a bed column where no grain was laid holds no volume, so its fractions are 0
+            off = np.where(occupied, off, np.minimum(off, np.abs(total)))
+        worst = np.unravel_index(np.argmax(off), off.shape)
+        if off[worst] > tol:
+            where = f" at cell {tuple(int(i) for i in worst)}" if off.ndim else ""
+            self.fail(name, f"{name} must sum to 1 over the classes"
+                            f"{' in every cell' if off.ndim else ''} within {tol:.3g}, got "
+                            f"{total[worst]:.12g}{where}")
+
+
 def load_result(path: str | PathLike) -> Result:
     """Read a result written by :func:`save_result` back into its Result object.
 
-    ``FileNotFoundError`` if there is no file; ``ValueError`` naming the file and the
-    problem if it is not a readable fipy_seg result (not an NPZ, truncated, no metadata, an
-    unknown kind, arrays of the wrong shape or not finite).
+    Every array is checked against the format before anything is built: the format (one of
+    :data:`FORMATS`), shapes against the grid and the number of classes, finiteness, ranges
+    (0 <= concentrations and fractions <= 1, diameters > 0 and distinct, bin edges and cell
+    edges increasing, bed thickness >= 0), sums over the classes (tolerances
+    :data:`CONCENTRATION_TOLERANCE` and :data:`SAVED_FRACTION_TOLERANCE`), times in order and an
+    antisymmetric S (:data:`ANTISYMMETRY_TOLERANCE`). Nothing is unpickled.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The NPZ file.
+
+    Returns
+    -------
+    Result
+        A ChuteResult, HeapResult or ConeResult, as saved.
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is no file at ``path``.
+    ResultFileError
+        A ``ValueError`` naming the file, the field and what was expected, if the file is
+        not a readable NPZ (empty, truncated, random bytes, pickled objects) or not a valid
+        fipy_seg result (a missing array, an unknown format or kind, a wrong shape, values
+        that are not finite or out of range).
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no saved result at {path}")
+    reader = _Reader(path, _read_archive(path))
     try:
-        with np.load(path, allow_pickle=False) as data:
-            contents = {name: data[name] for name in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise ValueError(f"{path}: not a readable NPZ file ({err})") from None
-    try:
-        return _build(contents)
-    except (KeyError, ValueError, TypeError, json.JSONDecodeError) as err:
+        return _build(reader)
+    except ResultFileError:
+        raise
+    except (KeyError, ValueError, TypeError) as err:
+        # something the checks let through and a constructor refused: still name the file
         text = f"missing {err}" if isinstance(err, KeyError) else str(err)
-        raise ValueError(f"{path}: not a valid fipy_seg result ({text})") from None
+        raise ResultFileError(path, None, f"not a valid fipy_seg result ({text})") from None
 
 
-def _build(data: dict[str, np.ndarray]) -> Result:
-    meta = json.loads(str(data["meta_json"]))
-    kind = meta.get("kind")
-    if kind not in RESULT_TYPES:
-        raise ValueError(f"unknown kind {kind!r}; expected one of {sorted(RESULT_TYPES)}")
-    for name in ("parameters", "diagnostics", "versions"):
-        if not isinstance(meta.get(name), dict):
-            raise ValueError(f"metadata {name!r} must be a mapping")
-    classes = SizeClasses(np.asarray(data["diameters"], float),
-                          np.asarray(data["fractions"], float),
-                          np.asarray(data["edges"], float) if "edges" in data else None)
+def _build(r: _Reader) -> Result:
+    meta, fmt = _metadata(r)
+    kind = meta["kind"]
+    classes = _classes(r)
     n = classes.n
-    if classes.fractions.shape != (n,) or n < 2:
-        raise ValueError("diameters and fractions must list the same >= 2 classes")
-    grid = (Grid.from_arrays(data) if "grid_kind" in data
-            else _legacy_grid(kind, meta["parameters"], data, meta))
-    phi = np.asarray(data["phi"], float)
-    optional = {name: np.asarray(data[name], float) for name in _OPTIONAL if name in data}
-    for name, value in [("phi", phi)] + list(optional.items()):
-        if not np.all(np.isfinite(value)):
-            raise ValueError(f"{name} holds non-finite values")
-    if "history" in optional:
-        frames = optional["history"].shape[0]
-        if optional["history"].shape[1:] != phi.shape or \
-                optional.get("history_axis", np.empty(0)).shape != (frames,):
-            raise ValueError(f"history {optional['history'].shape} does not match phi "
-                             f"{phi.shape} and its axis")
-    if "s" in optional and optional["s"].shape != (n, n):
-        raise ValueError(f"s must be ({n}, {n}), got {optional['s'].shape}")
+    grid = _grid(r, kind, fmt, meta)
+    tol = _concentration_tolerance(meta["diagnostics"])
+    phi = r.array("phi", (n, *grid.shape), what=f"{n} classes on the grid's {grid.shape} cells")
+    r.mixture("phi", phi, tol)
+    optional: dict[str, Any] = {}
+    if r.has("s"):
+        optional["s"] = _s_matrix(r, n)
+    if r.has("history") or r.has("history_axis"):
+        optional.update(_history(r, phi.shape, tol))
     extra: dict[str, Any] = {}
     if kind != "chute":
-        extra["deposition_rate"] = float(meta.get("deposition_rate",
-                                                  _legacy_rate(kind, meta["parameters"],
-                                                               grid.length)))
-        if "bed_phi" in data:
-            extra["bed"] = Bed(length=float(meta["bed_length"]),
-                               **{k: np.asarray(data[f"bed_{k}"], float) for k in _BED})
+        if "deposition_rate" in meta:
+            rate = meta["deposition_rate"]
+        else:
+            try:
+                rate = _legacy_rate(kind, meta["parameters"], grid.length)
+            except (KeyError, TypeError, ValueError) as err:
+                why = f"missing {err}" if isinstance(err, KeyError) else str(err)
+                r.fail('meta_json["deposition_rate"]', 'meta_json has no "deposition_rate" and '
+                                                       f"its parameters give none ({why})")
+        extra["deposition_rate"] = r.number('meta_json["deposition_rate"]', rate, 0.0,
+                                            "the speed at which the bed rises [m/s]")
+        if "bed_length" in meta or any(r.has(f"bed_{k}") for k in _BED):
+            extra["bed"] = _bed(r, meta, grid, n, tol)
     return RESULT_TYPES[kind](classes=classes, phi=phi, grid=grid,
                               parameters=meta["parameters"], diagnostics=meta["diagnostics"],
-                              versions=meta["versions"],
-                              history_name=meta.get("history_name", ""), **optional, **extra)
+                              versions=meta["versions"], history_name=meta["history_name"],
+                              **optional, **extra)
+
+
+def _metadata(r: _Reader) -> tuple[dict[str, Any], int]:
+    """The JSON header (format, kind, parameters, diagnostics, versions, history name) and
+    the format number (1 when the file names none: the first release wrote none)."""
+    text = r.text("meta_json", "the JSON header every saved result holds: format, kind, "
+                               "parameters, diagnostics, versions")
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as err:
+        r.fail("meta_json", f"meta_json must be JSON, got {err}")
+    if not isinstance(meta, dict):
+        r.fail("meta_json", f"meta_json must be a JSON object, got {type(meta).__name__}")
+    fmt = meta.get("format", 1)
+    if isinstance(fmt, bool) or not isinstance(fmt, int) or fmt not in FORMATS:
+        known = "; ".join(f"{k} ({about})" for k, about in FORMATS.items())
+        r.fail('meta_json["format"]', f'meta_json["format"] {fmt!r:.60} is not a format this '
+                                      f"version reads; expected one of {known}")
+    kind = meta.get("kind")
+    if not isinstance(kind, str) or kind not in RESULT_TYPES:
+        r.fail('meta_json["kind"]', f'meta_json["kind"]: unknown kind {kind!r:.60}; expected '
+                                    f"one of {sorted(RESULT_TYPES)}")
+    for name in ("parameters", "diagnostics", "versions"):
+        if not isinstance(meta.get(name), dict):
+            r.fail(f'meta_json["{name}"]', f'meta_json["{name}"] must be a JSON object (a '
+                                           f"mapping), got {meta.get(name)!r:.60}")
+    meta.setdefault("history_name", "")
+    if not isinstance(meta["history_name"], str):
+        r.fail('meta_json["history_name"]', 'meta_json["history_name"] must be a string ("t", '
+                                             f'"x" or ""), got {meta["history_name"]!r}')
+    return meta, fmt
+
+
+def _classes(r: _Reader) -> SizeClasses:
+    """Diameters (as :func:`~fipy_seg.base.checks.diameters` requires: >= 2, > 0, distinct),
+    fractions in [0, 1] summing to 1, and bin edges (n + 1, increasing) if any."""
+    a = r.array("diameters", ndim=1, what="one diameter per size class")
+    try:
+        check.diameters("diameters", a)
+    except (TypeError, ValueError) as err:
+        r.fail("diameters", str(err))
+    n = a.size
+    f = r.array("fractions", (n,), what="one volume fraction per class")
+    r.mixture("fractions", f, SAVED_FRACTION_TOLERANCE)
+    edges = None
+    if r.has("edges"):
+        edges = r.array("edges", (n + 1,), what=f"the bin edges of {n} classes")
+        if edges[0] < 0 or np.any(np.diff(edges) <= 0):
+            r.fail("edges", f"edges must be >= 0 and strictly increasing (bin edges), got "
+                            f"{edges.tolist()}")
+    if r.has("class_names") and r.data["class_names"].shape != (n,):
+        r.fail("class_names", f"class_names must have shape ({n},) (one name per class), "
+                              f"got {r.data['class_names'].shape}")
+    return SizeClasses(a, f, edges)
+
+
+def _edges(r: _Reader, name: str, axis: str) -> np.ndarray:
+    e = r.array(name, ndim=1, what=f"the cell edges along {axis}")
+    if e.size < 2 or np.any(np.diff(e) <= 0):
+        why = (f"they stop increasing after index {int(np.argmax(np.diff(e) <= 0))}"
+               if e.size >= 2 else f"got {e.size}")
+        r.fail(name, f"{name} (the cell edges along {axis}) must be >= 2 strictly increasing "
+                     f"values (cells of positive width); {why}")
+    return e
+
+
+def _grid(r: _Reader, kind: str, fmt: int, meta: dict[str, Any]) -> Grid:
+    """The saved grid (checked: kind, edges, finite velocity and shear, L > 0), or for a
+    first-format file the grid rebuilt from the parameters."""
+    if fmt == 1 and not r.has("grid_kind"):
+        grid = _checked_legacy_grid(r, kind, meta)
+    else:
+        saved = r.text("grid_kind", "the kind of grid")
+        if saved != kind:
+            r.fail("grid_kind", f"grid_kind must be the result's kind {kind!r}, got {saved!r}")
+        length = float(r.array("grid_length", (), what="L, R, or 1 for a chute"))
+        if not length > 0:
+            r.fail("grid_length", f"grid_length must be > 0 (L, R, or 1 for a chute), got "
+                                  f"{length!r}")
+        edges = tuple(_edges(r, f"grid_edges_{k}", axis) for k, axis in enumerate(KINDS[kind]))
+        cells = int(np.prod([e.size - 1 for e in edges]))
+        velocity = r.array("grid_velocity", (2, cells),
+                           what="the along and across components at each cell centre")
+        shear = r.array("grid_shear", (cells,), what="the shear rate at each cell centre")
+        grid = Grid(kind, edges, velocity, shear, length)
+    if grid.axisymmetric and grid.edges[0][0] < 0:
+        r.fail("grid_edges_0", f"grid_edges_0 of a cone must start at r >= 0, got "
+                               f"{float(grid.edges[0][0])!r}")
+    if kind != "chute" and abs(grid.edges[0][-1] - grid.length) > LENGTH_TOLERANCE * grid.length:
+        r.fail("grid_length", f"grid_length must equal the last cell edge along the layer "
+                              f"{float(grid.edges[0][-1])!r} (L or R), got {grid.length!r}")
+    return grid
+
+
+def _checked_legacy_grid(r: _Reader, kind: str, meta: dict[str, Any]) -> Grid:
+    """:func:`_legacy_grid` from checked coordinates, its velocity and shear finite."""
+    coords = {"z": r.array("z", ndim=1, what="cell centres across the layer")}
+    if kind != "chute":
+        coords["x"] = r.array("x", ndim=1, what="cell centres along the layer")
+    try:
+        grid = _legacy_grid(kind, meta["parameters"], coords, meta)
+    except (KeyError, TypeError, ValueError) as err:
+        why = f"missing {err}" if isinstance(err, KeyError) else str(err)
+        r.fail("meta_json", f"the grid of a format-1 {kind} file is rebuilt from meta_json, "
+                            f"which cannot give it ({why})")
+    if not (np.all(np.isfinite(grid.velocity)) and np.all(np.isfinite(grid.shear))):
+        r.fail('meta_json["parameters"]', 'meta_json["parameters"] must give a finite velocity '
+                                          "and shear for the rebuilt grid of a format-1 file")
+    return grid
+
+
+def _concentration_tolerance(diagnostics: dict[str, Any]) -> float:
+    """:data:`CONCENTRATION_TOLERANCE`, or what the diagnostics record if that is more (a
+    result that warned when made), never more than :data:`RECORDED_ERROR_LIMIT`."""
+    worst = 0.0
+    for key, sign, offset in (("max_sum_error", 1.0, 0.0), ("min_concentration", -1.0, 0.0),
+                              ("max_concentration", 1.0, -1.0)):
+        value = _finite(diagnostics.get(key))
+        if value is not None:
+            worst = max(worst, sign * value + offset)
+    # the recorded numbers were computed from these very arrays; 1e-6 covers any re-summation
+    return min(max(CONCENTRATION_TOLERANCE, worst * (1 + 1e-6)), RECORDED_ERROR_LIMIT)
+
+
+def _s_matrix(r: _Reader, n: int) -> np.ndarray:
+    s = r.array("s", (n, n), what="the S matrix, a row and a column per class")
+    scale = max(float(np.abs(s).max()), 1e-300)
+    asymmetry = float(np.abs(s + s.T).max())
+    if asymmetry > ANTISYMMETRY_TOLERANCE * scale:
+        r.fail("s", f"s must be antisymmetric, S_ij = -S_ji (within {ANTISYMMETRY_TOLERANCE:g} "
+                    f"of max |S| = {scale:.3g}), got |S_ij + S_ji| up to {asymmetry:.3g}")
+    return s
+
+
+def _history(r: _Reader, shape: tuple[int, ...], tol: float) -> dict[str, np.ndarray]:
+    """Saved frames (frames, *phi's shape), each a mixture, and their times or distances in
+    order."""
+    history = r.array("history", what="the saved frames; history_axis times them")
+    if history.ndim != len(shape) + 1 or history.shape[1:] != shape or history.shape[0] < 1:
+        r.fail("history", f"history must have shape (frames >= 1, {', '.join(map(str, shape))}) "
+                          f"(frames of phi {shape}), got {history.shape}")
+    frames = history.shape[0]
+    axis = r.array("history_axis", (frames,), what="the time or distance of each frame")
+    if np.any(np.diff(axis) < 0):
+        r.fail("history_axis", f"history_axis must be non-decreasing (the frames in order), "
+                               f"got a decrease after index {int(np.argmax(np.diff(axis) < 0))}")
+    r.mixture("history", history, tol, axis=1)
+    return {"history": history, "history_axis": axis}
+
+
+def _bed(r: _Reader, meta: dict[str, Any], grid: Grid, n: int, tol: float) -> Bed:
+    """The deposited layers: times in order, thicknesses >= 0, compositions that are mixtures
+    (where anything was laid), positions and length those of the grid."""
+    nx = grid.shape[1]
+    time = r.array("bed_time", ndim=1, what="the times bounding each deposited layer")
+    layers = time.size - 1
+    if layers < 1:
+        r.fail("bed_time", f"bed_time must hold >= 2 times (one more than the layers), got "
+                           f"{time.size}")
+    if np.any(np.diff(time) < 0):
+        r.fail("bed_time", f"bed_time must be non-decreasing (layers laid one after another), "
+                           f"got a decrease after index {int(np.argmax(np.diff(time) < 0))}")
+    height = r.array("bed_height", (layers,), what="the mid-height of each layer")
+    thickness = r.array("bed_thickness", (layers, nx), what="layers x columns")
+    if thickness.min() < 0:
+        r.fail("bed_thickness", f"bed_thickness must be >= 0, got {thickness.min():.6g}")
+    phi = r.array("bed_phi", (n, layers, nx), what="classes x layers x columns")
+    r.mixture("bed_phi", phi, tol, occupied=thickness > 0)
+    along = r.array("bed_along", (nx,), what="the grid's column centres")
+    if np.abs(along - grid.along).max() > LENGTH_TOLERANCE * grid.length:
+        r.fail("bed_along", "bed_along must be the grid's column centres (within "
+                            f"{LENGTH_TOLERANCE:g} of L), off by up to "
+                            f"{np.abs(along - grid.along).max():.3g}")
+    if "bed_length" not in meta:
+        r.fail('meta_json["bed_length"]', 'meta_json has no "bed_length" (saved with every bed)')
+    length = r.number('meta_json["bed_length"]', meta["bed_length"], 0.0, "L or R [m]", True)
+    if abs(length - grid.length) > LENGTH_TOLERANCE * grid.length:
+        r.fail('meta_json["bed_length"]', f'meta_json["bed_length"] must be the grid\'s length '
+                                          f"{grid.length!r}, got {length!r}")
+    return Bed(along=along, length=length, time=time, height=height, thickness=thickness,
+               phi=phi)
 
 
 def _legacy_rate(kind: str, params: dict, length: float) -> float:

@@ -308,6 +308,9 @@ class ChuteCells:
         Scaled residual of every stage solve.
     """
 
+    engine = "numpy"
+    is_root = True
+
     def __init__(self, system: ZeroFluxSystem, weight: NDArray, tol: float = 1e-10,
                  max_iter: int = 30) -> None:
         self.system, self.tol, self.max_iter = system, tol, max_iter
@@ -315,6 +318,8 @@ class ChuteCells:
         self.krylov = isinstance(system, KrylovZeroFluxSystem)
         self.mass = np.broadcast_to(self.h * np.asarray(weight, float), (self.n, self.cells))
         self.pattern = block_tridiagonal(self.n, self.cells)
+        self.iterations = 0
+        """Newton iterations of all stage solves so far."""
 
     def _faces(self, phi: NDArray) -> NDArray:
         lower, upper = phi[:, :-1], phi[:, 1:]
@@ -385,8 +390,10 @@ class ChuteCells:
             return spla.splu(jac, permc_spec="NATURAL").solve(-r.T.ravel()).reshape(
                 self.cells, self.n).T
 
-        phi, _, _ = newton(residual, step, guess, lambda p: self._scale(p, sigma), self.tol,
-                           self.max_iter, f"chute implicit stage on {self.cells} cells")
+        phi, iterations, _ = newton(residual, step, guess, lambda p: self._scale(p, sigma),
+                                    self.tol, self.max_iter,
+                                    f"chute implicit stage on {self.cells} cells")
+        self.iterations += iterations
         return phi
 
     def outflow(self, phi: NDArray, t: float = 0.0) -> None:
@@ -394,4 +401,5 @@ class ChuteCells:
 
     def inflow(self, t: float = 0.0) -> None:
         return None
+
 

@@ -146,6 +146,11 @@ class LayerFluxes:
         """(nx, nz)."""
         return self.volume.shape
 
+    def base_outflow(self, c: NDArray) -> NDArray:
+        """Volume flux of each class into the bed per column (n, nx), for cells c (n, nz, nx):
+        the bottom cells' values carried out with the bulk flow through the base."""
+        return c[:, 0, :] * -np.minimum(self.qz[:, 0], 0.0)
+
 
 def outflow_faces(c: NDArray, previous: NDArray, g: float | NDArray
                   ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -336,7 +341,7 @@ class LayerScheme:
 
     def base_outflow(self, c: NDArray) -> NDArray:
         """Volume flux of each class into the bed per column (n, nx)."""
-        return c[:, 0, :] * self.base
+        return self.fluxes.base_outflow(c)
 
     # -- linear algebra of the columns -------------------------------------------------
     def _own_face(self, c: NDArray, previous: NDArray, cols: slice):

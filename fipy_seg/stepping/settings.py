@@ -11,6 +11,7 @@ Plain Python: this module never imports FiPy.
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass, fields, replace
 from os import PathLike
@@ -34,12 +35,15 @@ class MarchSettings:
         Smallest step before the run gives up (``ConvergenceError``).
     rtol, atol : float
         Local error tolerances of the adaptive TR-BDF2 steps on the concentrations:
-        |error| <= atol + rtol |c| in every cell (numpy engine).
+        |error| <= atol + rtol |c| in every cell (both engines).
     tol : float
-        Convergence of each implicit solve: the scaled residual of the numpy engine's
-        Newton solves, the largest change between FiPy sweeps.
+        Convergence of each implicit stage on the numpy engine: the scaled residual of its
+        Newton solves.
+    sweep_tol : float
+        Convergence of each implicit stage on the FiPy engine: the largest change of a
+        concentration between two sweeps.
     max_sweeps : int
-        Sweeps per step of the FiPy engine.
+        Sweeps a stage may take on the FiPy engine (else the step is retried shorter).
     max_steps : int
         Steps before the run gives up.
     output_every : float or None
@@ -68,7 +72,8 @@ class MarchSettings:
     rtol: float = 1e-3
     atol: float = 1e-6
     tol: float = 1e-10
-    max_sweeps: int = 30
+    sweep_tol: float = 1e-10
+    max_sweeps: int = 60
     max_steps: int = 100_000
     output_every: float | None = None
     record: bool = False
@@ -82,7 +87,7 @@ class MarchSettings:
     def __post_init__(self) -> None:
         for name in ("dt0", "dt_max", "output_every"):
             check.optional(check.positive, name, getattr(self, name))
-        for name in ("dt_min", "rtol", "atol", "tol"):
+        for name in ("dt_min", "rtol", "atol", "tol", "sweep_tol"):
             check.positive(name, getattr(self, name))
         for name in ("max_sweeps", "max_steps", "checkpoint_every"):
             check.integer(name, getattr(self, name), 1)
@@ -100,16 +105,49 @@ class MarchSettings:
 OPTION_NAMES = tuple(f.name for f in fields(MarchSettings))
 
 
-def march_settings(settings: MarchSettings | None = None, **options: Any) -> MarchSettings:
+ENGINE_ONLY = {"numpy": ("tol",), "fipy": ("sweep_tol", "max_sweeps")}
+"""Settings that only one engine's stage solver reads: setting one for the other engine is an
+error, never silently ignored."""
+
+
+def march_settings(settings: MarchSettings | None = None, engine: str | None = None,
+                   **options: Any) -> MarchSettings:
     """``settings`` (default ``MarchSettings()``) with ``options`` (its fields by name)
-    replaced; ``TypeError`` naming any unknown option."""
+    replaced; ``TypeError`` naming any unknown option, or any option (given here or changed
+    in ``settings``) that only the other ``engine`` reads (:data:`ENGINE_ONLY`)."""
     if settings is not None and not isinstance(settings, MarchSettings):
         raise TypeError(f"settings must be a MarchSettings, got {type(settings).__name__}")
     unknown = sorted(set(options) - set(OPTION_NAMES))
     if unknown:
         raise TypeError(f"unknown marching option{'s' * (len(unknown) > 1)} "
                         f"{', '.join(unknown)}; MarchSettings takes {', '.join(OPTION_NAMES)}")
-    return replace(settings or MarchSettings(), **options)
+    out = replace(settings or MarchSettings(), **options)
+    if engine is not None:
+        default = MarchSettings()
+        for other, names in ENGINE_ONLY.items():
+            if other == engine:
+                continue
+            wrong = [k for k in names if k in options or getattr(out, k) != getattr(default, k)]
+            if wrong:
+                raise TypeError(f"{', '.join(wrong)} only applies to engine={other!r}; this "
+                                f"run uses engine={engine!r}")
+    return out
+
+
+def split_run_options(problem_type: type, options: dict[str, Any]
+                  ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Keyword arguments of a convenience ``solve_*`` split into the parameters of
+    ``problem_type``'s constructor and the run's options (fields of :class:`MarchSettings`,
+    checked by :func:`march_settings`); ``TypeError`` naming any argument that is neither."""
+    names = [k for k in inspect.signature(problem_type).parameters
+             if k not in ("diameters", "feed_fractions", "fractions")]
+    unknown = sorted(set(options) - set(names) - set(OPTION_NAMES))
+    if unknown:
+        raise TypeError(f"unknown argument{'s' * (len(unknown) > 1)} {', '.join(unknown)}; "
+                        f"{problem_type.__name__} takes {', '.join(names)}, and the run "
+                        f"takes {', '.join(OPTION_NAMES)}")
+    return ({k: v for k, v in options.items() if k in names},
+            {k: v for k, v in options.items() if k not in names})
 
 
 def check_run_length(t_end: Any, steady_tol: Any, unit: str, name: str = "t_end"

@@ -34,7 +34,7 @@ import hashlib
 import json
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -57,9 +57,15 @@ NEGATIVE_TOL = 1e-12
 
 class TransientSystem(Protocol):
     """What :func:`integrate` needs of a discretised problem (states are arrays of one
-    shape)."""
+    shape): the numpy engine's column or cell solvers, or FiPy's sweeps
+    (:class:`fipy_seg.backends.fipy.engine.FipyStages`)."""
 
     mass: NDArray
+    engine: str
+    """Name of the stage solver ("numpy", "fipy"), recorded in the diagnostics."""
+    is_root: bool
+    """Whether this process writes files and shows progress (False on MPI ranks but the
+    first)."""
 
     def residual(self, y: NDArray, t: float) -> NDArray:
         """R(y, t)."""
@@ -92,16 +98,50 @@ class TransientReport:
     times: list[float] = field(default_factory=list)
     frames: list[NDArray] = field(default_factory=list)
 
-    def diagnostics(self) -> dict[str, Any]:
-        """The run's entries of a result's diagnostics, with the fed and deposited volume
-        per class when the system lays a bed."""
-        d = {"engine": "numpy (TR-BDF2)", "steps": self.steps, "rejected_steps": self.rejected,
-             "stage_solves": self.stage_solves, "final_rate": self.rate,
-             "steady": self.steady, "time": self.time, "solver_suite": NO_SUITE}
-        if self.fed is not None:
-            d["fed_volume"] = self.fed.tolist()
-            d["deposited_volume"] = self.deposited.tolist()
-        return d
+    engine: str = "numpy"
+
+    def diagnostics(self, stages: "StageCounts") -> dict[str, Any]:
+        """The run's entries of a result's diagnostics (:class:`RunDiagnostics`, the same
+        fields on every engine), with the stage solver's ``stages``."""
+        return asdict(RunDiagnostics(
+            engine=self.engine, steps=self.steps, rejected_steps=self.rejected,
+            stage_solves=self.stage_solves, final_rate=self.rate, steady=self.steady,
+            time=self.time, fed_volume=None if self.fed is None else self.fed.tolist(),
+            deposited_volume=None if self.deposited is None else self.deposited.tolist(),
+            **asdict(stages)))
+
+
+@dataclass(frozen=True)
+class StageCounts:
+    """What a stage solver did, the same fields on every engine (None where an engine has
+    no such count: Newton and GMRES iterations on numpy, sweeps on FiPy)."""
+
+    newton_iterations: int | None = None
+    gmres_iterations: int | None = None
+    sweeps: int | None = None
+    max_sweeps_per_stage: int | None = None
+    ranks: int = 1
+    solver_suite: str = NO_SUITE
+
+
+@dataclass(frozen=True)
+class RunDiagnostics(StageCounts):
+    """The diagnostics of every transient result, whichever engine ran it: the stage solver
+    (``engine``) and the stepper; accepted and rejected steps, stage solves; the end time
+    and the final max |dc/dt| [1/time unit], whether the run ended steady; the volume of
+    each class fed and laid into the bed (None where nothing is fed, the chute); and the
+    :class:`StageCounts`."""
+
+    engine: str = "numpy"
+    stepper: str = "TR-BDF2"
+    steps: int = 0
+    rejected_steps: int = 0
+    stage_solves: int = 0
+    final_rate: float = math.inf
+    steady: bool = False
+    time: float = 0.0
+    fed_volume: list[float] | None = None
+    deposited_volume: list[float] | None = None
 
 
 def fingerprint(problem: dict[str, Any]) -> str:
@@ -111,24 +151,24 @@ def fingerprint(problem: dict[str, Any]) -> str:
 
 
 def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
-              steady_tol: float | None, settings: MarchSettings,
-              problem: dict[str, Any] | None = None,
+              steady_tol: float | None, settings: MarchSettings, key: str = "",
               on_output: Callable[[float, NDArray], None] | None = None,
               label: str = "t") -> tuple[NDArray, TransientReport]:
     """March ``y0`` from t = 0 to ``t_end`` or until steady (module docstring).
 
-    ``problem`` (parameters and grid) fingerprints the checkpoint, so that a resume with
+    ``key`` (the problem's fingerprint) is stored in the checkpoint, so that a resume with
     another problem is refused; ``on_output(t, y)`` is called at t = 0 and every output
     time (every step without ``settings.output_every``). Returns the final state and the
-    report.
+    report. Every MPI rank runs this loop on whole fields and takes the same steps; only the
+    root rank (``system.is_root``) writes checkpoints and shows progress.
     """
     y = np.array(y0, dtype=float)
-    report = TransientReport()
-    key = fingerprint(problem or {})
+    report = TransientReport(engine=system.engine)
     t, dt = 0.0, first_step(settings, t_end)
     layer_start, layer = 0.0, None
     ckpt = Path(settings.checkpoint) if settings.checkpoint is not None else None
     resumed = settings.resume and ckpt is not None and ckpt.exists()
+    root = bool(getattr(system, "is_root", True))
     if resumed:
         y, t, dt, layer_start, layer = _restore(ckpt, report, key, y.shape, t_end)
     R = system.residual(y, t)
@@ -138,8 +178,8 @@ def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
     finished = (t_end is not None and t >= t_end * (1 - 1e-12)) or (
         steady_tol is not None and report.rate < steady_tol and (resumed or t > 0))
     bar = tqdm(total=None if t_end is None else float(t_end), initial=t, leave=False,
-               disable=True if finished else (None if settings.progress is None
-                                              else not settings.progress),
+               disable=True if finished or not root else (None if settings.progress is None
+                                                          else not settings.progress),
                bar_format=("{l_bar}{bar}| " + label
                            + " = {n:.4g}/{total:.4g} [{elapsed}<{remaining}]")
                if t_end is not None else "{desc} {postfix} [{elapsed}]")
@@ -195,7 +235,8 @@ def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
                 finished = True
             if t_end is not None and t >= t_end * (1 - 1e-12):
                 finished = True
-            if ckpt is not None and (finished or report.steps % settings.checkpoint_every == 0):
+            if ckpt is not None and root and (
+                    finished or report.steps % settings.checkpoint_every == 0):
                 _save(ckpt, report, key, y, t, dt, layer_start, layer)
     finally:
         bar.close()

@@ -1,184 +1,227 @@
-"""The FiPy engine of the transients: the chute and the fed layers on FiPy meshes.
+"""The FiPy engine: the chute and the fed layers as FiPy terms, stepped by the one TR-BDF2
+controller of :mod:`fipy_seg.stepping.trbdf2`.
 
-The reference path for the numpy engine (:mod:`fipy_seg.stepping.trbdf2`) and the route to MPI:
-the same discretisation assembled as FiPy terms
-(:class:`~fipy_seg.backends.fipy.terms.SegregationProblem`),
-marched by implicit Euler with sweeps (:func:`fipy_seg.backends.fipy.stepper.march`). Under
-``mpirun`` with
-FiPy's PETSc suite the layer meshes are partitioned (along z) and every array here is built
-from the local mesh's own cells and faces.
+:class:`FipyStages` is a :class:`~fipy_seg.stepping.trbdf2.TransientSystem` whose residual
+and implicit stages are FiPy's: a TR-BDF2 stage R(c) + sigma M c = rhs is an implicit Euler
+step of size 1 / sigma from the old value rhs / (sigma M), solved by sweeps over the classes'
+``CellVariable`` equations (:class:`~fipy_seg.backends.fipy.terms.SegregationProblem`) until
+the largest change falls below a tolerance. So both engines take the same steps with the
+same local-error control, bed accounting, breakpoints and checkpoints; only the stage solver
+differs.
+
+The fed layer's terms are built from the scheme's own arrays (:class:`~fipy_seg.schemes.
+flowing_layer.LayerFluxes`: face fluxes, the inlet, the base outflow), the arrays the numpy
+engine consumes; the FiPy mesh only maps its (local) faces and cells to columns and rows.
+Under ``mpirun`` with FiPy's PETSc suite the layer meshes are partitioned and every array
+here is built from the local mesh's own cells and faces; the controller sees whole fields
+(gathered on every rank), so every rank takes the same steps.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fipy_seg.backends.fipy.compat import face_areas
-from fipy_seg.backends.fipy.stepper import MarchReport, march
+from fipy_seg.backends.fipy.parallel import collect_solver_garbage
 from fipy_seg.backends.fipy.suite import fp, solver_suite
 from fipy_seg.backends.fipy.terms import SegregationProblem
+from fipy_seg.linalg.newton import ConvergenceError
 from fipy_seg.physics.kinematics import ChuteProfile
 from fipy_seg.physics.sizes import SizeClasses
-from fipy_seg.stepping.settings import MarchSettings, is_output_time
+from fipy_seg.schemes.flowing_layer import LayerFluxes
+from fipy_seg.stepping.trbdf2 import StageCounts
 
 
-def _diagnostics(rep: MarchReport, problem: SegregationProblem) -> dict[str, Any]:
-    return {"engine": "fipy", "steps": rep.steps, "rejected_steps": rep.rejected,
-            "sweeps": rep.sweeps, "max_sweeps_per_step": rep.max_sweeps_used,
-            "final_rate": rep.rate, "steady": rep.steady, "time": rep.time,
-            "solver_suite": solver_suite(), "ranks": problem.ranks}
+class FipyStages:
+    """A :class:`SegregationProblem` as a transient system (module docstring).
+
+    Parameters
+    ----------
+    problem : SegregationProblem
+        The FiPy terms.
+    mass : ndarray
+        M of M dc/dt + R(c) = 0 (cell volumes times the transient coefficient), in the shape
+        of the controller's states, (n, global cells) in FiPy's global cell order.
+    tol : float
+        A stage converges when the largest change of a concentration between two sweeps is
+        below this.
+    max_sweeps : int
+        Sweeps a stage may take before it counts as failed (the step is then retried
+        shorter).
+    forcing : callable, optional
+        ``forcing(t)`` updates time-dependent boundary data before a residual or a stage at
+        time t.
+    outflow, inflow : callable, optional
+        ``outflow(y, t)`` (n, ...) and ``inflow(t)`` (n,): the volume fluxes into the bed and
+        from the feed, for the bed and conservation accounting (None: neither).
+    """
+
+    engine = "fipy"
+
+    def __init__(self, problem: SegregationProblem, mass: NDArray, tol: float,
+                 max_sweeps: int, forcing: Callable[[float], None] | None = None,
+                 outflow: Callable[[NDArray, float], NDArray] | None = None,
+                 inflow: Callable[[float], NDArray] | None = None) -> None:
+        self.problem = problem
+        self.mass = mass
+        self.tol, self.max_sweeps = tol, max_sweeps
+        self._forcing, self._outflow, self._inflow = forcing, outflow, inflow
+        self.sweeps = 0
+        self.max_sweeps_used = 0
+
+    @property
+    def is_root(self) -> bool:
+        return self.problem.is_root
+
+    def _flat(self, y: NDArray) -> NDArray:
+        return np.asarray(y).reshape(self.problem.n, -1)
+
+    def residual(self, y: NDArray, t: float) -> NDArray:
+        if self._forcing is not None:
+            self._forcing(t)
+        self.problem.set_global_values(self._flat(y))
+        return self.problem.residual().reshape(self.mass.shape)
+
+    def stage(self, sigma: float, rhs: NDArray, guess: NDArray, t: float) -> NDArray:
+        if self._forcing is not None:
+            self._forcing(t)
+        sweeps, change = self.problem.stage(1.0 / sigma, self._flat(rhs / (sigma * self.mass)),
+                                            self._flat(guess), self.tol, self.max_sweeps)
+        self.sweeps += sweeps
+        self.max_sweeps_used = max(self.max_sweeps_used, sweeps)
+        if not change < self.tol:
+            raise ConvergenceError(f"FiPy sweeps did not converge in {self.max_sweeps} "
+                                   f"(last change {change:.3g}, tolerance {self.tol:g})")
+        return self.problem.global_values.reshape(self.mass.shape)
+
+    def outflow(self, y: NDArray, t: float) -> NDArray | None:
+        return None if self._outflow is None else self._outflow(y, t)
+
+    def inflow(self, t: float) -> NDArray | None:
+        return None if self._inflow is None else self._inflow(t)
+
+    def counts(self) -> StageCounts:
+        """The sweeps, the ranks and FiPy's solver suite (and frees FiPy's solver objects:
+        the run is over)."""
+        collect_solver_garbage()
+        return StageCounts(sweeps=self.sweeps, max_sweeps_per_stage=self.max_sweeps_used,
+                           ranks=self.problem.ranks, solver_suite=solver_suite())
 
 
-def run_chute_fipy(classes: SizeClasses, s: NDArray, prof: ChuteProfile, params: dict,
-                   weight: NDArray, t_end: float | None, steady_tol: float | None,
-                   settings: MarchSettings):
-    """A chute transient on FiPy: (phi, diagnostics, times, frames)."""
-    cells, gamma = params["cells"], params["Gamma"]
+def chute_stages(classes: SizeClasses, s: NDArray, profile: ChuteProfile, Gamma: float,
+                 cells: int, weight: NDArray, fitted: bool, shared: bool, tol: float,
+                 max_sweeps: int) -> FipyStages:
+    """The chute (z/delta in [-1, 0], ``cells`` equal cells, D = 1) on a FiPy Grid1D, with
+    transient coefficient ``weight`` (1 in time; u(z) down the chute)."""
     mesh = fp.Grid1D(nx=cells, dx=1.0 / cells) + ((-1.0,),)
-    shear = gamma * prof.shear(np.asarray(mesh.faceCenters)[0])
+    shear = Gamma * profile.shear(np.asarray(mesh.faceCenters)[0])
     initial = np.repeat(classes.fractions[:, None], cells, axis=1)
     transient = 1.0 if np.all(weight == 1.0) else weight
     problem = SegregationProblem(mesh, s, initial, shear, 1.0, transient=transient,
-                                 fitted=params["fitted"], shared=params["method"] == "krylov")
-    rep = march(problem, t_end, steady_tol, settings, key={"kind": "chute", **params})
-    return problem.global_values, _diagnostics(rep, problem), rep.times, rep.frames
+                                 fitted=fitted, shared=shared)
+    mass = np.broadcast_to(np.asarray(weight, float) / cells, (classes.n, cells))
+    return FipyStages(problem, mass, tol, max_sweeps)
 
 
-class _LayerMesh:
-    """A layer geometry (a :class:`fipy_seg.geometries.fed_layer.LayerGeometry`) on a FiPy mesh:
-    face
-    velocities, shear, inlet source and base sink, all from the (local) mesh's own cells and
-    faces."""
+def _nearest(edges: NDArray, values: NDArray) -> NDArray:
+    """Index of the edge nearest to each value."""
+    k = np.clip(np.searchsorted(edges, values), 1, edges.size - 1)
+    return np.where(values - edges[k - 1] < edges[k] - values, k - 1, k)
 
-    def __init__(self, geom: Any) -> None:
-        self.geom = geom
-        origin = np.array([[float(geom.edges[0])], [-geom.delta]])
+
+def _inside(edges: NDArray, values: NDArray) -> NDArray:
+    """Index of the interval holding each value (strictly inside one)."""
+    return np.clip(np.searchsorted(edges, values) - 1, 0, edges.size - 2)
+
+
+class LayerMesh:
+    """A fed layer's grid (a :class:`~fipy_seg.geometries.fed_layer.LayerGeometry`'s edges)
+    as a FiPy mesh, with the column and row of each local cell and face, so that the terms
+    take their coefficients from the scheme's :class:`LayerFluxes`."""
+
+    def __init__(self, edges: NDArray, z_edges: NDArray, cylindrical: bool) -> None:
+        widths, heights = np.diff(edges), np.diff(z_edges)
+        nx, nz = widths.size, heights.size
+        self.edges, self.z_edges = edges, z_edges
         # A translated FiPy mesh (mesh + vector) forgets its partition under MPI (its global
         # cell count becomes the rank's own), so no mesh here is translated: the cone's grid
         # is built at its origin (the cylindrical volumes need the true radius), the planar
         # heap's at (0, 0), and ``shift`` carries its coordinates to the geometry's.
-        if geom.kind == "cone":
-            self.mesh = fp.CylindricalGrid2D(dr=geom.widths, dz=geom.heights, nr=geom.nx,
-                                             nz=geom.nz, origin=tuple(map(tuple, origin)))
-            self.shift = np.zeros((2, 1))
+        origin = np.array([[float(edges[0])], [float(z_edges[0])]])
+        if cylindrical:
+            self.mesh = fp.CylindricalGrid2D(dr=widths, dz=heights, nr=nx, nz=nz,
+                                             origin=tuple(map(tuple, origin)))
+            shift = np.zeros((2, 1))
         else:
-            self.mesh = fp.Grid2D(dx=geom.widths, dy=geom.heights, nx=geom.nx, ny=geom.nz)
-            self.shift = origin
-        s, z = self.cell_centres
-        self.column = np.clip(np.searchsorted(geom.edges, s) - 1, 0, geom.nx - 1)
-        self.row = self._row(z)
+            self.mesh = fp.Grid2D(dx=widths, dy=heights, nx=nx, ny=nz)
+            shift = origin
+        s, z = np.asarray(self.mesh.cellCenters) + shift
+        self.column, self.row = _inside(edges, s), _inside(z_edges, z)
         self.volume = np.asarray(self.mesh.cellVolumes)
-        self.widths = geom.widths[self.column]
+        self.widths = widths[self.column]
+        sf, zf = np.asarray(self.mesh.faceCenters) + shift
+        self.along = np.abs(np.asarray(self.mesh.faceNormals)[0]) > 0.5
+        self.face_column = np.where(self.along, _nearest(edges, sf), _inside(edges, sf))
+        self.face_row = np.where(self.along, _inside(z_edges, zf), _nearest(z_edges, zf))
+        self.area = face_areas(self.mesh)
 
-    @property
-    def cell_centres(self) -> NDArray:
-        """(s, z) of the local cells in the geometry's coordinates [m]."""
-        return np.asarray(self.mesh.cellCenters) + self.shift
-
-    @property
-    def face_centres(self) -> NDArray:
-        """(s, z) of the local faces in the geometry's coordinates [m]."""
-        return np.asarray(self.mesh.faceCenters) + self.shift
-
-    def _row(self, z: NDArray) -> NDArray:
-        """Row of each point strictly inside a row (cell centres, faces along the flow)."""
-        return np.clip(np.searchsorted(self.geom.z_edges, z) - 1, 0, self.geom.nz - 1)
-
-    def face_velocity(self, rate: float) -> NDArray:
-        """Face-normal velocities (2, faces): the face's flux (a difference of Psi) over its
-        area, so the discrete flow is divergence-free cell by cell."""
-        g = self.geom
-        sf, zf = self.face_centres
-        along = np.abs(np.asarray(self.mesh.faceNormals)[0]) > 0.5
-        flux = np.empty(sf.size)
-        row = self._row(zf[along])
-        flux[along] = (g.psi(sf[along], g.z_edges[row + 1], rate)
-                       - g.psi(sf[along], g.z_edges[row], rate))
-        col = np.clip(np.searchsorted(g.edges, sf[~along]) - 1, 0, g.nx - 1)
-        left, right = g.edges[col], g.edges[col + 1]
-        flux[~along] = -(g.psi(right, zf[~along], rate) - g.psi(left, zf[~along], rate))
-        vel = np.zeros((2, sf.size))
-        area = face_areas(self.mesh)
-        vel[0, along] = flux[along] / area[along]
-        vel[1, ~along] = flux[~along] / area[~along]
+    def velocity(self, f: LayerFluxes) -> NDArray:
+        """Face-normal velocities (2, faces): each face's flux over its area, so the FiPy
+        flow carries exactly the scheme's fluxes (divergence-free cell by cell)."""
+        along, col, row = self.along, self.face_column, self.face_row
+        vel = np.zeros((2, along.size))
+        vel[0, along] = f.qx[col[along], row[along]] / self.area[along]
+        vel[1, ~along] = f.qz[col[~along], row[~along]] / self.area[~along]
         return vel
 
-    def shear(self, rate: float) -> NDArray:
-        sf, zf = self.face_centres
-        return self.geom.shear_at(sf, zf, rate)
-
-    def source(self, feed: NDArray, rate: float) -> NDArray:
-        """Inlet source per class (n, local cells) [1/s]: the inflow through the inlet face
-        of each first-column cell over its volume, times the feed."""
-        g = self.geom
-        ze = g.z_edges
-        inflow = (g.psi(g.edges[0], ze[self.row + 1], rate)
-                  - g.psi(g.edges[0], ze[self.row], rate)) / self.volume
-        out = np.zeros((len(feed), self.volume.size))
-        inlet = self.column == 0
-        out[:, inlet] = np.outer(feed, inflow[inlet])
+    def shear(self, f: LayerFluxes) -> NDArray:
+        """Shear rate at the interior z faces (faces,); zero elsewhere (unused there)."""
+        col, row = self.face_column, self.face_row
+        inner = ~self.along & (row > 0) & (row < self.z_edges.size - 1)
+        out = np.zeros(self.along.size)
+        out[inner] = f.shear[col[inner], row[inner] - 1]
         return out
 
-    def sink(self, rate: float) -> NDArray:
-        """Base outflow rate per unit volume (local cells,) [1/s]."""
-        g = self.geom
-        left, right = g.edges[self.column], g.edges[self.column + 1]
-        out = (g.psi(right, -g.delta, rate) - g.psi(left, -g.delta, rate)) / self.volume
-        return np.where(self.row == 0, out, 0.0)
+    def sink(self, f: LayerFluxes) -> NDArray:
+        """Base outflow rate per unit volume of the bottom cells (cells,) [1/s]."""
+        base = -np.minimum(f.qz[self.column, 0], 0.0)
+        return np.where(self.row == 0, base / self.volume, 0.0)
+
+    def source(self, f: LayerFluxes, feed: NDArray) -> NDArray:
+        """Inlet source per class (n, cells) [1/s]: the inflow through each first-column
+        cell's inlet face over its volume, times the feed composition."""
+        inflow = np.where(self.column == 0, f.qx[0, self.row] / self.volume, 0.0)
+        return np.outer(feed, inflow)
 
 
-def run_layer_fipy(geom: Any, classes: SizeClasses, s: NDArray, D: float,
-                   initial: NDArray, feed: Callable[[float], NDArray],
-                   rate: Callable[[float], float], time_dependent: bool, fitted: bool,
-                   along: str, t_end: float | None, steady_tol: float | None,
-                   settings: MarchSettings, key: dict,
-                   on_output: Callable[[float, NDArray], None]):
-    """A fed layer's transient on FiPy: (phi (n, nz, nx), diagnostics, times, frames,
-    deposited layers)."""
-    lm = _LayerMesh(geom)
-    r0 = rate(0.0)
-    problem = SegregationProblem(lm.mesh, s, initial, lm.shear(r0), D,
-                                 velocity=lm.face_velocity(r0), widths=lm.widths,
-                                 sink=lm.sink(r0), source=lm.source(feed(0.0), r0),
-                                 fitted=fitted, along=along)
-    state = {"feed": feed(0.0), "rate": r0, "fed": np.zeros(classes.n), "t": 0.0}
+def layer_stages(edges: NDArray, z_edges: NDArray, cylindrical: bool, s: NDArray, D: float,
+                 fluxes: Callable[[float], LayerFluxes], feed: Callable[[float], NDArray],
+                 fitted: bool, along: str, tol: float, max_sweeps: int,
+                 outflow: Callable[[NDArray, float], NDArray],
+                 inflow: Callable[[float], NDArray]) -> FipyStages:
+    """A fed layer on FiPy: ``fluxes(t)`` and ``feed(t)`` are the scheme's arrays and the feed
+    composition at time t (the same functions the numpy engine uses)."""
+    lm = LayerMesh(edges, z_edges, cylindrical)
+    n, nz, nx = s.shape[0], z_edges.size - 1, edges.size - 1
+    f0, c0 = fluxes(0.0), feed(0.0)
+    problem = SegregationProblem(lm.mesh, s, np.repeat(c0[:, None], nz * nx, axis=1),
+                                 lm.shear(f0), D, velocity=lm.velocity(f0), widths=lm.widths,
+                                 sink=lm.sink(f0), source=lm.source(f0, c0), fitted=fitted,
+                                 along=along)
+    state = {"fluxes": f0, "feed": c0}
 
     def forcing(t: float) -> None:
-        f, r = feed(t), rate(t)
-        if r != state["rate"]:
-            problem.set_velocity(lm.face_velocity(r), update=False)
-            problem.set_sink(lm.sink(r))
-            problem.set_shear(lm.shear(r), update=False)
-        if r != state["rate"] or not np.array_equal(f, state["feed"]):
-            problem.set_source(lm.source(f, r))
-        state.update(feed=f, rate=r)
+        f, c = fluxes(t), feed(t)
+        if f is not state["fluxes"]:
+            problem.set_velocity(lm.velocity(f), update=False)
+            problem.set_sink(lm.sink(f))
+            problem.set_shear(lm.shear(f), update=False)
+        if f is not state["fluxes"] or not np.array_equal(c, state["feed"]):
+            problem.set_source(lm.source(f, c))
+        state.update(fluxes=f, feed=c)
 
-    bed: dict[str, Any] = {"layers": [], "start": 0.0, "layer": np.zeros((classes.n, geom.nx)),
-                           "deposited": np.zeros(classes.n)}
-
-    def on_step(t: float, dt: float, values: NDArray) -> None:
-        # implicit Euler: what left in a step is dt times the outflow of the new state
-        bottom = values.reshape(classes.n, geom.nz, geom.nx)[:, 0, :]
-        out = dt * bottom * (geom.psi(geom.edges[1:], -geom.delta, state["rate"])
-                             - geom.psi(geom.edges[:-1], -geom.delta, state["rate"]))
-        bed["layer"] += out
-        bed["deposited"] += out.sum(axis=1)
-        state["fed"] += dt * state["rate"] * geom.inflow_total() * state["feed"]
-        if is_output_time(t, t_end, settings):
-            bed["layers"].append((bed["start"], t, bed["layer"].copy()))
-            bed["start"], bed["layer"] = t, np.zeros_like(bed["layer"])
-
-    rep = march(problem, t_end, steady_tol, settings,
-                forcing=forcing if time_dependent else None, key=key, on_output=on_output,
-                on_step=on_step)
-    if bed["layer"].any():
-        bed["layers"].append((bed["start"], rep.time, bed["layer"]))
-    diagnostics = _diagnostics(rep, problem)
-    diagnostics.update(fed_volume=state["fed"].tolist(),
-                       deposited_volume=bed["deposited"].tolist())
-    y = problem.global_values.reshape(classes.n, geom.nz, geom.nx)
-    return y, diagnostics, rep.times, rep.frames, bed["layers"]
+    mass = np.broadcast_to(f0.volume.T, (n, nz, nx))
+    return FipyStages(problem, mass, tol, max_sweeps, forcing, outflow, inflow)

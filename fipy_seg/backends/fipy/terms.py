@@ -307,14 +307,31 @@ class SegregationProblem:
         for var, value in zip(self._correction, correction):
             var.setValue(value)
 
-    def step(self, dt: float, tol: float, max_sweeps: int) -> tuple[int, float]:
-        """Advance by dt, sweeping until max |change| < tol; returns (sweeps, last change).
+    def residual(self) -> NDArray:
+        """The steady residual R(c) of the current concentrations over all cells (n, global
+        cells), volume-integrated as the numpy schemes' (V dc/dt + R(c) = 0): each class's
+        FiPy system L c - b with its old value set to the current one, so that the transient
+        term drops out (a collective call under MPI)."""
+        self.update_coefficients()
+        out = []
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for eq, c in zip(self.equations, self.vars):
+                c.updateOld()
+                r = np.asarray(eq.justResidualVector(var=c, dt=1.0, solver=self.solver))
+                out.append(np.asarray(fp.CellVariable(mesh=self.mesh, value=r).globalValue))
+        return np.array(out)
 
-        Does not accept or reject the step: on return the variables hold the last iterate and
-        their ``old`` values the start of the step (see :meth:`reject`).
-        """
+    def stage(self, dt: float, old: NDArray, guess: NDArray, tol: float,
+              max_sweeps: int) -> tuple[int, float]:
+        """Solve the implicit stage a_t V (c - old) / dt + R(c) = 0 by sweeps from ``guess``
+        (both (n, global cells)) until the largest change of any concentration falls below
+        ``tol``; returns (sweeps, last change). A TR-BDF2 stage R(c) + sigma M c = rhs is this
+        with dt = 1 / sigma and old = rhs / (sigma M)."""
+        self.set_global_values(old)
         for c in self.vars:
             c.updateOld()
+        self.set_global_values(guess)
+        self.update_coefficients()
         change = np.inf
         for sweep in range(1, max_sweeps + 1):
             before = self.values
@@ -329,8 +346,3 @@ class SegregationProblem:
             if change < tol:
                 return sweep, change
         return max_sweeps, change
-
-    def reject(self) -> None:
-        """Return to the state at the start of the last step."""
-        self.set_values(np.array([np.asarray(c.old) for c in self.vars]))
-        self.update_coefficients()

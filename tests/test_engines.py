@@ -1,0 +1,133 @@
+"""One discretisation, two stage solvers: the numpy engine and FiPy solve the same equations
+and take the same TR-BDF2 steps.
+
+Each engine builds its equations from the problem's one set of scheme arrays
+(:meth:`LayerProblem.fluxes`); these tests compare the two engines with each other (the same
+scheme, two independent solvers: FiPy's terms and sweeps against the numpy residual and
+Newton), not with an exact solution; the verification against closed forms and the
+independent references lives beside each geometry's tests.
+"""
+
+import numpy as np
+import pytest
+
+from fipy_seg.base.paper import CONE, FIGURE1_HEAP
+from fipy_seg.geometries import cone, heap
+from fipy_seg.geometries.fed_layer import LayerTransient, _fipy_system
+from fipy_seg.schemes.flowing_layer import LayerFluxes
+from fipy_seg.stepping.settings import MarchSettings
+
+A = [1e-3, 2e-3, 3e-3]
+FEED = [0.2, 0.3, 0.5]
+
+
+def _random_state(problem, seed=1):
+    g = problem.geometry
+    y = np.random.default_rng(seed).random((3, g.nz, g.nx))
+    return y / y.sum(axis=0)
+
+
+def _residuals(problem, y, t=0.0):
+    numpy = LayerTransient(problem, 1e-10).residual(y, t)
+    fipy = _fipy_system(problem, MarchSettings()).residual(y, t)
+    return numpy, fipy
+
+
+@pytest.mark.fipy
+@pytest.mark.parametrize("make", [
+    lambda: heap.HeapProblem(A, FEED, **FIGURE1_HEAP, nx=24, nz=6),
+    lambda: cone.ConeProblem(A, FEED, **CONE, nr=24, nz=6)], ids=["heap", "cone"])
+def test_the_fipy_terms_have_the_numpy_residual(make):
+    """FiPy's L c - b of every class equals the numpy scheme's R(c) on a random state of the
+    graded grids (46 x 23 heap, 57 x 45 cone): measured 6e-15 and 1.1e-14 of max |R|."""
+    p = make()
+    numpy, fipy = _residuals(p, _random_state(p))
+    assert np.abs(numpy - fipy).max() <= 1e-13 * np.abs(numpy).max()
+
+
+class _DoubledShear(heap.HeapGeometry):
+    """A heap whose scheme arrays carry twice the shear rate (one function changed)."""
+
+    def fluxes(self, rate: float = 1.0) -> LayerFluxes:
+        f = super().fluxes(rate)
+        return LayerFluxes(f.qx, f.qz, f.area_z, f.volume, f.dz, 2 * f.shear, f.widths)
+
+
+@pytest.mark.fipy
+def test_changing_the_scheme_arrays_changes_both_engines_alike(monkeypatch):
+    """Both engines take their coefficients from ``geometry.fluxes`` and nothing else: with
+    the shear doubled there, both residuals move, by the same amount (to 1e-13 of it)."""
+    base = heap.HeapProblem(A, FEED, **FIGURE1_HEAP, nx=12, nz=5, grading="uniform")
+    y = _random_state(base)
+    before = _residuals(base, y)
+    monkeypatch.setattr(heap, "HeapGeometry", _DoubledShear)
+    doubled = heap.HeapProblem(A, FEED, **FIGURE1_HEAP, nx=12, nz=5, grading="uniform")
+    after = _residuals(doubled, y)
+    change = after[0] - before[0]
+    assert np.abs(change).max() > 0.1 * np.abs(before[0]).max()
+    np.testing.assert_allclose(after[1] - before[1], change, rtol=0,
+                               atol=1e-13 * np.abs(before[0]).max())
+
+
+def _switch(t):
+    return [0.6, 0.3, 0.1] if t < 0.5 else [0.1, 0.3, 0.6]
+
+
+@pytest.mark.fipy
+def test_the_two_engines_take_the_same_steps_through_a_feed_switch():
+    """20 x 6 heap, 0.6 s with a composition switch at 0.5 s: the same accepted and
+    rejected steps, the fields within 1e-8 (measured 7e-11: the sweep tolerance 1e-10
+    carried through the steps), the bed and the fed volume alike."""
+    run = dict(**FIGURE1_HEAP, t_end=0.6, nx=20, nz=6, grading="uniform", breakpoints=(0.5,),
+               output_every=0.3, progress=False)
+    numpy = heap.solve_transient(A, _switch, **run)
+    fipy = heap.solve_transient(A, _switch, **run, engine="fipy")
+    for key in ("steps", "rejected_steps"):
+        assert fipy.diagnostics[key] == numpy.diagnostics[key]
+    np.testing.assert_allclose(fipy.phi, numpy.phi, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(fipy.bed.phi, numpy.bed.phi, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(fipy.diagnostics["fed_volume"], numpy.diagnostics["fed_volume"],
+                               rtol=1e-12)
+    assert max(map(abs, fipy.diagnostics["conservation_error"])) < 1e-12
+    assert fipy.diagnostics["engine"] == "fipy" and fipy.diagnostics["solver_suite"] != "none"
+
+
+@pytest.mark.slow
+@pytest.mark.fipy
+def test_the_engines_agree_on_the_40_by_8_heap_with_a_switch():
+    """The issue's case: 40 x 8 heap, 1 s, switch at 0.5 s: 1.2e-10 apart (measured), within
+    the engines' stated agreement of 1e-8."""
+    run = dict(**FIGURE1_HEAP, t_end=1.0, nx=40, nz=8, grading="uniform", breakpoints=(0.5,),
+               progress=False)
+    numpy = heap.solve_transient(A, _switch, **run)
+    fipy = heap.solve_transient(A, _switch, **run, engine="fipy")
+    assert fipy.diagnostics["steps"] == numpy.diagnostics["steps"]
+    np.testing.assert_allclose(fipy.phi, numpy.phi, rtol=0, atol=1e-8)
+
+
+def test_an_option_of_the_other_engine_is_an_error():
+    """max_sweeps and sweep_tol belong to the FiPy stages, tol to the numpy Newton solves:
+    none is silently ignored."""
+    run = dict(**FIGURE1_HEAP, t_end=0.1, nx=8, nz=4, progress=False)
+    with pytest.raises(TypeError, match="max_sweeps only applies to engine='fipy'"):
+        heap.solve_transient(A, FEED, **run, max_sweeps=5)
+    with pytest.raises(TypeError, match="tol only applies to engine='numpy'"):
+        heap.solve_transient(A, FEED, **run, engine="fipy", tol=1e-8)
+
+
+@pytest.mark.fipy
+def test_both_engines_report_the_same_diagnostics_fields():
+    """One schema (``RunDiagnostics``) on every engine: the same keys, None where an engine
+    has no such count (Newton iterations on FiPy, sweeps on numpy)."""
+    from dataclasses import fields
+
+    from fipy_seg.geometries import chute
+    from fipy_seg.stepping.trbdf2 import RunDiagnostics
+
+    run = dict(Gamma=5.0, cells=16, t_end=0.05, progress=False)
+    numpy = chute.solve_periodic([1, 2], [0.5, 0.5], **run).diagnostics
+    fipy = chute.solve_periodic([1, 2], [0.5, 0.5], **run, engine="fipy").diagnostics
+    assert set(numpy) == set(fipy) >= {f.name for f in fields(RunDiagnostics)}
+    assert numpy["sweeps"] is None and numpy["newton_iterations"] > 0
+    assert fipy["newton_iterations"] is None and fipy["sweeps"] > 0
+    assert numpy["solver_suite"].startswith("none") and fipy["solver_suite"] == "scipy"
