@@ -115,18 +115,46 @@ class ZeroFluxSystem:
                                      np.concatenate([cols, cols + n, con_cols]), n * self.cells)
         self._con_vals = np.tile(self.h * self.weights, n)
 
-    def residual(self, phi: NDArray) -> NDArray:
-        """Face residuals (cell-major) followed by the n constraint residuals."""
+    # -- the face fluxes: the one assembly of the steady and the transient chute ---------
+    def face_flux(self, phi: NDArray) -> NDArray:
+        """Net flux of every class through every interior face (n, cells - 1): the pair
+        flux minus diffusion, J - (phi_above - phi_below) / h."""
         lower, upper = phi[:, :-1], phi[:, 1:]
-        r_face = self.flux.flux(lower, upper) - (upper - lower) / self.h
-        r_con = self.h * (phi @ self.weights) - self.targets
-        return np.concatenate([r_face.T.ravel(), r_con])
+        return self.flux.flux(lower, upper) - (upper - lower) / self.h
 
-    def jacobian(self, phi: NDArray) -> sp.csc_matrix:
+    def face_jacobian(self, phi: NDArray) -> tuple[NDArray, NDArray]:
+        """d(face_flux) / d(phi below) and / d(phi above), each (n, n, cells - 1)."""
         d_lower, d_upper = self.flux.jacobian(phi[:, :-1], phi[:, 1:])
         idx = np.arange(self.n)
         d_lower[idx, idx, :] += 1.0 / self.h
         d_upper[idx, idx, :] -= 1.0 / self.h
+        return d_lower, d_upper
+
+    def face_scale(self, phi: NDArray) -> NDArray:
+        """Size of the terms of each face flux (n, cells - 1), for relative residuals."""
+        lower, upper = phi[:, :-1], phi[:, 1:]
+        a_lower, a_upper = self.flux.coefficients(lower, upper)
+        return np.abs(lower * a_lower) + np.abs(upper * a_upper) + (lower + upper) / self.h
+
+    def class_operators(self, phi: NDArray) -> tuple[NDArray, NDArray]:
+        """Each class's own face coefficients with the other classes frozen, (n, cells - 1)
+        each: d(face_flux_i) / d(phi_i) below and above (the Krylov preconditioners)."""
+        a_lower, a_upper = self.flux.coefficients(phi[:, :-1], phi[:, 1:])
+        return a_lower + 1.0 / self.h, a_upper - 1.0 / self.h
+
+    def face_jvp(self, phi: NDArray, dphi: NDArray) -> NDArray:
+        """The face fluxes' change (n, cells - 1) for a change ``dphi`` of the cells."""
+        d_lo, d_up = dphi[:, :-1], dphi[:, 1:]
+        return self.flux.jvp(phi[:, :-1], phi[:, 1:], d_lo, d_up) - (d_up - d_lo) / self.h
+
+    # -- the steady system ----------------------------------------------------------------
+    def residual(self, phi: NDArray) -> NDArray:
+        """Face residuals (cell-major) followed by the n constraint residuals."""
+        r_con = self.h * (phi @ self.weights) - self.targets
+        return np.concatenate([self.face_flux(phi).T.ravel(), r_con])
+
+    def jacobian(self, phi: NDArray) -> sp.csc_matrix:
+        d_lower, d_upper = self.face_jacobian(phi)
         return self.pattern.matrix(np.concatenate([np.moveaxis(d_lower, 2, 0).ravel(),
                                                    np.moveaxis(d_upper, 2, 0).ravel(),
                                                    self._con_vals]))
@@ -139,9 +167,7 @@ class ZeroFluxSystem:
     def scale(self, phi: NDArray) -> NDArray:
         """Size of the terms of each equation (faces cell-major, then the constraints): the
         residual divided by it is a relative error."""
-        lower, upper = phi[:, :-1], phi[:, 1:]
-        a_lower, a_upper = self.flux.coefficients(lower, upper)
-        face = np.abs(lower * a_lower) + np.abs(upper * a_upper) + (lower + upper) / self.h
+        face = self.face_scale(phi)
         con = np.maximum(self.targets, 1e-300)
         # a class that has underflowed to 0 on both sides of a face (Gamma of 1e4) has no
         # terms there, and its residual is 0 too
@@ -268,18 +294,15 @@ class KrylovZeroFluxSystem(ZeroFluxSystem):
 
     def linear_step(self, phi: NDArray, res: NDArray) -> NDArray:
         n, cells, h = self.n, self.cells, self.h
-        lower, upper = phi[:, :-1], phi[:, 1:]
-        a_lower, a_upper = self.flux.coefficients(lower, upper)
-        pre = self.pattern.matrix(np.concatenate([(a_lower + 1.0 / h).T.ravel(),
-                                                  (a_upper - 1.0 / h).T.ravel(),
+        lower, upper = self.class_operators(phi)
+        pre = self.pattern.matrix(np.concatenate([lower.T.ravel(), upper.T.ravel(),
                                                   self._con_vals]))
         lu = spla.splu(pre, permc_spec="COLAMD")
 
         def matvec(v: NDArray) -> NDArray:
             dphi = v.reshape(cells, n).T
-            d_lo, d_up = dphi[:, :-1], dphi[:, 1:]
-            r_face = self.flux.jvp(lower, upper, d_lo, d_up) - (d_up - d_lo) / h
-            return np.concatenate([r_face.T.ravel(), h * (dphi @ self.weights)])
+            return np.concatenate([self.face_jvp(phi, dphi).T.ravel(),
+                                   h * (dphi @ self.weights)])
 
         step, its = gmres(matvec, lu.solve, -res, self.gmres_rtol)
         self.gmres_iterations += its
@@ -291,7 +314,8 @@ class ChuteCells:
     """The chute's cell balances for transients: M dphi/dt + R(phi) = 0 with no-flux walls.
 
     R is the divergence of the face fluxes of :class:`ZeroFluxSystem` (the pair flux minus
-    diffusion, D = 1), so a transient ends on the same discrete steady state as
+    diffusion, D = 1; its ``face_*`` methods are the one assembly of both), so a transient
+    ends on the same discrete steady state as
     :func:`solve_zero_flux`; M is the cell width h times ``weight`` (1 in time, the
     velocity u(z) when the march runs down the chute, x playing the role of time). The stage
     solves R(phi) + sigma M phi = rhs of :mod:`fipy_seg.stepping.trbdf2` use Newton's method with
@@ -321,59 +345,49 @@ class ChuteCells:
         self.iterations = 0
         """Newton iterations of all stage solves so far."""
 
-    def _faces(self, phi: NDArray) -> NDArray:
-        lower, upper = phi[:, :-1], phi[:, 1:]
-        return self.system.flux.flux(lower, upper) - (upper - lower) / self.h
-
-    def residual(self, phi: NDArray, t: float = 0.0) -> NDArray:
-        g = self._faces(phi)
-        r = np.zeros_like(phi)
+    @staticmethod
+    def _divergence(g: NDArray) -> NDArray:
+        """Cell balances (n, cells) of face fluxes g (n, cells - 1): out of the cell below,
+        into the cell above."""
+        r = np.zeros((g.shape[0], g.shape[1] + 1))
         r[:, :-1] += g
         r[:, 1:] -= g
         return r
 
+    def residual(self, phi: NDArray, t: float = 0.0) -> NDArray:
+        return self._divergence(self.system.face_flux(phi))
+
     def _scale(self, phi: NDArray, sigma: float) -> NDArray:
-        lower, upper = phi[:, :-1], phi[:, 1:]
-        a_lower, a_upper = self.system.flux.coefficients(lower, upper)
-        face = np.abs(lower * a_lower) + np.abs(upper * a_upper) + (lower + upper) / self.h
+        face = self.system.face_scale(phi)
         out = sigma * self.mass * np.abs(phi)
         out[:, :-1] += face
         out[:, 1:] += face
         return np.maximum(out, 1e-300)
 
     def _jacobian(self, phi: NDArray, sigma: float) -> sp.csc_matrix:
-        d_lower, d_upper = self.system.flux.jacobian(phi[:, :-1], phi[:, 1:])
-        idx = np.arange(self.n)
-        d_lower[idx, idx, :] += 1.0 / self.h
-        d_upper[idx, idx, :] -= 1.0 / self.h
+        d_lower, d_upper = self.system.face_jacobian(phi)
         dl, du = np.moveaxis(d_lower, 2, 0).ravel(), np.moveaxis(d_upper, 2, 0).ravel()
         return self.pattern.matrix(np.concatenate([dl, du, -dl, -du,
                                                    (sigma * self.mass).T.ravel()]))
 
     def _krylov_step(self, phi: NDArray, r: NDArray, sigma: float) -> NDArray:
-        n, cells, h = self.n, self.cells, self.h
-        lower, upper = phi[:, :-1], phi[:, 1:]
-        flux = self.system.flux
-        a_lower, a_upper = flux.coefficients(lower, upper)
+        n, cells = self.n, self.cells
+        lower, upper = self.system.class_operators(phi)
         main = sigma * self.mass.copy()
-        main[:, :-1] += a_lower + 1.0 / h
-        main[:, 1:] -= a_upper - 1.0 / h
+        main[:, :-1] += lower
+        main[:, 1:] -= upper
         up = np.zeros((n, cells))
-        up[:, :-1] = a_upper - 1.0 / h
+        up[:, :-1] = upper
         lo = np.zeros((n, cells))
-        lo[:, :-1] = -(a_lower + 1.0 / h)
+        lo[:, :-1] = -lower
         pre = sp.diags([lo.ravel()[:-1], main.ravel(), up.ravel()[:-1]], [-1, 0, 1],
                        shape=(n * cells, n * cells), format="csc")
         lu = spla.splu(pre)
 
         def matvec(v: NDArray) -> NDArray:
             d = v.reshape(n, cells)
-            d_lo, d_up = d[:, :-1], d[:, 1:]
-            g = flux.jvp(lower, upper, d_lo, d_up) - (d_up - d_lo) / h
-            out = sigma * self.mass * d
-            out[:, :-1] += g
-            out[:, 1:] -= g
-            return out.ravel()
+            return (sigma * self.mass * d + self._divergence(self.system.face_jvp(phi, d))
+                    ).ravel()
 
         step, _ = gmres(matvec, lu.solve, -r.ravel(), 1e-8)
         return step.reshape(n, cells)
