@@ -357,3 +357,14 @@ def test_the_recorded_analysis_is_reproduced_from_the_recorded_profiles():
     # what docs/dem.md reports
     assert summary["calibration"]["B"] == pytest.approx(0.0168, abs=5e-5)
     assert summary["calibration"]["D_coefficient"] == pytest.approx(0.0396, abs=5e-5)
+
+
+def test_the_recorded_closures_are_the_recorded_runs_calibrations():
+    """The closures a new run is judged against are those the record holds (not copies that
+    drift from it)."""
+    from fipy_seg.dem.presets import RECORDED_CLOSURES
+
+    summary = json.loads((RECORD / "summary.json").read_text())
+    (closure,) = RECORDED_CLOSURES.values()
+    assert closure["B"] == summary["calibration"]["B"]
+    assert closure["D_coefficient"] == summary["calibration"]["D_coefficient"]

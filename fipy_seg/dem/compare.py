@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fipy_seg.dem.profiles import Profiles
-from fipy_seg.geometries.chute import solve_steady
+from fipy_seg.geometries.chute import ChuteProblem, steady, transient
 from fipy_seg.physics.kinematics import ChuteProfile
 from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw, TabulatedLaw
 from fipy_seg.results.result import ChuteResult
@@ -164,15 +164,15 @@ def _dem_profile(p: Profiles, factor: NDArray) -> ChuteProfile:
                         lambda z: np.interp(z, zeta, f))
 
 
-def model_profile(p: Profiles, diameters: NDArray, law: PercolationLaw | None = None,
+def model_problem(p: Profiles, diameters: NDArray, law: PercolationLaw | None = None,
                   diffusion: NDArray | None = None, cells: int | None = None
-                  ) -> tuple[ChuteResult, dict[str, float]]:
-    """The model's steady profile with the DEM's kinematics (module docstring).
+                  ) -> tuple[ChuteProblem, dict[str, float]]:
+    """The model's chute problem with the DEM's kinematics (module docstring).
 
     ``law`` defaults to B = 0.26; ``diffusion`` (per slab) to the DEM's D, depth-averaged
-    over the layer (the paper's choice). Returns the result (diameters in units of d0, the
-    volume-weighted mean diameter) and the numbers that went in: d0, Gamma, mean shear rate,
-    mean D.
+    over the layer (the paper's choice). Returns the problem (diameters in units of d0, the
+    volume-weighted mean diameter, the mass constraint) and the numbers that went in: d0,
+    Gamma, mean shear rate, mean D.
     """
     sel = p.inside
     c = np.nan_to_num(p.c[:, sel])
@@ -184,19 +184,48 @@ def model_profile(p: Profiles, diameters: NDArray, law: PercolationLaw | None = 
         factor = p.gammadot
     else:
         d_mean = float(np.nanmean(diffusion[sel]))
-        factor = p.gammadot * d_mean / diffusion
+        with np.errstate(invalid="ignore", divide="ignore"):
+            factor = p.gammadot * d_mean / diffusion
     prof = _dem_profile(p, factor)
-    shear_mean = float(np.mean(np.maximum(factor[sel], 0)))
+    shear_mean = float(np.mean(np.maximum(np.nan_to_num(factor[sel]), 0)))
     gamma = d0 * shear_mean * p.delta / d_mean
     law = LogRatioLaw() if law is None else law
     if isinstance(law, LogRatioLaw):
         scaled = law
     else:                                             # a table in metres -> units of d0
         scaled = TabulatedLaw(np.asarray(law.diameters) / d0, np.asarray(law.table) / d0)
-    result = solve_steady(np.asarray(diameters) / d0, fractions, Gamma=gamma, constraint="mass",
-    cells=cells,
-                          profile=prof, law=scaled)
-    return result, {"d0": d0, "Gamma": gamma, "shear_rate": shear_mean, "D": d_mean}
+    problem = ChuteProblem(np.asarray(diameters) / d0, fractions, Gamma=gamma,
+                           constraint="mass", cells=cells, profile=prof, law=scaled)
+    return problem, {"d0": d0, "Gamma": gamma, "shear_rate": shear_mean, "D": d_mean}
+
+
+def model_profile(p: Profiles, diameters: NDArray, law: PercolationLaw | None = None,
+                  diffusion: NDArray | None = None, cells: int | None = None
+                  ) -> tuple[ChuteResult, dict[str, float]]:
+    """The model's steady profile for :func:`model_problem`, and the numbers that went
+    in."""
+    problem, info = model_problem(p, diameters, law, diffusion, cells)
+    return steady(problem), info
+
+
+def model_transient(p: Profiles, diameters: NDArray, law: PercolationLaw | None = None,
+                    diffusion: NDArray | None = None, samples: int = 7) -> NDArray:
+    """The model's profile averaged over the DEM's window, on the DEM's slabs (n, slabs),
+    from the well-mixed state the DEM's flow starts in: :func:`model_problem` as a periodic
+    chute in time (delta^2 / D per unit), sampled at ``samples`` times across the window.
+
+    Where the layer's relaxation time delta^2 / (pi^2 D) is not short against the window's
+    start, the DEM is not at a steady state, and this, not the steady profile, is what the
+    model predicts for it."""
+    problem, info = model_problem(p, diameters, law, diffusion)
+    unit = p.delta ** 2 / info["D"]
+    times = np.linspace(p.window[0], p.window[1], samples) / unit
+    result = transient(problem, float(times[-1]), None, breakpoints=tuple(times[:-1]),
+                       record=True, progress=False)
+    at = np.isin(np.round(result.history_axis / times[-1], 9), np.round(times / times[-1], 9))
+    mean = result.history[at].mean(axis=0)
+    zeta = p.zeta[p.inside]
+    return np.array([np.interp(zeta, result.z, row) for row in mean])
 
 
 def on_dem_slabs(result: ChuteResult, p: Profiles) -> NDArray:

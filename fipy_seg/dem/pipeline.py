@@ -6,9 +6,12 @@ fitting and after calibration (:mod:`fipy_seg.dem.compare`), and writes
 
 * ``<out>/profiles.npz``: z, c (n, nz), phi, u, gammadot, D, drift (n, nz), w, zeta (-1 at
   the base, 0 at the surface), the layer's base and surface, the window, the diameters;
-* ``<out>/summary.json``: engine and version, grains, flow time and window, steadiness,
-  measured kinematics, fitted B and D coefficient with standard errors, the S table, and the
-  model-vs-DEM distances before and after calibration;
+* ``<out>/summary.json``: engine and version, ``grains``, flow time and ``window_s``,
+  steadiness, the measured kinematics (``surface_velocity_m_s``, ``shear_rate_1_s`` the
+  layer's mean, ``diffusivity_m2_s`` depth-averaged, and more under ``kinematics``), fitted
+  B and D coefficient with standard errors, the S table, the model-vs-DEM distances before
+  and after calibration, and ``closures``: each closure's ``l1_max`` against this run with
+  the run it was fitted on (:func:`closures_table`);
 * ``<out>/compare.png``: the paper's figure 3 for this run (concentrations against depth,
   top- and bottom-half averages, the mean diameter against depth) and the calibration.
 
@@ -30,6 +33,7 @@ from fipy_seg.dem import compare
 from fipy_seg.dem.deck import ChuteSetup
 from fipy_seg.dem.engine import open_run, run_chute
 from fipy_seg.dem.profiles import Profiles, measure
+from fipy_seg.physics.percolation import LogRatioLaw
 
 STOPPED = 0.01
 """Surface speed [m/s] below which a chute counts as at rest."""
@@ -64,7 +68,14 @@ def analyse(setup: ChuteSetup, profiles: Profiles) -> tuple[dict[str, Any], dict
                   compare.on_dem_slabs(fitted, profiles)}
     sel = compare.core(profiles, a)
     inertial = profiles.inertial_number(a, setup.density, setup.angle)
+    inside = profiles.inside
     summary = {
+        "surface_velocity_m_s": surface,
+        "shear_rate_1_s": float(np.nanmean(profiles.gammadot[inside])),
+        "diffusivity_m2_s": float(np.nanmean(profiles.D[inside])),
+        "relaxation_time_s": profiles.delta ** 2 / (np.pi ** 2 * float(
+            np.nanmean(profiles.D[inside]))),
+        "closures": closures_table(profiles, a, cal),
         "layer": {"bottom_m": profiles.bottom, "top_m": profiles.top,
                   "depth_m": profiles.delta},
         "kinematics": {"surface_speed_m_s": float(np.interp(profiles.top, profiles.z,
@@ -85,6 +96,39 @@ def analyse(setup: ChuteSetup, profiles: Profiles) -> tuple[dict[str, Any], dict
                              **compare.distances(list(models.values())[1], profiles, a)},
     }
     return summary, models
+
+
+def closures_table(profiles: Profiles, diameters: np.ndarray,
+                   calibration: compare.Calibration) -> list[dict[str, Any]]:
+    """Each closure against this run: S = B min(a_i, a_j) ln(a_i/a_j) with the paper's B and
+    the run's own D; each recorded calibration
+    (:data:`~fipy_seg.dem.presets.RECORDED_CLOSURES`, B and D = C gammadot dbar^2, fitted on
+    another run); and this run's own calibration (fitted on it, so not a prediction). Each
+    row: the closure, its B and D coefficient (None: the DEM's D), the run it was fitted on,
+    ``l1_max``, the largest L1 distance between the model's steady distributions and the
+    DEM's over depth, and ``l1_max_transient``, the same for the model run from well mixed
+    over the DEM's window (:func:`~fipy_seg.dem.compare.model_transient`: what the model
+    predicts where the layer has not reached its steady state)."""
+    from fipy_seg.dem.presets import RECORDED_CLOSURES
+
+    dbar2 = profiles.mean_diameter(diameters) ** 2
+    rows = [("paper (B = 0.26, the DEM's D)", 0.26, None, "none: the paper's B")]
+    rows += [(name, c["B"], c["D_coefficient"], c["fitted_on"])
+             for name, c in RECORDED_CLOSURES.items()]
+    rows.append(("this run (B, D coefficient fitted)", calibration.B,
+                 calibration.D_coefficient, "this run (not a prediction)"))
+    out = []
+    for name, B, C, source in rows:
+        diffusion = None if C is None else C * profiles.gammadot * dbar2
+        law = LogRatioLaw(B)
+        model, _ = compare.model_profile(profiles, diameters, law=law, diffusion=diffusion)
+        developing = compare.model_transient(profiles, diameters, law=law, diffusion=diffusion)
+        out.append({"closure": name, "B": B, "D_coefficient": C, "fitted_on": source,
+                    "l1_max": compare.distances(compare.on_dem_slabs(model, profiles),
+                                                profiles, diameters)["L1_max"],
+                    "l1_max_transient": compare.distances(developing, profiles,
+                                                          diameters)["L1_max"]})
+    return out
 
 
 def run_pipeline(setup: ChuteSetup, window: tuple[float, float], out: str | Path,

@@ -33,6 +33,15 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 """Inputs of each preset; ``window`` is the averaging window [s of flow]."""
 
+RECORDED_CLOSURES = {
+    "validation run (B, D coefficient fitted)": dict(
+        B=0.016766960072444534, D_coefficient=0.03957925954248883,
+        fitted_on="validation/dem: 9,986 grains of 1, 2, 3 mm, 24 deg, no sidewalls, "
+                  "frozen 3 mm base"),
+}
+"""Closures fitted on recorded DEM runs (their ``summary.json``'s calibration), which a new
+run is compared with: each is judged on a run it was not fitted on."""
+
 
 def preset(name: str, **changes: Any) -> tuple[ChuteSetup, tuple[float, float]]:
     """(set-up, averaging window) of a preset, with ``changes`` to any of its inputs or to

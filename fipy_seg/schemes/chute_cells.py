@@ -17,7 +17,8 @@ dense n x n blocks, plus n constraint rows), a step limited component-wise to ke
 and backtracking on the residual, until every equation's residual relative to the size of
 its terms is below ``tol``. The starting guess comes from the same problem on a grid half as
 fine (grid sequencing); on the coarsest grid (at most ``COARSEST`` cells), from continuation
-in Gamma starting at the well-mixed state.
+in Gamma starting at the well-mixed state (one grid finer where that fails: the coarsest
+grid can be too coarse for the sharpest sublayers).
 Summing R over i gives sum_i phi constant in z, so sum_i phi = 1 holds to round-off.
 
 Discretisation error is O(h^2) (second order; measured in the tests).
@@ -220,8 +221,17 @@ def solve_zero_flux(s: NDArray, fractions: NDArray, gamma: float,
             return KrylovZeroFluxSystem(*krylov_law, fractions, g, shear, weight, cells_l)
         return ZeroFluxSystem(s, fractions, g, shear, weight, cells_l, fitted)
 
-    phi, total_iter, steps, res = _continuation(system, fractions, gamma, levels[0], tol,
-                                                max_iter)
+    while True:
+        try:
+            phi, total_iter, steps, res = _continuation(system, fractions, gamma, levels[0],
+                                                        tol, max_iter)
+            break
+        except ConvergenceError:
+            # the coarsest grid can be too coarse for the sharpest sublayers (cell Peclet
+            # numbers in the hundreds): start the sequence one grid finer
+            if len(levels) == 1:
+                raise
+            levels = levels[1:]
     for cells_l in levels[1:]:
         try:
             phi, it, res = system(gamma, cells_l).newton(_prolong(phi, cells_l), tol, max_iter)
