@@ -416,6 +416,7 @@ class LayerTransient:
     def __init__(self, problem: LayerProblem, tol: float) -> None:
         g = problem.geometry
         self.problem = problem
+        self.time_dependent_feed = problem.time_dependent
         self.mass = np.broadcast_to(g.volumes.T, (problem.classes.n, g.nz, g.nx))
         # the kinematics scale with the feed rate: one scheme per rate met (cached)
         self._scheme = lru_cache(maxsize=8)(lambda r: problem.scheme(r, tol))
@@ -444,17 +445,24 @@ def _fipy_system(problem: LayerProblem, settings: MarchSettings):
     from fipy_seg.backends.fipy.engine import layer_stages
 
     g = problem.geometry
-    return layer_stages(g.edges, g.z_edges, problem.kind == "cone", problem.s, problem.D,
-                        problem.fluxes, problem.feed, problem.fitted, problem.along,
-                        settings.sweep_tol, settings.max_sweeps, problem.outflow,
-                        problem.inflow)
+    system = layer_stages(g.edges, g.z_edges, problem.kind == "cone", problem.s, problem.D,
+                          problem.fluxes, problem.feed, problem.fitted, problem.along,
+                          settings.sweep_tol, settings.max_sweeps, problem.outflow,
+                          problem.inflow)
+    system.time_dependent_feed = problem.time_dependent
+    return system
 
 
 def bed_from_layers(geom: LayerGeometry, layers: list) -> Bed | None:
-    """The deposited bed from (start, end, volume (n, nx)) per layer; None without layers."""
-    layers = [(a, b, v) for a, b, v in layers if np.asarray(v).sum() > 0]
-    if not layers:
+    """The deposited bed from (start, end, volume (n, nx)) per layer; None without deposit.
+
+    Layers with nothing in them before the first deposit and after the last are left out;
+    those between (the feed paused) stay, with zero thickness and zero fractions, so that
+    every layer keeps its own start and end time."""
+    filled = [k for k, (_, _, v) in enumerate(layers) if np.asarray(v).sum() > 0]
+    if not filled:
         return None
+    layers = layers[filled[0]:filled[-1] + 1]
     volume = np.stack([v for _, _, v in layers], axis=1)                # (n, layers, nx)
     base = geom.measure(geom.x) * geom.widths
     thickness = volume.sum(axis=0) / base                                # (layers, nx)
@@ -487,7 +495,9 @@ def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = N
     writer = None
     if settings.series is not None and system.is_root:
         template = problem.result(y0, parameters, {})
-        writer = SeriesWriter(settings.series, g.grid().meshio(), template.cell_data)
+        # a resumed run continues its series: the frames before the checkpoint stay
+        writer = SeriesWriter(settings.series, g.grid().meshio(), template.cell_data,
+                              resume=settings.resume)
 
     def on_output(t: float, y: NDArray) -> None:
         if writer is not None:

@@ -52,22 +52,53 @@ class SeriesWriter:
     """A VTU per frame beside ``path`` (``<stem>_0000.vtu`` ...) and the PVD index ``path``,
     rewritten after every frame, so a series can be opened while the run goes on.
 
-    ``data(phi)`` gives the cell arrays of a frame (see :func:`cell_data`).
+    ``data(phi)`` gives the cell arrays of a frame (see :func:`cell_data`). With
+    ``resume=True`` an existing index at ``path`` is continued rather than replaced (a run
+    resumed from a checkpoint): its frames stay listed, and each new frame first drops the
+    listed frames at or after its own time (those the interrupted run wrote after its last
+    checkpoint, which the resumed run writes again), so the index lists every time once, in
+    order. Without an index at ``path`` (or with ``resume=False``) the series starts empty.
     """
 
     def __init__(self, path: str | PathLike, mesh: meshio.Mesh,
-                 data: Callable[[NDArray], Mapping[str, NDArray]]) -> None:
+                 data: Callable[[NDArray], Mapping[str, NDArray]], resume: bool = False
+                 ) -> None:
         self.path = with_suffix(path, ".pvd")
         self.mesh, self.data = mesh, data
         self.entries: list[tuple[float, Path]] = []
+        self.resume = resume
+        if resume and self.path.exists():
+            try:
+                self.entries = read_pvd(self.path)
+            # ElementTree's ParseError is a SyntaxError; a missing timestep a TypeError
+            except (OSError, SyntaxError, TypeError, ValueError) as exc:
+                raise ValueError(f"cannot continue the series {self.path}: its index does "
+                                 f"not read as a PVD collection ({exc}); remove it or write "
+                                 f"the series elsewhere") from exc
 
     def write(self, time: float, phi: NDArray) -> Path:
-        vtu = self.path.with_name(f"{self.path.stem}_{len(self.entries):04d}.vtu")
+        """Write the frame ``phi`` at ``time`` (the run's time unit) and rewrite the index;
+        returns the VTU written."""
+        time = float(time)
+        if self.resume:
+            # listed frames at or after this time belong to the stretch being redone
+            self.entries = [(t, f) for t, f in self.entries
+                            if t < time - 1e-12 * max(1.0, abs(time))]
+        vtu = self._next_file()
         write_vtu(vtu, self.mesh, self.data(phi))
-        self.entries.append((float(time), vtu))
+        self.entries.append((time, vtu))
         with atomic_path(self.path) as tmp:
             Path(tmp).write_text(_pvd_text(self.entries))
         return vtu
+
+    def _next_file(self) -> Path:
+        """``<stem>_<k>.vtu`` for the first k from the number of listed frames that no listed
+        frame uses (a continued index may list files under other numbers)."""
+        used = {f.name for _, f in self.entries}
+        k = len(self.entries)
+        while f"{self.path.stem}_{k:04d}.vtu" in used:
+            k += 1
+        return self.path.with_name(f"{self.path.stem}_{k:04d}.vtu")
 
     @property
     def files(self) -> list[Path]:

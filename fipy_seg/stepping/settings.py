@@ -13,11 +13,25 @@ from __future__ import annotations
 
 import inspect
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, fields, replace
 from os import PathLike
 from typing import Any
 
 from fipy_seg.base import checks as check
+
+FEED_RESOLUTION = 1e-4
+"""Default ``feed_resolution`` as a fraction of the run's length (when marching to steady
+state, of the time reached but at least 1 time unit): about 1e4 feed samples a run."""
+
+MAX_FEED_SAMPLES = 10_000_000
+"""Most feed samples a run may need at its ``feed_resolution`` (about 40 us each on a heap:
+400 s) before it is refused."""
+
+TOLERANCE_MARGIN = 100.0
+"""``rtol`` and ``atol`` must be at least this many times the stage tolerance (``tol`` on the
+numpy engine, ``sweep_tol`` on FiPy): the local error estimate differences the stage
+solutions, so below that it measures how well the stages converged, not the step."""
 
 
 @dataclass(frozen=True)
@@ -35,7 +49,8 @@ class MarchSettings:
         Smallest step before the run gives up (``ConvergenceError``).
     rtol, atol : float
         Local error tolerances of the adaptive TR-BDF2 steps on the concentrations:
-        |error| <= atol + rtol |c| in every cell (both engines).
+        |error| <= atol + rtol |c| in every cell (both engines); each at least
+        :data:`TOLERANCE_MARGIN` (100) times the stage tolerance (``tol`` or ``sweep_tol``).
     tol : float
         Convergence of each implicit stage on the numpy engine: the scaled residual of its
         Newton solves.
@@ -54,9 +69,22 @@ class MarchSettings:
         Keep the frames in memory (``result.history``).
     series : path or None
         Stream the frames to ``<series>.pvd`` plus one VTU each while the run goes.
-    breakpoints : tuple of float
-        Times steps must land on (a feed switch); forcing is taken from just before each
-        breakpoint for the step that ends there.
+    breakpoints : float or tuple of float
+        Times steps must land on (a feed switch; one number is one breakpoint); forcing is
+        taken from just before each breakpoint for the step that ends there. Feed jumps are
+        found without them too (``feed_resolution``); breakpoints place them exactly.
+    feed_resolution : float or None
+        Spacing of the feed samples inside each step (time unit): every event of the feed
+        (``feed_fractions(t)``, ``rate(t)``) lasting at least this long is found, its jumps
+        located to round-off and landed on like breakpoints. None: 1e-4 of ``t_end`` (of
+        the time reached, at least 1e-4 time units, when marching to steady state).
+    feed_tol : float
+        Tolerance of the fed volume: in every step, the TR-BDF2 stage quadrature of the feed
+        agrees with a composite Simpson rule on the feed samples to ``feed_tol`` times the
+        step times the largest feed rate met (else the step is shortened before it is
+        solved), so over a run the fed volume is the integral of the feed to ``feed_tol``
+        times t_end times that rate (plus what events shorter than ``feed_resolution``
+        hide). A feed that is constant between jumps is integrated to round-off.
     checkpoint : path or None
         NPZ file the state is saved to every ``checkpoint_every`` steps and at the end.
     checkpoint_every : int
@@ -79,15 +107,17 @@ class MarchSettings:
     record: bool = False
     series: str | PathLike | None = None
     breakpoints: tuple[float, ...] = ()
+    feed_resolution: float | None = None
+    feed_tol: float = 1e-4
     checkpoint: str | PathLike | None = None
     checkpoint_every: int = 20
     resume: bool = False
     progress: bool | None = None
 
     def __post_init__(self) -> None:
-        for name in ("dt0", "dt_max", "output_every"):
+        for name in ("dt0", "dt_max", "output_every", "feed_resolution"):
             check.optional(check.positive, name, getattr(self, name))
-        for name in ("dt_min", "rtol", "atol", "tol", "sweep_tol"):
+        for name in ("dt_min", "rtol", "atol", "tol", "sweep_tol", "feed_tol"):
             check.positive(name, getattr(self, name))
         for name in ("max_sweeps", "max_steps", "checkpoint_every"):
             check.integer(name, getattr(self, name), 1)
@@ -95,11 +125,20 @@ class MarchSettings:
             check.flag(name, getattr(self, name))
         if self.progress is not None:
             check.flag("progress", self.progress)
-        breakpoints = tuple(sorted(check.nonnegative("breakpoints", t)
-                                   for t in self.breakpoints))
-        object.__setattr__(self, "breakpoints", breakpoints)
+        object.__setattr__(self, "breakpoints", _breakpoints(self.breakpoints))
         if self.dt0 is not None and self.dt_max is not None and self.dt0 > self.dt_max:
             raise ValueError(f"dt0 ({self.dt0:g}) must not exceed dt_max ({self.dt_max:g})")
+
+
+def _breakpoints(value: Any) -> tuple[float, ...]:
+    """``breakpoints`` as sorted times: one number is one breakpoint."""
+    # a 0-d array is a number too (it is Iterable by type but cannot be iterated)
+    scalar = check.is_number(value) or getattr(value, "ndim", None) == 0
+    if not scalar and (isinstance(value, (str, bytes)) or not isinstance(value, Iterable)):
+        raise TypeError(f"breakpoints must be a time or a sequence of times, got "
+                        f"{value!r} ({type(value).__name__})")
+    times = [value.item() if hasattr(value, "item") else value] if scalar else list(value)
+    return tuple(sorted(check.nonnegative("breakpoints", t) for t in times))
 
 
 OPTION_NAMES = tuple(f.name for f in fields(MarchSettings))
@@ -162,11 +201,62 @@ def check_run_length(t_end: Any, steady_tol: Any, unit: str, name: str = "t_end"
     return t_end, steady_tol
 
 
-def first_step(settings: MarchSettings, t_end: float | None) -> float:
-    """The first step: ``settings.dt0``, else 1e-6 of the run (or of one time unit)."""
+def first_step(settings: MarchSettings, t_end: float | None,
+               change_time: float = math.inf) -> float:
+    """The first step: ``settings.dt0``, else 1e-6 of the run (or of one time unit), at most
+    ``change_time``: the controller passes 1/100 of the time over which the initial rate of
+    change moves the state by its own size (Hairer, Norsett and Wanner's first step), so a
+    very long run does not begin with a step the stages cannot solve."""
     if settings.dt0 is not None:
         return settings.dt0
-    return 1e-6 * (t_end if t_end is not None else 1.0)
+    return min(1e-6 * (t_end if t_end is not None else 1.0), change_time)
+
+
+def feed_spacing(settings: MarchSettings, t_end: float | None, t: float) -> float:
+    """The largest spacing of the feed samples in a step from ``t`` (``feed_resolution``)."""
+    if settings.feed_resolution is not None:
+        return settings.feed_resolution
+    return FEED_RESOLUTION * (t_end if t_end is not None else max(t, 1.0))
+
+
+def check_feasible(settings: MarchSettings, t_end: float | None, stage_tol: float,
+                   stage_name: str, end_name: str = "t_end", samples_feed: bool = True
+                   ) -> None:
+    """Refuse, before any work, a run that cannot be done as asked: tolerances below what
+    the stages resolve (:data:`TOLERANCE_MARGIN` times ``stage_tol``, the option called
+    ``stage_name``), and more landings (``t_end / dt_max``, ``t_end / output_every``,
+    breakpoints) or, if the run ``samples_feed``, feed samples (:data:`MAX_FEED_SAMPLES`)
+    than the run allows; the run's end ``t_end`` is called ``end_name`` in the messages."""
+    floor = TOLERANCE_MARGIN * stage_tol
+    for name in ("rtol", "atol"):
+        value = getattr(settings, name)
+        if value < floor:
+            raise ValueError(
+                f"{name} = {value:g} asks for local errors the stages cannot resolve: each "
+                f"implicit stage is solved to {stage_name} = {stage_tol:g}, so errors below "
+                f"{floor:g} ({TOLERANCE_MARGIN:g} x {stage_name}) cannot be estimated (the "
+                f"estimate would measure the stage solves, not the step, and the steps "
+                f"shrink without end); give {name} >= {floor:g}, or a smaller "
+                f"{stage_name} with it")
+    if t_end is None:
+        return
+    steps = {"dt_max": settings.dt_max, "output_every": settings.output_every}
+    for name, every in steps.items():
+        if every is not None and t_end / every > settings.max_steps:
+            raise ValueError(f"{end_name} / {name} = {t_end:g} / {every:g} = "
+                             f"{t_end / every:.3g} steps at least, more than max_steps = "
+                             f"{settings.max_steps}: raise {name} or max_steps, or shorten "
+                             f"{end_name}")
+    inside = sum(1 for b in settings.breakpoints if b <= t_end)
+    if inside > settings.max_steps:
+        raise ValueError(f"{inside} breakpoints up to {end_name} need as many steps, more "
+                         f"than max_steps = {settings.max_steps}")
+    spacing = feed_spacing(settings, t_end, 0.0)
+    if samples_feed and t_end / spacing > MAX_FEED_SAMPLES:
+        raise ValueError(f"feed_resolution = {spacing:g} over {end_name} = {t_end:g} samples "
+                         f"the feed {t_end / spacing:.3g} times, more than "
+                         f"{MAX_FEED_SAMPLES:.0e}: give a coarser feed_resolution (or "
+                         f"breakpoints at the feed's switches)")
 
 
 def next_stop(t: float, t_end: float | None, settings: MarchSettings) -> float:

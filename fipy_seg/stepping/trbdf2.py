@@ -25,6 +25,30 @@ error is too large, or that leaves a concentration below -1e-12 is rejected and 
 shorter. The run is steady when max |dy/dt| = max |R(y) / M| < ``steady_tol``: a bound on
 the distance from steady state through the residual, not one step's change.
 
+Feed events. The error estimate sees the feed only through the state, so a feed that is
+off during a step and on inside the next could be stepped over, and a jump inside a step is
+integrated to within the step's length. Before each step is solved the controller therefore
+samples ``system.inflow`` across it (:class:`_FeedScan`) at a spacing of at most
+``settings.feed_resolution`` (and at least 8 samples a step): every event lasting at least
+that long holds a sample. A sample interval whose change stands out from its neighbours' is
+bisected on the feed alone (no stage solves); if the change stays in one half down to
+round-off (or to ``feed_tol`` of the resolution) it is a jump, recorded as a pair of times
+(last before, first after) and landed on like a breakpoint: the step ending there takes its
+forcing from the time before, the next starts from the time after. Between jumps, the stage
+quadrature of the feed (weights w, w, d at t, t + gamma dt, t + dt) must agree with a
+composite Simpson rule on the samples to ``feed_tol`` times dt times the largest feed rate
+met, else the step is shortened (by the rule's dt^2 error, before any stage solve), so the
+fed volume is the integral of the feed to ``feed_tol`` times t_end times that rate, and to
+round-off for a feed constant between jumps. The feed must be a function of time: a feed
+that answers two calls at the same time differently is refused.
+
+Checks before work (:func:`fipy_seg.stepping.settings.check_feasible`): ``rtol`` and
+``atol`` at least 100 times the stage tolerance, no more landings or feed samples than the
+run allows; the first step is at most 1/100 of the time over which the initial rate of
+change moves the state by its own size (so t_end = 1e300 does not begin with a step of
+1e294); a step below the float resolution of t is an error; a checkpoint's time, counters
+and layers are checked against each other (and against t = 0 and t_end) before resuming.
+
 Plain numpy: this module never imports FiPy.
 """
 
@@ -33,6 +57,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -45,7 +70,14 @@ from tqdm.auto import tqdm
 from fipy_seg.base.atomic import atomic_path
 from fipy_seg.base.versions import NO_SUITE
 from fipy_seg.linalg.newton import ConvergenceError
-from fipy_seg.stepping.settings import MarchSettings, first_step, is_output_time, next_stop
+from fipy_seg.stepping.settings import (
+    MarchSettings,
+    check_feasible,
+    feed_spacing,
+    first_step,
+    is_output_time,
+    next_stop,
+)
 
 GAMMA = 2.0 - math.sqrt(2.0)
 D_COEF = GAMMA / 2.0
@@ -53,6 +85,21 @@ W_COEF = math.sqrt(2.0) / 4.0
 K_LTE = (-3 * GAMMA**2 + 4 * GAMMA - 2) / (12 * (2 - GAMMA))
 NEGATIVE_TOL = 1e-12
 """Most negative concentration a step may produce before it is rejected."""
+
+FEED_NODES = 8
+"""Fewest feed sample intervals in a step (even: the Simpson rule's)."""
+
+JUMP_LEAD = 1.5
+"""A sample interval is bisected for a jump when its change of the feed exceeds this many
+times the smaller of its neighbours' (a smooth feed changes alike in neighbouring
+intervals)."""
+
+JUMP_SHARE = 0.75
+"""While bisecting, a jump keeps at least this share of the change in one half (a smooth
+change splits about evenly)."""
+
+FIRST_CHANGE = 0.01
+"""The first step moves the state by at most about this fraction of its size."""
 
 
 class TransientSystem(Protocol):
@@ -79,6 +126,9 @@ class TransientSystem(Protocol):
     def inflow(self, t: float) -> NDArray | None:
         """Volume flux of each class fed in (n,), or None."""
 
+    # optional: ``time_dependent_feed: bool``, False when inflow(t) does not depend on t,
+    # so that :func:`integrate` need not sample the feed inside every step
+
 
 @dataclass
 class TransientReport:
@@ -95,6 +145,12 @@ class TransientReport:
     fed: NDArray | None = None
     deposited: NDArray | None = None
     layers: list[tuple[float, float, NDArray]] = field(default_factory=list)
+    """Bed layers (start, end, volume) covering [0, time] one after another: one per output
+    interval, consecutive intervals that laid nothing merged into one empty layer (a
+    pause), so every layer carries its own start and end time."""
+    feed_jumps: list[tuple[float, float]] = field(default_factory=list)
+    """Jumps of the feed located while stepping: (last time before, first time after)."""
+    feed_samples: int = 0
     times: list[float] = field(default_factory=list)
     frames: list[NDArray] = field(default_factory=list)
 
@@ -161,19 +217,31 @@ def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
     time (every step without ``settings.output_every``). Returns the final state and the
     report. Every MPI rank runs this loop on whole fields and takes the same steps; only the
     root rank (``system.is_root``) writes checkpoints and shows progress.
+
+    Raises ``ValueError`` before any work for a run that cannot be done as asked
+    (:func:`~fipy_seg.stepping.settings.check_feasible`), a feed that is not a function of
+    time, or a checkpoint that does not fit; ``ConvergenceError`` when the steps fall below
+    ``dt_min`` or the float resolution of t, or the run reaches ``max_steps``.
     """
     y = np.array(y0, dtype=float)
     report = TransientReport(engine=system.engine)
-    t, dt = 0.0, first_step(settings, t_end)
+    feed = _FeedScan.create(system, settings, t_end, label)
+    stage_name = "sweep_tol" if system.engine == "fipy" else "tol"
+    check_feasible(settings, t_end, getattr(settings, stage_name), stage_name,
+                   "x_end" if label == "x" else "t_end", samples_feed=feed is not None)
+    t, dt = 0.0, math.nan
     layer_start, layer = 0.0, None
     ckpt = Path(settings.checkpoint) if settings.checkpoint is not None else None
     resumed = settings.resume and ckpt is not None and ckpt.exists()
     root = bool(getattr(system, "is_root", True))
     if resumed:
-        y, t, dt, layer_start, layer = _restore(ckpt, report, key, y.shape, t_end)
+        y, t, dt, layer_start, layer = _restore(ckpt, report, key, y.shape, t_end, feed)
+    if feed is not None:
+        feed.check_function(t)
     R = system.residual(y, t)
     report.rate = float(np.abs(R / system.mass).max())
     if not resumed:
+        dt = first_step(settings, t_end, _change_time(y, R, system.mass, settings))
         _output(report, settings, on_output, 0.0, y)
     finished = (t_end is not None and t >= t_end * (1 - 1e-12)) or (
         steady_tol is not None and report.rate < steady_tol and (resumed or t > 0))
@@ -183,35 +251,61 @@ def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
                bar_format=("{l_bar}{bar}| " + label
                            + " = {n:.4g}/{total:.4g} [{elapsed}<{remaining}]")
                if t_end is not None else "{desc} {postfix} [{elapsed}]")
+    t_lo = t                  # where the step's forcing starts (just after a jump at t)
     try:
         while not finished:
             if report.steps + report.rejected >= settings.max_steps:
                 raise ConvergenceError(f"the run reached max_steps = {settings.max_steps} at "
                                        f"{label} = {t:.6g}")
             stop = next_stop(t, t_end, settings)
+            end_at = None     # forcing time at the end of a step landing on a located jump
+            snap = _snap(t, settings)
+            if feed is not None:
+                stop, end_at, after = feed.landing(t, stop, snap)
+                if after is not None and after > t_lo:
+                    t_lo, R = after, system.residual(y, after)
             dt = min(dt, settings.dt_max or math.inf)
             lands = dt >= (stop - t) * (1 - 1e-9)
             if lands:
                 dt = stop - t
-            outcome = _step(system, y, R, t, dt, settings, stop if lands else None)
+            ins, feed_ratio = None, 0.0
+            while feed is not None:
+                t3 = _end_time(t, dt, lands, end_at)
+                jump = feed.first_jump(t_lo, t3)
+                if jump is not None:
+                    a, b = jump
+                    if b - t <= snap:            # at the start: force from just after it
+                        t_lo, R = b, system.residual(y, b)
+                    elif lands and t + dt - b <= snap:
+                        end_at = a               # at the landing: force from just before
+                    else:                        # inside: land on it
+                        stop, end_at, lands, dt = b, a, True, b - t
+                    continue
+                feed_ratio, ins = feed.quadrature(t, t_lo, dt, t3)
+                if feed_ratio <= 1.0:
+                    break
+                # the stage quadrature's error per unit time goes as dt^2
+                dt *= max(0.1, 0.9 * feed_ratio ** -0.5)
+                lands, end_at = False, None
+                _check_step(t, dt, settings, label, "the feed varies faster than steps of")
+            _check_step(t, dt, settings, label, "", lands)
+            t3 = _end_time(t, dt, lands, end_at)
+            outcome = _step(system, y, R, t, dt, t_lo, t3, settings, ins)
             report.stage_solves += 2
             if outcome is None:
                 report.rejected += 1
                 dt *= 0.25
-                if dt < settings.dt_min:
-                    raise ConvergenceError(f"steps fell below dt_min = {settings.dt_min:g} at "
-                                           f"{label} = {t:.6g}")
+                _check_step(t, dt, settings, label, "steps fell below")
                 continue
             y_new, R_new, err, bed, fed = outcome
             if err > 1.0:
                 report.rejected += 1
                 dt *= max(0.2, 0.9 * err ** (-1 / 3))
-                if dt < settings.dt_min:
-                    raise ConvergenceError(f"steps fell below dt_min = {settings.dt_min:g} at "
-                                           f"{label} = {t:.6g}")
+                _check_step(t, dt, settings, label, "steps fell below")
                 continue
             y, R = y_new, R_new
             t = stop if lands else t + dt
+            t_lo = t
             report.steps += 1
             report.time = t
             report.rate = float(np.abs(R / system.mass).max())
@@ -224,12 +318,14 @@ def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
             if is_output_time(t, t_end, settings):
                 _output(report, settings, on_output, t, y)
                 if layer is not None:
-                    report.layers.append((layer_start, t, layer))
+                    _add_layer(report.layers, layer_start, t, layer)
                     layer_start, layer = t, None
             bar.update(dt if t_end is not None else 0)
             bar.set_postfix_str(f"{label} = {t:.4g}, max|dc/d{label}| = {report.rate:.2e}",
                                 refresh=False)
-            dt *= min(5.0, max(0.2, 0.9 * max(err, 1e-10) ** (-1 / 3)))
+            grow = min(5.0, max(0.2, 0.9 * max(err, 1e-10) ** (-1 / 3)))
+            # the next step starts where the feed's quadrature allowed this one to go
+            dt *= min(grow, 5.0 if feed_ratio <= 0 else 0.9 * feed_ratio ** -0.5)
             if steady_tol is not None and report.rate < steady_tol:
                 report.steady = True
                 finished = True
@@ -237,23 +333,203 @@ def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
                 finished = True
             if ckpt is not None and root and (
                     finished or report.steps % settings.checkpoint_every == 0):
-                _save(ckpt, report, key, y, t, dt, layer_start, layer)
+                _save(ckpt, report, key, y, t, dt, layer_start, layer, feed)
     finally:
         bar.close()
     if layer is not None:
-        report.layers.append((layer_start, t, layer))
+        _add_layer(report.layers, layer_start, t, layer)
+    if feed is not None:
+        report.feed_jumps = list(feed.located)
+        report.feed_samples = feed.samples
     return y, report
 
 
-def _step(system: TransientSystem, y: NDArray, R1: NDArray, t: float, dt: float,
-          settings: MarchSettings, breakpoint_at: float | None):
-    """One TR-BDF2 step; None if a stage failed or a concentration went negative, else
-    (y_new, R_new, scaled error, bed volumes, fed volumes)."""
+def _snap(t: float, settings: MarchSettings) -> float:
+    """Distance within which a located jump counts as at the step's start or landing: the
+    smallest step, or 64 float spacings of t."""
+    return max(settings.dt_min, 64 * math.ulp(max(abs(t), 1e-300)))
+
+
+def _end_time(t: float, dt: float, lands: bool, end_at: float | None) -> float:
+    """Forcing time at the end of a step: a step landing on a stop takes it from just before
+    (on a located jump: its last time before), others from t + dt."""
+    if not lands:
+        return t + dt
+    return end_at if end_at is not None else t + dt * (1 - 1e-12)
+
+
+def _check_step(t: float, dt: float, settings: MarchSettings, label: str, why: str,
+                lands: bool = False) -> None:
+    """ConvergenceError when ``dt`` no longer advances t, or (``why`` given, saying why)
+    fell below ``dt_min``; a step landing on a stop may be shorter than dt_min."""
+    if t + dt <= t:
+        raise ConvergenceError(f"the step {dt:.3g} fell below the float resolution of "
+                               f"{label} = {t:.6g}: the run cannot advance")
+    if why and not lands and dt < settings.dt_min:
+        raise ConvergenceError(f"{why} dt_min = {settings.dt_min:g} at {label} = {t:.6g}")
+
+
+def _change_time(y: NDArray, R: NDArray, mass: NDArray, settings: MarchSettings) -> float:
+    """:data:`FIRST_CHANGE` times the time the initial rate of change takes to move the state
+    by its own size, both in the error norm (inf when nothing changes)."""
+    scale = settings.atol + settings.rtol * np.abs(y)
+    size = float(np.sqrt(np.mean((y / scale) ** 2)))
+    rate = float(np.sqrt(np.mean((R / mass / scale) ** 2)))
+    return FIRST_CHANGE * size / rate if rate > 0 and size > 0 else math.inf
+
+
+def _add_layer(layers: list[tuple[float, float, NDArray]], start: float, end: float,
+               volume: NDArray) -> None:
+    """Append the bed layer laid over [start, end]; one that laid nothing after another
+    such extends it (a pause is one empty layer, with its own start and end)."""
+    if layers and not volume.any() and not layers[-1][2].any() and layers[-1][1] == start:
+        layers[-1] = (layers[-1][0], end, layers[-1][2])
+    else:
+        layers.append((start, end, volume))
+
+
+class _FeedScan:
+    """The feed sampled inside each step (module docstring, "Feed events"): located jumps,
+    the stage quadrature checked against Simpson's rule, the largest feed rate met."""
+
+    def __init__(self, system: TransientSystem, settings: MarchSettings,
+                 t_end: float | None, label: str) -> None:
+        self.inflow = system.inflow
+        self.settings, self.t_end, self.label = settings, t_end, label
+        self.scale = 0.0                                 # largest total feed rate sampled
+        self.jumps: list[tuple[float, float]] = []       # located jumps ahead, by time
+        self.located: list[tuple[float, float]] = []     # every jump located
+        self.samples = 0
+        self._nodes: tuple[float, float] | None = None
+        self._values: NDArray | None = None
+
+    @classmethod
+    def create(cls, system: TransientSystem, settings: MarchSettings, t_end: float | None,
+               label: str) -> "_FeedScan | None":
+        """The scan of ``system``'s feed; None when nothing is fed (``inflow`` None, the
+        chute) or the system says its feed does not depend on time."""
+        if system.inflow(0.0) is None:
+            return None
+        varies = getattr(system, "time_dependent_feed", True)
+        scan = cls(system, settings, t_end, label)
+        scan.check_function(0.0)
+        return scan if varies is not False else None
+
+    def value(self, t: float) -> NDArray:
+        self.samples += 1
+        return np.asarray(self.inflow(t), dtype=float)
+
+    def check_function(self, t: float) -> None:
+        """ValueError unless two calls of the feed at ``t`` agree exactly."""
+        first, again = self.value(t), self.value(t)
+        self.scale = max(self.scale, float(np.abs(first).sum()))
+        if not np.array_equal(first, again):
+            raise ValueError(
+                f"the feed is not a function of time: two calls at {self.label} = {t:.6g} "
+                f"gave the inflow {first.tolist()} and {again.tolist()}; feed_fractions "
+                "and rate must return the same value for the same time (for a random feed, "
+                "draw it once and interpolate it in time)")
+
+    def landing(self, t: float, stop: float, snap: float
+                ) -> tuple[float, float | None, float | None]:
+        """The step's stop and end forcing time given the located jumps ahead, and the first
+        time after a jump within ``snap`` of ``t`` (the step's forcing starts there)."""
+        self.jumps = [j for j in self.jumps if j[1] > t]
+        after = None
+        for a, b in self.jumps:
+            if b <= t + snap:
+                after = b
+                continue
+            if b <= stop - snap:
+                return b, a, after
+            if b <= stop + snap:
+                return stop, a, after
+            break
+        return stop, None, after
+
+    def _sample(self, t_lo: float, t_hi: float) -> NDArray:
+        """The feed at the step's sample nodes, spaced at most ``feed_resolution``."""
+        if self._nodes != (t_lo, t_hi):
+            h = feed_spacing(self.settings, self.t_end, t_lo)
+            m = max(FEED_NODES, math.ceil((t_hi - t_lo) / h))
+            m += m % 2
+            nodes = t_lo + (t_hi - t_lo) * np.arange(m + 1) / m
+            nodes[-1] = t_hi
+            self._values = np.array([self.value(float(s)) for s in nodes])
+            self._nodes = (t_lo, t_hi)
+            self.scale = max(self.scale, float(np.abs(self._values).sum(axis=1).max()))
+        return self._values
+
+    def first_jump(self, t_lo: float, t_hi: float) -> tuple[float, float] | None:
+        """The first jump of the feed in [t_lo, t_hi], bracketed (last time before, first
+        after), or None; a jump found is kept for the steps to land on."""
+        values = self._sample(t_lo, t_hi)
+        m = len(values) - 1
+        nodes = t_lo + (t_hi - t_lo) * np.arange(m + 1) / m
+        nodes[-1] = t_hi
+        change = np.abs(np.diff(values, axis=0)).max(axis=1)
+        padded = np.concatenate([[np.inf], change, [np.inf]])
+        calm = np.minimum(padded[:-2], padded[2:])
+        for k in np.flatnonzero((change > 0) & (change > JUMP_LEAD * calm)):
+            jump = self._bisect(float(nodes[k]), values[k], float(nodes[k + 1]), values[k + 1],
+                                float(change[k]), t_hi - t_lo)
+            if jump is not None:
+                self.jumps = sorted(self.jumps + [jump], key=lambda j: j[1])
+                self.located.append(jump)
+                return jump
+        return None
+
+    def _bisect(self, a: float, fa: NDArray, b: float, fb: NDArray, change: float,
+                span: float) -> tuple[float, float] | None:
+        """Halve [a, b] towards the half holding the feed's change: a jump if it stays in
+        one half down to round-off (or to ``feed_tol`` of the sample spacing: a ramp too
+        steep to resolve, integrated to that tolerance), None if it spreads out."""
+        narrow = self.settings.feed_tol * min(span, feed_spacing(self.settings, self.t_end, a))
+        while True:
+            mid = 0.5 * (a + b)
+            if not a < mid < b:
+                break
+            fm = self.value(mid)
+            left, right = float(np.abs(fm - fa).max()), float(np.abs(fb - fm).max())
+            if max(left, right) < JUMP_SHARE * change:
+                if b - a <= narrow:
+                    break
+                return None
+            if left >= right:
+                b, fb, change = mid, fm, left
+            else:
+                a, fa, change = mid, fm, right
+        # a jump is where a feed that is not a function of time shows up first
+        for when, was in ((a, fa), (b, fb)):
+            if not np.array_equal(self.value(when), was):
+                self.check_function(when)
+        return a, b
+
+    def quadrature(self, t: float, t_lo: float, dt: float, t3: float
+                   ) -> tuple[float, tuple[NDArray, NDArray, NDArray]]:
+        """The step's feed-quadrature error over its tolerance, and the feed at the three
+        stage times (t_lo, t + gamma dt, t3)."""
+        values = self._sample(t_lo, t3)
+        f2 = self.value(t + GAMMA * dt)
+        stage = W_COEF * (values[0] + f2) + D_COEF * values[-1]
+        m = len(values) - 1
+        simpson = (values[0] + values[-1] + 4 * values[1:-1:2].sum(axis=0)
+                   + 2 * values[2:-1:2].sum(axis=0)) / (3 * m)
+        error = float(np.abs(stage - simpson).max())
+        ratio = 0.0 if self.scale == 0 else error / (self.settings.feed_tol * self.scale)
+        return ratio, (values[0], f2, values[-1])
+
+
+def _step(system: TransientSystem, y: NDArray, R1: NDArray, t: float, dt: float, t1: float,
+          t3: float, settings: MarchSettings,
+          ins: tuple[NDArray, NDArray, NDArray] | None = None):
+    """One TR-BDF2 step from t to t + dt with the first stage's forcing at ``t1`` (R1 is
+    R(y, t1)) and the last's at ``t3``; ``ins`` the feed at the stage times if already
+    sampled. None if a stage failed or a concentration went negative, else (y_new, R_new,
+    scaled error, bed volumes, fed volumes)."""
     mass = system.mass
     sigma = 1.0 / (D_COEF * dt)
     t2 = t + GAMMA * dt
-    # a step ending on a breakpoint takes its forcing from just before it
-    t3 = t + dt if breakpoint_at is None else t + dt * (1 - 1e-12)
     try:
         rhs2 = sigma * mass * y - R1
         y2 = system.stage(sigma, rhs2, y, t2)
@@ -271,12 +547,13 @@ def _step(system: TransientSystem, y: NDArray, R1: NDArray, t: float, dt: float,
     scale = settings.atol + settings.rtol * np.maximum(np.abs(y), np.abs(y3))
     err = float(np.sqrt(np.mean((lte / scale) ** 2)))
     weights = (W_COEF, W_COEF, D_COEF)
-    outs = [system.outflow(v, s) for v, s in ((y, t), (y2, t2), (y3, t3))]
+    outs = [system.outflow(v, s) for v, s in ((y, t1), (y2, t2), (y3, t3))]
     bed = None if outs[0] is None else dt * sum(b * o for b, o in zip(weights, outs))
-    ins = [system.inflow(s) for s in (t, t2, t3)]
+    if ins is None:
+        ins = [system.inflow(s) for s in (t1, t2, t3)]
     fed = None if ins[0] is None else dt * sum(b * v for b, v in zip(weights, ins))
     # the residual at the new state (first stage of the next step), at the true time
-    R_new = R3 if breakpoint_at is None else system.residual(y3, t + dt)
+    R_new = R3 if t3 == t + dt else system.residual(y3, t + dt)
     return y3, R_new, err, bed, fed
 
 
@@ -293,7 +570,7 @@ _COUNTERS = ("steps", "rejected", "stage_solves", "time", "rate", "steady")
 
 
 def _save(path: Path, report: TransientReport, key: str, y: NDArray, t: float, dt: float,
-          layer_start: float, layer: NDArray | None) -> None:
+          layer_start: float, layer: NDArray | None, feed: _FeedScan | None) -> None:
     arrays: dict[str, Any] = {"y": y, "t": np.array(t), "dt": np.array(dt),
                               "fingerprint": np.array(key),
                               "layer_start": np.array(layer_start),
@@ -306,30 +583,82 @@ def _save(path: Path, report: TransientReport, key: str, y: NDArray, t: float, d
             arrays[name] = getattr(report, name)
     if layer is not None:
         arrays["layer"] = layer
+    if feed is not None:
+        # the resumed run lands on the same jumps as the uninterrupted one
+        arrays["feed_jumps"] = np.array(feed.jumps, dtype=float).reshape(-1, 2)
+        arrays["feed_located"] = np.array(feed.located, dtype=float).reshape(-1, 2)
+        arrays["feed_scale"] = np.array(feed.scale)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
 
 
 def _restore(path: Path, report: TransientReport, key: str, shape: tuple[int, ...],
-             t_end: float | None):
-    with np.load(path) as data:
-        if str(data["fingerprint"]) != key:
-            raise ValueError(f"checkpoint {path} belongs to another problem (other parameters "
-                             "or grid); remove it or choose another checkpoint file")
-        if data["y"].shape != shape:
-            raise ValueError(f"checkpoint {path} holds shape {data['y'].shape}, the problem "
-                             f"{shape}")
-        t = float(data["t"])
-        if t_end is not None and t > t_end * (1 + 1e-12):
-            raise ValueError(f"checkpoint {path} is at t = {t:g}, after t_end = {t_end:g}")
-        for name in _COUNTERS:
-            setattr(report, name, type(getattr(report, name))(data[name]))
-        for name in ("fed", "deposited"):
-            if name in data:
-                setattr(report, name, data[name])
-        report.times = list(data["times"])
-        report.frames = list(data["frames"])
-        report.layers = [(float(a), float(b), v) for (a, b), v in
-                         zip(data["layer_times"], data["layer_volumes"])]
-        layer = data["layer"] if "layer" in data else None
-        return data["y"].copy(), t, float(data["dt"]), float(data["layer_start"]), layer
+             t_end: float | None, feed: _FeedScan | None):
+    try:
+        data = np.load(path)
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"checkpoint {path} cannot be read ({exc}); remove it to start the "
+                         "run again") from exc
+    try:
+        with data:
+            return _restored(path, data, report, key, shape, t_end, feed)
+    except KeyError as exc:
+        raise ValueError(f"checkpoint {path} lacks the entry {exc} (not a checkpoint of this "
+                         "version); remove it to start the run again") from exc
+
+
+def _restored(path: Path, data: Any, report: TransientReport, key: str,
+              shape: tuple[int, ...], t_end: float | None, feed: _FeedScan | None):
+    """The state and counters of a checkpoint, checked against each other (module
+    docstring, "Checks before work")."""
+    def refuse(why: str) -> None:
+        raise ValueError(f"checkpoint {path} {why}; it was edited or damaged: remove it to "
+                         "start the run again")
+
+    if str(data["fingerprint"]) != key:
+        raise ValueError(f"checkpoint {path} belongs to another problem (other parameters "
+                         "or grid); remove it or choose another checkpoint file")
+    y = np.array(data["y"], dtype=float)
+    if y.shape != shape:
+        raise ValueError(f"checkpoint {path} holds shape {data['y'].shape}, the problem "
+                         f"{shape}")
+    t, dt = float(data["t"]), float(data["dt"])
+    if not math.isfinite(t) or t < 0:
+        refuse(f"is at t = {t:g}, before the start of the run (t = 0)")
+    if t_end is not None and t > t_end * (1 + 1e-12):
+        raise ValueError(f"checkpoint {path} is at t = {t:g}, after t_end = {t_end:g}")
+    if not (math.isfinite(dt) and dt > 0):
+        refuse(f"holds the next step dt = {dt:g} (must be finite and > 0)")
+    if not np.isfinite(y).all():
+        refuse("holds a state that is not finite")
+    for name in _COUNTERS:
+        setattr(report, name, type(getattr(report, name))(data[name]))
+    if abs(report.time - t) > 1e-12 * max(1.0, abs(t)):
+        refuse(f"is at t = {t:g} but its counters end at {report.time:g}")
+    if min(report.steps, report.rejected, report.stage_solves) < 0 or (
+            t > 0 and report.steps == 0):
+        refuse(f"counts {report.steps} steps, {report.rejected} rejected, "
+               f"{report.stage_solves} stage solves at t = {t:g}")
+    for name in ("fed", "deposited"):
+        if name in data:
+            setattr(report, name, data[name])
+    report.times = [float(v) for v in data["times"]]
+    report.frames = list(data["frames"])
+    if report.times and (min(report.times) < 0 or max(report.times) > t * (1 + 1e-12)
+                         or np.any(np.diff(report.times) < 0)):
+        refuse(f"lists output times from {min(report.times):g} to {max(report.times):g}, "
+               f"not increasing within [0, t = {t:g}]")
+    report.layers = [(float(a), float(b), v) for (a, b), v in
+                     zip(data["layer_times"], data["layer_volumes"])]
+    layer_start = float(data["layer_start"])
+    bounds = [0.0] + [b for _, b, _ in report.layers]
+    starts = [a for a, _, _ in report.layers] + [layer_start]
+    if bounds != starts or layer_start > t * (1 + 1e-12):
+        refuse(f"holds bed layers {[(a, b) for a, b, _ in report.layers]} and a layer "
+               f"from {layer_start:g}, not one after another from 0 to t = {t:g}")
+    layer = data["layer"] if "layer" in data else None
+    if feed is not None and "feed_jumps" in data:
+        feed.jumps = [(float(a), float(b)) for a, b in data["feed_jumps"]]
+        feed.located = [(float(a), float(b)) for a, b in data["feed_located"]]
+        feed.scale = max(feed.scale, float(data["feed_scale"]))
+    return y.copy(), t, dt, layer_start, layer

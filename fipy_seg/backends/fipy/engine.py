@@ -60,6 +60,9 @@ class FipyStages:
     """
 
     engine = "fipy"
+    time_dependent_feed = True
+    """Whether ``inflow(t)`` depends on t (the controller then samples the feed in each
+    step); the fed-layer solve sets it from its problem."""
 
     def __init__(self, problem: SegregationProblem, mass: NDArray, tol: float,
                  max_sweeps: int, forcing: Callable[[float], None] | None = None,
