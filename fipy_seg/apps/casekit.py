@@ -60,7 +60,8 @@ def write_layer_outputs(result: LayerResult, out: Path, stem: str,
     the resolution of a cone's revolved views."""
     save_result(result, out / f"{stem}.npz")
     write_deposit_csv(result, out / f"{stem}_deposit.csv")
-    export_result(result, out / stem)
+    # a transient streamed its series while it ran: write the final state once beside it
+    export_result(result, out / stem, history="series" not in result.diagnostics)
     export_layer_views(result, out / stem, segments=segments)
     plots.save(plots.heap_deposit(result, reference=reference).figure,
                out / f"{stem}_deposit.png")

@@ -41,11 +41,13 @@ ANGLE_OF_REPOSE = 27.0
 """Default slope of the free surface in the lab-coordinate bed views [degrees]."""
 
 
-def export_result(result: Result, path: str | PathLike) -> list[Path]:
-    """Write a result for ParaView: ``<path>.vtu``, or with a history a ``<path>.pvd`` index
-    plus one VTU per saved frame. Returns the files written (an index last)."""
+def export_result(result: Result, path: str | PathLike, history: bool = True) -> list[Path]:
+    """Write a result for ParaView: ``<path>.vtu``, or with a history (and ``history``) a
+    ``<path>.pvd`` index plus one VTU per saved frame. Returns the files written (an index
+    last). A run that streamed its series while it went passes ``history=False``: one copy
+    of each series."""
     mesh = result.grid.meshio()
-    if result.history is None:
+    if result.history is None or not history:
         return [write_vtu(with_suffix(path, ".vtu"), mesh, result.cell_data())]
     writer = SeriesWriter(path, mesh, lambda phi: result.cell_data(phi))
     for t, phi in zip(result.history_axis, result.history):
@@ -118,8 +120,11 @@ def export_layer_views(result: LayerResult, path: str | PathLike,
     files = []
     thick = result.grid.meshio()
     thick.points[:, 1] *= EXAGGERATION
-    files.append(write_vtu(base.with_name(base.name + "_layer_x10.vtu"), thick,
-                           result.cell_data()))
+    # the views are for looking: size statistics and a few classes (the whole field is in
+    # the result's own VTU and NPZ)
+    n = result.classes.n
+    ldata = _view_arrays(result.cell_data(), n)
+    files.append(write_vtu(base.with_name(base.name + "_layer_x10.vtu"), thick, ldata))
     along = result.grid.edges[0]
     heights = bed_heights(bed, along)
     section = lab_section(along, heights, angle)
@@ -128,11 +133,9 @@ def export_layer_views(result: LayerResult, path: str | PathLike,
     z_edges = result.grid.edges[1]
     layer_h = heights[-1][None, :] + (z_edges - z_edges[0])[:, None]
     layer = lab_section(along, layer_h, angle)
-    ldata = result.cell_data()
     files.append(write_vtu(base.with_name(base.name + "_lab.vtu"), layer, ldata))
     if result.grid.axisymmetric:
         # the 3D views on a coarser grid (at most VIEW_CELLS), with cell averages
-        n = result.classes.n
         cols = _view_edges(along, VIEW_CELLS[0])
         rows = _view_edges(z_edges, VIEW_CELLS[1])
         measure = result.base_measure
@@ -143,7 +146,7 @@ def export_layer_views(result: LayerResult, path: str | PathLike,
              _block_means(_view_arrays(bdata, n), bweight, np.arange(heights.shape[0]), cols),
              "_bed3d.vtu"),
             (lab_section(along[cols], layer_h[np.ix_(rows, cols)], angle),
-             _block_means(_view_arrays(ldata, n), lweight, rows, cols), "_layer3d.vtu"))
+             _block_means(ldata, lweight, rows, cols), "_layer3d.vtu"))
         for mesh, data, suffix in views:
             rev, rdata = revolve(mesh, data, segments, turn)
             files.append(write_vtu(base.with_name(base.name + suffix), rev, rdata))
@@ -182,16 +185,21 @@ def _block_means(data: Mapping[str, NDArray], weight: NDArray, rows: NDArray,
 
 
 VIEW_CLASSES = 6
-"""The revolved 3D views carry every class's concentration up to this many classes; beyond
-it, only the size statistics (the 2D files keep every class)."""
+"""The views (x10 layer, lab coordinates, revolved 3D) carry the concentrations of at most
+this many classes, spread over the sizes, and the size statistics; the result's own VTU and
+NPZ keep every class."""
 
 
 def _view_arrays(data: Mapping[str, NDArray], n: int) -> dict[str, NDArray]:
-    """What a revolved view keeps: never the per-class percolation velocities (a vector per
-    class and cell, times the segments), and the classes' concentrations only for a few
-    classes (30 classes on the cone at 48 segments would write 150 MB)."""
+    """What a view keeps: never the per-class percolation velocities (a vector per class and
+    cell), the concentrations of at most :data:`VIEW_CLASSES` classes spread over the sizes,
+    smallest and largest included (30 classes on the cone at 48 segments would write
+    150 MB), and the size statistics always."""
+    classes = [k for k in data if k.startswith("c_")]
+    keep = {classes[int(i)] for i in np.unique(np.linspace(0, len(classes) - 1,
+                                                           min(n, VIEW_CLASSES)).round())}
     return {k: v for k, v in data.items()
-            if not k.startswith("w_p_") and (n <= VIEW_CLASSES or not k.startswith("c_"))}
+            if not k.startswith("w_p_") and (not k.startswith("c_") or k in keep)}
 
 
 def revolve(mesh: meshio.Mesh, data: Mapping[str, NDArray], segments: int = 48,
