@@ -28,17 +28,20 @@ def compare_figure(p: Profiles, classes: SizeClasses, models: Mapping[str, NDArr
     dem = np.nan_to_num(p.c[:, sel])
     fig, axes = plt.subplots(2, 2, figsize=(10.5, 7.6), layout="constrained")
     ax = axes[0, 0]
+    few = classes.n <= 4          # more classes: their colours are keyed in the last panel
     for i in range(classes.n):
         colour = f"C{i}"
         ax.plot(dem[i], zeta, "o", ms=3, color=colour, mfc="none",
-                label=f"DEM {a[i] * 1e3:.3g} mm")
+                label=f"DEM {a[i] * 1e3:.3g} mm" if few else
+                ("DEM (colours as lower right)" if i == 0 else None))
         for (label, model), style in zip(models.items(), _STYLES):
             ax.plot(model[i], zeta, style, color=colour,
                     label=label.split(" (")[0] if i == 0 else None)
     ax.set_xlabel("volume concentration $c_i$")
     ax.set_ylabel(r"$z / \delta$")
     ax.set_ylim(-1, 0)
-    ax.legend(frameon=False, fontsize="x-small", ncol=2)
+    ax.legend(frameon=True, framealpha=0.8, fontsize="x-small", ncol=2 if few else 1,
+              loc="lower right")
     ax = axes[0, 1]
     top, bottom = zeta > -0.5, zeta <= -0.5
     ax.plot(a * 1e3, dem[:, top].mean(1), "s", color="tab:red", mfc="none",

@@ -63,9 +63,13 @@ def analyse(setup: ChuteSetup, profiles: Profiles) -> tuple[dict[str, Any], dict
     plain, plain_info = compare.model_profile(profiles, a)
     closure = cal.D_coefficient * profiles.gammadot * profiles.mean_diameter(a) ** 2
     fitted, fitted_info = compare.model_profile(profiles, a, law=cal.law(), diffusion=closure)
+    # the DEM starts well mixed: where the layer's relaxation time is not short against the
+    # window, the model from well mixed over the same window is the prediction to judge
     models = {"no fitting (B = 0.26, DEM D)": compare.on_dem_slabs(plain, profiles),
               f"calibrated (B = {cal.B:.3g}, D = {cal.D_coefficient:.3g} gd dbar^2)":
-                  compare.on_dem_slabs(fitted, profiles)}
+                  compare.on_dem_slabs(fitted, profiles),
+              "no fitting, from well mixed over the window":
+                  compare.model_transient(profiles, a)}
     sel = compare.core(profiles, a)
     inertial = profiles.inertial_number(a, setup.density, setup.angle)
     inside = profiles.inside
@@ -94,6 +98,8 @@ def analyse(setup: ChuteSetup, profiles: Profiles) -> tuple[dict[str, Any], dict
                                                                profiles, a)},
         "model_calibrated": {**fitted_info,
                              **compare.distances(list(models.values())[1], profiles, a)},
+        "model_no_fitting_transient": compare.distances(list(models.values())[2], profiles,
+                                                        a),
     }
     return summary, models
 
