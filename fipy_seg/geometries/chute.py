@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fipy_seg.base import checks as check
+from fipy_seg.base.immutable import Immutable
 from fipy_seg.physics.kinematics import ChuteProfile, chute_profile, gamma_number
 from fipy_seg.physics.mixture import prepare_mixture
 from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw
@@ -108,7 +109,7 @@ def _choose_method(method: str, n: int, law: PercolationLaw, fitted: bool) -> st
     return method
 
 
-class ChuteProblem:
+class ChuteProblem(Immutable):
     """A chute (module docstring): mixture, closures, velocity profile, grid and scheme
     options, validated on construction and immutable (assigning an attribute raises
     ``AttributeError``).
@@ -178,13 +179,7 @@ class ChuteProblem:
                                                 if self.column_solver == "direct" else 1),
                            automatic, "pass cells= to set the grid explicitly")
         self.cells = int(cells)
-        self._frozen = True
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        if getattr(self, "_frozen", False):
-            raise AttributeError(f"a ChuteProblem is immutable; build a new one (it cannot "
-                                 f"change {name!r})")
-        object.__setattr__(self, name, value)
+        self._freeze()
 
     @property
     def record(self) -> dict[str, Any]:

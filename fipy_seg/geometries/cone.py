@@ -118,6 +118,7 @@ class ConeProblem(LayerProblem):
 
     kind = "cone"
     result_type = ConeResult
+    columns_name = "nr"
 
     def __init__(self, diameters: ArrayLike, feed_fractions: ArrayLike | Callable | None = None,
                  *, R: float, r_feed: float, delta: float, Q: float, D: float,
@@ -129,8 +130,7 @@ class ConeProblem(LayerProblem):
         geom = ConeGeometry(R, r_feed, delta, Q, k, nr, nz, widths, heights)
         self._setup(geom, diameters, feed_fractions, D, B, law, rate, grading, widths, heights,
                     fitted, along, method,
-                    dict(R=geom.R, r_feed=geom.r_feed, delta=geom.delta, Q=geom.Q, k=geom.k,
-                         nr=geom.nx))
+                    dict(R=geom.R, r_feed=geom.r_feed, delta=geom.delta, Q=geom.Q, k=geom.k))
 
 
 def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike | None = None, *, R: float,

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fipy_seg.base import checks as check
+from fipy_seg.base.immutable import Immutable
 from fipy_seg.physics.mixture import prepare_mixture
 from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw
 from fipy_seg.results.grid import Grid
@@ -233,7 +234,7 @@ fingerprint: a checkpoint made with one function is refused with another that di
 of these times (every 0.05 s up to 60 s, and from 1e-4 s to 1e6 s on a log scale)."""
 
 
-class LayerProblem:
+class LayerProblem(Immutable):
     """A fed flowing layer: geometry, mixture, closures and scheme options, validated once.
 
     Subclasses (:class:`~fipy_seg.geometries.heap.HeapProblem`,
@@ -261,6 +262,8 @@ class LayerProblem:
 
     kind: ClassVar[str]
     result_type: ClassVar[type[LayerResult]]
+    columns_name: ClassVar[str]
+    """The name of the cells along the layer in the record ("nx", "nr")."""
     geometry: LayerGeometry
 
     def _setup(self, geometry: LayerGeometry, diameters: Any, feed_fractions: Any, D: Any,
@@ -284,7 +287,9 @@ class LayerProblem:
                            False, "")
         self.geometry = geometry
         self._feed, self._rate = feed_fractions, rate
-        self._record = dict(inputs, D=self.D, law=repr(self.law), nz=geometry.nz,
+        # the grid's cells as graded: the record says what was solved
+        self._record = dict(inputs, **{self.columns_name: geometry.nx}, D=self.D,
+                            law=repr(self.law), nz=geometry.nz,
                             grading=grading if isinstance(grading, str) else float(grading),
                             first_cell=self.first_cell, own_widths=widths is not None,
                             own_heights=heights is not None, fitted=self.fitted,
@@ -292,13 +297,7 @@ class LayerProblem:
                             column_solver=self.column_solver,
                             time_dependent_feed=self.time_dependent)
         self._fluxes = lru_cache(maxsize=8)(geometry.fluxes)
-        self._frozen = True
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        if getattr(self, "_frozen", False):
-            raise AttributeError(f"a {type(self).__name__} is immutable; build a new one "
-                                 f"(it cannot change {name!r})")
-        object.__setattr__(self, name, value)
+        self._freeze()
 
     # -- the feed ----------------------------------------------------------------------
     @property

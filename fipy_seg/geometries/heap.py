@@ -140,6 +140,7 @@ class HeapProblem(LayerProblem):
 
     kind = "heap"
     result_type = HeapResult
+    columns_name = "nx"
 
     def __init__(self, diameters: ArrayLike, feed_fractions: ArrayLike | Callable | None = None,
                  *, L: float, delta: float, q: float, D: float, k: float = 2.3,
@@ -151,7 +152,7 @@ class HeapProblem(LayerProblem):
         geom = HeapGeometry(L, delta, q, k, nx, nz, widths, heights)
         self._setup(geom, diameters, feed_fractions, D, B, law, rate, grading, widths, heights,
                     fitted, along, method,
-                    dict(L=geom.L, delta=geom.delta, q=geom.q, k=geom.k, nx=geom.nx))
+                    dict(L=geom.L, delta=geom.delta, q=geom.q, k=geom.k))
 
 
 def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike | None = None, *, L: float,
