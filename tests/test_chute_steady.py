@@ -23,6 +23,9 @@ def bidisperse_exact(zeta, m, P):
 
 @pytest.mark.parametrize("gamma, m", [(10.0, 0.5), (100.0, 0.3)])
 def test_bidisperse_closed_form_second_order(gamma, m):
+    """Against the closed form (independent): max error 2.2e-5 ... 3.4e-7 (Gamma 10) and
+    2.4e-3 ... 3.8e-5 (Gamma 100) on 40 ... 320 cells, order 1.99 for both. The error at 320
+    cells scales like (P h)^2: bound 3.2e-6 and 3.2e-4, 9.5x and 8.5x what is measured."""
     a = [1.0, 2.0]
     P = gamma * abs(s_matrix(a)[0, 1])
     cells = [40, 80, 160, 320]
@@ -32,10 +35,12 @@ def test_bidisperse_closed_form_second_order(gamma, m):
         errors.append(np.abs(r.phi[0] - bidisperse_exact(r.z + 1, m, P)).max())
     order = observed_order(cells, errors)
     assert 1.8 < order < 2.2, (errors, order)
-    assert errors[-1] < 2e-4 * (P / 10) ** 2
+    assert errors[-1] < 1e-4 * (P / 10) ** 2, errors
 
 
 def test_tridisperse_reference_table():
+    """The 5-decimal table of docs/model.md (independent: two other solvers), so its rounding
+    is 5e-6: measured 4.8e-6 inside (zeta = 0.5), 3.8e-6 at the walls (400 cells)."""
     r = solve_steady([1.0, 2.0, 3.0], [1 / 3] * 3, Gamma=10.0, constraint="mass", cells=400)
     # the table includes the walls: extrapolate from the cell centres with the same profile
     for zeta, *expected in TRIDISPERSE_TABLE:
@@ -44,22 +49,26 @@ def test_tridisperse_reference_table():
             edge = 0 if zeta == 0.0 else -1
             step = 1 if edge == 0 else -1
             got = 1.5 * r.phi[:, edge] - 0.5 * r.phi[:, edge + step]
-        np.testing.assert_allclose(got, expected, atol=2e-3)
-        np.testing.assert_allclose(got, expected, atol=1e-4)  # what it actually reaches
+        np.testing.assert_allclose(got, expected, rtol=0, atol=2e-5)
 
 
 def test_invariants_and_outputs():
+    """Exact invariants of the scheme (round-off: measured 2.2e-16 at most) and the ordering
+    of the mean diameter."""
     c = bin_distribution(distribution("lognormal", sigma=0.3), 20, 0.5, 2.0)
     r = solve_steady(c, None, Gamma=175.0, constraint="mass")
     assert r.phi.shape == (20, 100) and r.z.shape == (100,)
-    assert r.z[0] == pytest.approx(-1 + 0.005) and r.z[-1] == pytest.approx(-0.005)
-    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, atol=1e-10)
+    assert r.z[0] == pytest.approx(-1 + 0.005, rel=0, abs=1e-15)     # measured 0
+    assert r.z[-1] == pytest.approx(-0.005, rel=0, abs=1e-15)         # measured 4.3e-18
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=1e-14)  # measured 2.2e-16
     assert r.phi.min() >= 0
-    assert r.diagnostics["max_sum_error"] < 1e-10
-    np.testing.assert_allclose(r.phi.mean(axis=1), c.fractions, atol=1e-12)  # eq. 3.9
+    assert r.diagnostics["max_sum_error"] < 1e-14                     # measured 2.2e-16
+    # eq. 3.9: measured 4.2e-17
+    np.testing.assert_allclose(r.phi.mean(axis=1), c.fractions, rtol=0, atol=1e-14)
     # large grains on top: mean diameter increases towards the surface
     assert np.all(np.diff(r.mean_diameter) > 0)
-    np.testing.assert_allclose(0.5 * (r.top_average + r.bottom_average), c.fractions, atol=1e-12)
+    np.testing.assert_allclose(0.5 * (r.top_average + r.bottom_average), c.fractions, rtol=0,
+                               atol=1e-14)                          # measured 5.6e-17
     assert r.top_average @ c.diameters > r.bottom_average @ c.diameters
 
 
@@ -68,20 +77,24 @@ def test_flux_constraint(profile):
     a, f = [1.0, 1.5, 2.0], [0.2, 0.5, 0.3]
     r = solve_steady(a, f, Gamma=50.0, constraint="flux", cells=100, profile=profile)
     u = chute_profile(profile).velocity(r.z)
-    np.testing.assert_allclose(r.phi @ u / u.sum(), f, atol=1e-12)  # eq. 3.7
+    # eq. 3.7, exact for the scheme: measured 2.2e-16
+    np.testing.assert_allclose(r.phi @ u / u.sum(), f, rtol=0, atol=1e-14)
     mass = solve_steady(a, f, Gamma=50.0, constraint="mass", cells=100, profile=profile)
     # the flux constraint weights the fast surface: the bed below holds more fines
     assert r.phi[0, 0] > mass.phi[0, 0]
 
 
 def test_no_segregation_without_percolation():
+    """Closed form: the feed everywhere (measured 0)."""
+    feed = np.array([[0.2], [0.3], [0.5]]) * np.ones(100)
     r = solve_steady([1.0, 2.0, 3.0], [0.2, 0.3, 0.5], Gamma=100.0, B=0.0)
-    np.testing.assert_allclose(r.phi, np.array([[0.2], [0.3], [0.5]]) * np.ones(100), atol=1e-14)
+    np.testing.assert_allclose(r.phi, feed, rtol=0, atol=1e-14)
     r = solve_steady([1.0, 2.0, 3.0], [0.2, 0.3, 0.5], Gamma=0.0)
-    np.testing.assert_allclose(r.phi, np.array([[0.2], [0.3], [0.5]]) * np.ones(100), atol=1e-14)
+    np.testing.assert_allclose(r.phi, feed, rtol=0, atol=1e-14)
 
 
 def test_upwind_option_is_first_order():
+    """Against the closed form: observed order 0.97 (errors 1.4e-2, 7.4e-3, 3.7e-3)."""
     a = [1.0, 2.0]
     P = 30 * abs(s_matrix(a)[0, 1])
     cells = [40, 80, 160]
@@ -115,15 +128,18 @@ def _bvp_reference(classes, gamma, z):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("n, gamma", [(50, 200.0), (10, 200.0), (50, 10.0)])
-def test_default_resolution_accuracy_bar(n, gamma):
-    """The issue's bar: L1 distance between distributions < 0.01 at every depth, default cells."""
+@pytest.mark.parametrize("n, gamma, tol", [(50, 200.0, 2e-3),     # measured 9.9e-4
+                                           (10, 200.0, 2e-3),     # measured 8.1e-4
+                                           (50, 10.0, 1e-5)])     # measured 1.2e-6
+def test_default_resolution_accuracy_bar(n, gamma, tol):
+    """The issue's bar: L1 distance between distributions < 0.01 at every depth, default
+    cells, against scipy's solve_bvp (independent); ``tol`` is what each case reaches."""
     c = bin_distribution(distribution("lognormal", sigma=0.3), n, 0.5, 2.0)
     r = solve_steady(c, None, Gamma=gamma, constraint="mass")
     ref = _bvp_reference(c, gamma, r.z)
     l1 = np.abs(r.phi - ref).sum(axis=0).max()
     assert l1 < 0.01
-    assert l1 < 2e-3                  # the margin it actually has
+    assert l1 < tol, l1
 
 
 @pytest.mark.parametrize("kwargs, error, match", [
@@ -151,9 +167,12 @@ def test_bad_input_is_rejected_before_solving(kwargs, error, match):
 
 
 def test_fractions_within_tolerance_are_renormalised():
+    """The mass constraint holds the fractions divided by their sum (closed form): measured
+    5.6e-17."""
     with pytest.warns(UserWarning, match="renormalised"):
         r = solve_steady([1.0, 2.0], [0.5, 0.5 + 1e-9], Gamma=10.0)
-    np.testing.assert_allclose(r.phi.mean(axis=1), [0.5, 0.5], atol=1e-9)
+    np.testing.assert_allclose(r.phi.mean(axis=1), np.array([0.5, 0.5 + 1e-9]) / (1 + 1e-9),
+                               rtol=0, atol=1e-14)
 
 
 @pytest.mark.slow
@@ -161,32 +180,38 @@ def test_fractions_within_tolerance_are_renormalised():
                                   "gamma"])
 def test_default_resolution_accuracy_bar_table1(name):
     """The bar for every Table 1 distribution (ranges of paper.TABLE1, size ratios up to
-    80), 50 classes, Gamma = 200, against the same scheme on 8x finer cells (second order, so
-    the reference error is 1/64 of the error measured)."""
+    80), 50 classes, Gamma = 200, against the same scheme on 8x finer cells (not
+    independent; second order, so the reference error is 1/64 of the error measured).
+    Measured L1 2.5e-3 (lognormal), 4.8e-3 (normal), 4.6e-3 (uniform), 6.3e-3
+    (exponential), 4.1e-3 (triangle), 6.5e-3 (gamma): the bar 0.01 is within 4x of each."""
     from fipy_seg.base.paper import TABLE1
 
     c = bin_distribution(distribution(name), 50, *TABLE1[name])
     r = solve_steady(c, None, Gamma=200.0, constraint="flux")
     cells = r.z.size
-    ref = solve_steady(c, None, Gamma=200.0, constraint="flux", cells=8 * cells).phi.reshape(50,
-    cells, 8).mean(2)
+    ref = solve_steady(c, None, Gamma=200.0, constraint="flux", cells=8 * cells).phi
+    ref = ref.reshape(50, cells, 8).mean(axis=2)
     assert np.abs(r.phi - ref).sum(axis=0).max() < 0.01
 
 
 def test_krylov_path_equals_direct_for_two_classes_and_converges_at_second_order():
     """method="krylov" shares one fitted weight per face: for two classes that is exactly the
-    pair weight, so both methods solve the same equations."""
+    pair weight, so both methods solve the same equations (measured 3.3e-16 apart). For 20
+    classes, against the same scheme on 800 cells (not independent): L1 errors 6.2e-3,
+    1.6e-3, 3.8e-4 at 50, 100, 200 cells, order 2.01; there the direct path (pair weights,
+    another second-order scheme) is 2.7e-4 from it, below 2 x 3.8e-4 + 1e-3 = 1.8e-3."""
     d = solve_steady([1.0, 2.0], [0.3, 0.7], Gamma=100.0, cells=80)
     k = solve_steady([1.0, 2.0], [0.3, 0.7], Gamma=100.0, cells=80, method="krylov")
-    np.testing.assert_allclose(k.phi, d.phi, atol=1e-12)
+    np.testing.assert_allclose(k.phi, d.phi, rtol=0, atol=1e-14)
     c = bin_distribution(distribution("lognormal", sigma=0.3), 20, 0.5, 2.0)
     ref = solve_steady(c, None, Gamma=175.0, cells=800, method="krylov").phi
     cells = [50, 100, 200]
     errors = []
     for n in cells:
         r = solve_steady(c, None, Gamma=175.0, cells=n, method="krylov")
-        np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, atol=1e-12)
-        np.testing.assert_allclose(r.phi.mean(axis=1), c.fractions, atol=1e-12)
+        # invariants, round-off: measured 4.4e-16 and 9.7e-17
+        np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(r.phi.mean(axis=1), c.fractions, rtol=0, atol=1e-14)
         errors.append(np.abs(r.phi - ref.reshape(20, n, -1).mean(axis=2)).sum(axis=0).max())
     assert 1.8 < observed_order(cells, errors) < 2.3, errors
     direct = solve_steady(c, None, Gamma=175.0, cells=200).phi
@@ -211,4 +236,5 @@ def test_gmres_helper_solves_a_nonsymmetric_system():
     a = np.eye(60) * 4 + rng.normal(scale=0.3, size=(60, 60))
     b = rng.normal(size=60)
     x, its = gmres(lambda v: a @ v, lambda v: v / 4, b, 1e-12)
-    assert np.linalg.norm(a @ x - b) <= 1e-11 * np.linalg.norm(b) and its <= 60
+    # asked for 1e-12 relative: measured 8.6e-13, in 36 iterations (at most 60, the size)
+    assert np.linalg.norm(a @ x - b) <= 5e-12 * np.linalg.norm(b) and its <= 60

@@ -16,20 +16,24 @@ GEOM = CONE
 
 def test_flow_is_discretely_divergence_free_in_cylindrical_form():
     """Per radian: every cell's fluxes balance, what enters through the inlet is the feed not
-    deposited inside the feed zone, Q (1 - r_feed^2/R^2), and it all leaves at the base."""
+    deposited inside the feed zone, Q (1 - r_feed^2/R^2), and it all leaves at the base
+    (closed forms, exact for fluxes from the stream function: divergence measured 0,
+    inflow, outflow and deposition rate 2e-16 relative)."""
     g = cone.ConeGeometry(GEOM["R"], GEOM["r_feed"], GEOM["delta"], GEOM["Q"], 2.3, 24, 8)
     f = g.fluxes()
     assert f.divergence() < 1e-13
     per_radian = GEOM["Q"] / (2 * np.pi) * (1 - (GEOM["r_feed"] / GEOM["R"]) ** 2)
-    assert f.qx[0].sum() == pytest.approx(per_radian, rel=1e-12)
-    assert -f.qz[:, 0].sum() == pytest.approx(per_radian, rel=1e-12)
-    assert g.deposition_rate() == pytest.approx(GEOM["Q"] / (np.pi * GEOM["R"] ** 2), rel=1e-12)
+    assert f.qx[0].sum() == pytest.approx(per_radian, rel=1e-14, abs=0)
+    assert -f.qz[:, 0].sum() == pytest.approx(per_radian, rel=1e-14, abs=0)
+    assert g.deposition_rate() == pytest.approx(GEOM["Q"] / (np.pi * GEOM["R"] ** 2), rel=1e-14,
+                                                abs=0)
 
 
 @pytest.mark.fipy
 def test_fipy_mesh_carries_the_same_flow():
     """The FiPy engine's cylindrical mesh: face velocities times FiPy's face areas balance the
-    inlet source and the base sink in every cell."""
+    inlet source and the base sink in every cell (a conservation law: round-off, measured
+    8.8e-17 of the largest face flux)."""
     from fipy_seg.backends.fipy.compat import face_areas
     from fipy_seg.backends.fipy.engine import LayerMesh
 
@@ -44,7 +48,7 @@ def test_fipy_mesh_carries_the_same_flow():
     np.add.at(net, cells[0, interior], flux[interior])
     np.add.at(net, cells[1, interior], -flux[interior])
     net += lm.volume * (lm.sink(f) - lm.source(f, np.ones(1))[0])
-    np.testing.assert_allclose(net, 0.0, atol=1e-14 * GEOM["Q"])
+    np.testing.assert_allclose(net, 0.0, atol=1e-15 * np.abs(flux).max())
 
 
 @pytest.fixture(scope="module")
@@ -53,10 +57,11 @@ def steady():
 
 
 def test_deposit_over_the_base_area_is_the_feed(steady):
-    # exact for the scheme (measured 3e-15)
-    np.testing.assert_allclose(steady.deposit_average(), [0.2, 0.3, 0.5], atol=1e-12)
-    np.testing.assert_allclose(steady.phi.sum(axis=0), 1.0, atol=1e-12)
-    assert steady.phi.min() >= 0 and steady.phi.max() <= 1 + 1e-12
+    """A conservation law at steady state, exact for the scheme to the Newton tolerance
+    (1e-11 per column): measured 3.4e-12; the classes sum to 1 to 4.7e-12."""
+    np.testing.assert_allclose(steady.deposit_average(), [0.2, 0.3, 0.5], rtol=0, atol=3e-11)
+    np.testing.assert_allclose(steady.phi.sum(axis=0), 1.0, rtol=0, atol=3e-11)
+    assert steady.phi.min() >= 0 and steady.phi.max() <= 1
     columns = steady.grid.shape[1]
     assert steady.r_over_R.shape == (columns,) and steady.deposit.shape == (3, columns)
     c = (steady.deposit * steady.r).sum(axis=1) / steady.deposit.sum(axis=1)
@@ -64,14 +69,16 @@ def test_deposit_over_the_base_area_is_the_feed(steady):
 
 
 def test_no_percolation_gives_the_feed():
+    """Closed form: the feed everywhere (measured 0)."""
     r = cone.solve_steady(A, [0.2, 0.3, 0.5], **GEOM, B=0.0, nr=30, nz=6)
     np.testing.assert_allclose(r.phi, np.array([0.2, 0.3, 0.5])[:, None, None] * np.ones((6, 30)),
-                               atol=1e-13)
+                               rtol=0, atol=1e-14)
 
 
 def test_reduces_to_the_planar_heap_when_curvature_vanishes():
     """R and r large with the radial extent L fixed and the same flow near the wall
-    (Q = q pi R^2 / L): the deviation from the planar heap falls like L/R."""
+    (Q = q pi R^2 / L): the deviation from the planar heap (an independent geometry's
+    solver) falls like L/R: measured 0.035 at R = 5 m, 0.0034 at 50 m (ratio 10.3)."""
     L, q = 0.467, 5.2e-4
     planar = heap.solve_steady(A, [1 / 3] * 3, L=L, delta=0.01, q=q, D=1.4e-6, nx=100, nz=20)
     dev = []
@@ -87,7 +94,8 @@ def test_uniform_grids_converge_and_the_feed_zone_needs_grading():
     """Uniform grids against a 4x finer uniform grid of the same scheme: second order away
     from the feed zone; within 0.2 R of it the inlet corner, where the sublayers are
     l = D / (max|S| gammadot) = 18 um thin (the flow per unit circumference is largest
-    there), converges slowly and the uniform 200 x 40 grid is wrong by 0.07 (measured)."""
+    there), converges slowly and the uniform 200 x 40 grid is wrong by 0.056 (measured;
+    0.18, 0.12 on the coarser grids). Away from it: 0.107, 0.030, 0.0078, order 1.89."""
     rs = np.linspace(0.08, 0.98, 91)
 
     def deposit(nr, nz):
@@ -115,8 +123,9 @@ def test_default_grid_meets_the_accuracy_target():
 
 def test_export_and_revolved_pile(tmp_path, steady):
     """The revolved views: the layer's volume is 2 pi int r dA to round-off of the polygon
-    (exact by construction), the bed holds the deposit, the pile is conical (its top falls
-    from the feed zone to the wall)."""
+    (exact by construction; measured 5e-15 relative), the bed and the layer keep their
+    volume averages (round-off: 3.3e-16), the pile is conical (its top falls from the feed
+    zone to the wall)."""
     import pyvista as pv
 
     from fipy_seg.results.vtu import export_layer_views
@@ -129,18 +138,18 @@ def test_export_and_revolved_pile(tmp_path, steady):
     layer = pv.read(files["cone_layer3d.vtu"])
     vol = layer.compute_cell_sizes(length=False, area=False).cell_data["Volume"]
     exact = np.pi * (GEOM["R"] ** 2 - GEOM["r_feed"] ** 2) * GEOM["delta"]
-    assert vol.min() > 0 and vol.sum() == pytest.approx(exact, rel=1e-9)
+    assert vol.min() > 0 and vol.sum() == pytest.approx(exact, rel=5e-14, abs=0)
     # on the views' coarser grid (export.VIEW_CELLS) the merged cells carry volume averages:
     # the bed's volume-weighted composition is still the deposit averaged over the base
     bed = pv.read(files["cone_bed3d.vtu"])
     assert bed.n_cells == 16 * steady.steady_bed().phi.shape[1] * min(100, steady.grid.shape[1])
     bvol = bed.compute_cell_sizes(length=False, area=False).cell_data["Volume"]
     np.testing.assert_allclose((bed.cell_data["c_3mm"] * bvol).sum() / bvol.sum(),
-                               steady.deposit_average()[2], rtol=1e-9)
+                               steady.deposit_average()[2], rtol=1e-14)
     np.testing.assert_allclose((layer.cell_data["c_3mm"] * vol).sum() / vol.sum(),
                                (steady.phi[2] * steady.grid.volumes.reshape(
                                    steady.phi.shape[1:])).sum() / steady.grid.volumes.sum(),
-                               rtol=1e-9)
+                               rtol=1e-14)
     centres = bed.cell_centers().points
     radius = np.hypot(centres[:, 0], centres[:, 1])
     inner, outer = centres[radius < 0.1, 2].max(), centres[radius > 0.45, 2].max()
@@ -158,7 +167,7 @@ def test_saved_cone_reloads_as_a_cone(tmp_path, steady):
     import pyvista as pv
 
     grid = pv.read(export_result(back, tmp_path / "again")[0])
-    assert grid.bounds[0] == pytest.approx(GEOM["r_feed"])
+    assert grid.bounds[0] == pytest.approx(GEOM["r_feed"], rel=1e-14, abs=0)   # measured 0
     assert back.R == GEOM["R"] and not hasattr(back, "L")
 
 
@@ -174,18 +183,21 @@ def test_bad_input(kwargs, match):
         cone.solve_steady(**args)
 
 
-@pytest.mark.parametrize("D", [1e-7, 1e-9])
-def test_bounded_on_a_coarse_grid_at_low_diffusivity(D):
-    """40 x 8 with the feed zone at 0.03 m (the earlier scheme undershot by 3e-5 there)."""
+@pytest.mark.parametrize("D, over", [(1e-7, 1e-12), (1e-9, 1e-11)])
+def test_bounded_on_a_coarse_grid_at_low_diffusivity(D, over):
+    """40 x 8 with the feed zone at 0.03 m (the earlier scheme undershot by 3e-5 there). No
+    undershoot; the overshoot is the Newton tolerance (1e-11 relative per cell): measured
+    7.0e-14 at D = 1e-7, 1.4e-12 at 1e-9; the deposit over the base area is the feed (a
+    conservation law) to 1.6e-11 and 1.5e-11."""
     r = cone.solve_steady(A, [0.2, 0.3, 0.5], **{**GEOM, "D": D}, nr=40, nz=8)
-    # to the Newton tolerance (1e-11 relative per cell; measured 2.4e-11 at D = 1e-9)
-    assert r.phi.min() >= 0 and r.phi.max() <= 1 + 1e-10 and r.diagnostics["bounded"]
-    np.testing.assert_allclose(r.deposit_average(), [0.2, 0.3, 0.5], atol=1e-9)
+    assert r.phi.min() >= 0 and r.phi.max() <= 1 + over and r.diagnostics["bounded"]
+    np.testing.assert_allclose(r.deposit_average(), [0.2, 0.3, 0.5], rtol=0, atol=1e-10)
 
 
 def test_transient_reaches_the_direct_steady_solution_with_repaired_columns():
     """The steady state of the transient is the direct solver's, including columns whose
-    outflow faces the scheme repaired to stay positive (measured 1e-10)."""
+    outflow faces the scheme repaired to stay positive (the same discrete equations, not
+    independent: measured 8.3e-10 apart, steady residual 1e-9 1/s)."""
     f = [0.2, 0.3, 0.5]
     grid = dict(nr=40, nz=8)
     st = cone.solve_steady(A, f, **GEOM, **grid)
@@ -193,5 +205,5 @@ def test_transient_reaches_the_direct_steady_solution_with_repaired_columns():
     tr = cone.solve_transient(A, f, **GEOM, **grid, t_end=None, steady_tol=1e-9,
                               progress=False)
     assert tr.diagnostics["steady"]
-    np.testing.assert_allclose(tr.phi, st.phi, atol=1e-8)
+    np.testing.assert_allclose(tr.phi, st.phi, rtol=0, atol=5e-9)
     assert tr.phi.min() >= 0

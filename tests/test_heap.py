@@ -20,15 +20,20 @@ THIRDS = [1 / 3] * 3
 
 
 def test_feed_rate_of_figure_1():
-    assert heap_feed_rate(**FIGURE1_FEED) == pytest.approx(FIG1["q"], rel=1e-3)
+    """q = mdot / (rho_b T) against the paper's 5.2e-4 m^2/s (closed form; exact for these
+    numbers: measured 2.1e-16 relative)."""
+    assert heap_feed_rate(**FIGURE1_FEED) == pytest.approx(FIG1["q"], rel=1e-14, abs=0)
 
 
 def test_face_fluxes_are_divergence_free_and_match_the_kinematics():
+    """The discrete balances are exact (fluxes from the stream function: divergence measured
+    0 relative to max qx, inflow and outflow 0 from q); the face-averaged velocity against
+    the point kinematics (independent closed form) differs by 1.5e-3 relative on this grid."""
     g = heap.HeapGeometry(FIG1["L"], FIG1["delta"], FIG1["q"], 2.3, 30, 12)
     f = g.fluxes()
     assert f.divergence() < 1e-13
-    assert f.qx[0].sum() == pytest.approx(FIG1["q"], rel=1e-12)        # all of q enters
-    assert -f.qz[:, 0].sum() == pytest.approx(FIG1["q"], rel=1e-12)    # and leaves at the base
+    assert f.qx[0].sum() == pytest.approx(FIG1["q"], rel=1e-14, abs=0)       # all of q enters
+    assert -f.qz[:, 0].sum() == pytest.approx(FIG1["q"], rel=1e-14, abs=0)   # leaves at the base
     assert np.all(f.qx >= 0) and np.all(f.qx[-1] == 0) and np.all(f.qz[:, -1] == 0)
     # face-averaged velocities approach the point kinematics at the face centres
     u, _ = heap_velocity(g.edges[1:-1, None], g.z[None, :], FIG1["q"], FIG1["L"], FIG1["delta"])
@@ -46,13 +51,13 @@ def test_steady_outputs_and_invariants(default_steady):
     assert r.x_over_L.shape == (columns,) and r.deposit.shape == (3, columns)
     assert r.phi.shape == (3, rows, columns)
     # at steady state the deposit averaged along x is the feed (uniform base outflow q/L);
-    # exact for the scheme: measured 2e-15
-    np.testing.assert_allclose(r.deposit_average(), 1 / 3, atol=1e-12)
-    assert max(abs(m) for m in r.diagnostics["mass_balance"]) < 1e-12
-    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, atol=1e-12)
-    assert r.phi.min() >= 0 and r.phi.max() <= 1 + 1e-12 and r.diagnostics["bounded"]
-    assert r.diagnostics["residual"] <= 1e-11
-    assert r.deposition_rate == pytest.approx(FIG1["q"] / FIG1["L"], rel=1e-12)
+    # a conservation law, exact for the scheme to the Newton tolerance: measured 7.8e-16
+    np.testing.assert_allclose(r.deposit_average(), 1 / 3, rtol=0, atol=1e-14)
+    assert max(abs(m) for m in r.diagnostics["mass_balance"]) < 3e-14   # measured 3.3e-15
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=1e-12)  # measured 2.3e-13
+    assert r.phi.min() >= 0 and r.phi.max() <= 1 and r.diagnostics["bounded"]
+    assert r.diagnostics["residual"] <= 1e-11                          # the Newton tolerance
+    assert r.deposition_rate == pytest.approx(FIG1["q"] / FIG1["L"], rel=1e-14, abs=0)
 
 
 def test_automatic_grading_starts_at_the_inlet_sublayer_thickness(default_steady):
@@ -64,28 +69,39 @@ def test_automatic_grading_starts_at_the_inlet_sublayer_thickness(default_steady
     s_max = 0.26 * A[0] * np.log(A[2] / A[0])
     shear = heap_shear_rate(np.array(0.0), np.array(0.0), FIG1["q"], FIG1["L"], FIG1["delta"])
     first = FIG1["D"] / (s_max * float(shear))
-    assert r.parameters["first_cell"] == pytest.approx(first, rel=1e-12)
+    # closed forms, met to round-off (measured 0, 1.9e-16, 4.1e-15 and 1.2e-15 relative)
+    assert r.parameters["first_cell"] == pytest.approx(first, rel=1e-14, abs=0)
     dx, dz = r.grid.widths(0), r.grid.widths(1)
-    assert dx[0] == pytest.approx(first, rel=1e-12) and dx.max() <= FIG1["L"] / 200 * (1 + 1e-12)
-    np.testing.assert_allclose(dx[1:4] / dx[:3], 1.2, rtol=1e-12)
-    assert dz[0] == pytest.approx(first) and dz[-1] == pytest.approx(first)
+    assert dx[0] == pytest.approx(first, rel=1e-14, abs=0)
+    assert dx.max() <= FIG1["L"] / 200 * (1 + 1e-12)
+    np.testing.assert_allclose(dx[1:4] / dx[:3], 1.2, rtol=1e-14)
+    assert dz[0] == pytest.approx(first, rel=4e-14, abs=0)
+    assert dz[-1] == pytest.approx(first, rel=4e-14, abs=0)
     assert dz.max() <= FIG1["delta"] / 40 * (1 + 1e-12)
-    assert dx.sum() == pytest.approx(FIG1["L"], rel=1e-13)
+    assert dx.sum() == pytest.approx(FIG1["L"], rel=1e-14, abs=0)
     uniform = heap.solve_steady(A, THIRDS, **FIG1, nx=50, nz=10, grading="uniform")
     assert uniform.grid.shape == (10, 50) and uniform.parameters["first_cell"] is None
 
 
-@pytest.mark.parametrize("D, nx, nz", [(1e-7, 200, 40), (1e-9, 200, 40), (1.4e-6, 12, 4),
-                                       (1e-9, 12, 4)])
-def test_bounded_at_any_diffusivity_and_grid(D, nx, nz):
+# the largest overshoot of 1, error of the sum of the classes, and mass balance measured:
+# 3.5e-13, 1.2e-12, 1.7e-11 | 3.4e-12, 5.1e-11, 1.6e-11 | none, 2.4e-13, 3.0e-11 |
+# 7.0e-13, 2.5e-10, 4.2e-11
+@pytest.mark.parametrize("D, nx, nz, over, total, balance", [
+    (1e-7, 200, 40, 3e-12, 1e-11, 1e-10),
+    (1e-9, 200, 40, 3e-11, 5e-10, 1e-10),
+    (1.4e-6, 12, 4, 0.0, 2e-12, 3e-10),
+    (1e-9, 12, 4, 7e-12, 2e-9, 3e-10)])
+def test_bounded_at_any_diffusivity_and_grid(D, nx, nz, over, total, balance):
     """The scheme's M-matrix property: no undershoot or overshoot (the unbounded central
-    mean flow of the earlier scheme gave -0.011..1.011 at D = 1e-7, -0.047 at 1e-9)."""
+    mean flow of the earlier scheme gave -0.011..1.011 at D = 1e-7, -0.047 at 1e-9); what
+    is left is the Newton tolerance (1e-11 relative per cell), in the overshoot, the sum of
+    the classes and the mass balance (a conservation law), each within 10x of what each
+    case measures (the comment above)."""
     r = heap.solve_steady(A[:2], [0.5, 0.5], **{**FIG1, "D": D}, nx=nx, nz=nz)
     assert r.phi.min() >= 0.0
-    # to the Newton tolerance (1e-11 relative per cell): measured 7e-12 at D = 1e-9
-    assert r.phi.max() <= 1.0 + 1e-10 and r.diagnostics["bounded"]
-    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, atol=1e-10)
-    assert max(abs(m) for m in r.diagnostics["mass_balance"]) < 1e-9
+    assert r.phi.max() <= 1.0 + over and r.diagnostics["bounded"]
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=total)
+    assert max(abs(m) for m in r.diagnostics["mass_balance"]) < balance
 
 
 def _centroids(r):
@@ -104,9 +120,10 @@ def test_small_upstream_large_downstream_and_sharper_with_less_diffusion(default
 
 
 def test_no_percolation_steady_is_the_feed():
+    """Closed form: the feed everywhere (measured 0)."""
     r = heap.solve_steady(A, [0.2, 0.3, 0.5], **FIG1, B=0.0, nx=50, nz=10)
     np.testing.assert_allclose(r.phi, np.array([0.2, 0.3, 0.5])[:, None, None] * np.ones((10, 50)),
-                               atol=1e-13)
+                               rtol=0, atol=1e-14)
 
 
 def test_uniform_grids_converge_at_second_order():
@@ -138,6 +155,8 @@ def test_default_grid_meets_the_accuracy_target():
 
 
 def test_first_order_along_the_flow_is_worse():
+    """Against 800 x 40 cells of the same scheme (not independent), 200 x 40 cells: the
+    first-order error (1.3e-2) is 37x the second-order one (3.6e-4)."""
     fine = heap.solve_steady(A, THIRDS, **FIG1, nx=800, nz=40)
     xs = np.linspace(0.02, 0.98, 97)
 
@@ -147,7 +166,7 @@ def test_first_order_along_the_flow_is_worse():
 
     second = heap.solve_steady(A, THIRDS, **FIG1, nx=200, nz=40)
     first = heap.solve_steady(A, THIRDS, **FIG1, nx=200, nz=40, along="upwind")
-    assert err(first) > 3 * err(second)
+    assert err(first) > 10 * err(second), (err(first), err(second))
 
 
 def test_krylov_and_direct_column_solvers_solve_the_same_equations():
@@ -155,25 +174,27 @@ def test_krylov_and_direct_column_solvers_solve_the_same_equations():
     f = np.full(8, 1 / 8)
     direct = heap.solve_steady(d, f, **FIG1, nx=40, nz=10, method="direct")
     krylov = heap.solve_steady(d, f, **FIG1, nx=40, nz=10, method="krylov")
-    # each column to a scaled Newton residual of 1e-11: measured 1.2e-10 apart
-    np.testing.assert_allclose(krylov.phi, direct.phi, atol=1e-9)
+    # each column to a scaled Newton residual of 1e-11 (not independent: the same equations):
+    # measured 1.2e-10 apart
+    np.testing.assert_allclose(krylov.phi, direct.phi, rtol=0, atol=1e-9)
     assert krylov.parameters["column_solver"] == "krylov"
 
 
 def test_graded_grid_conserves_and_converges():
     """A grid of the user's own widths, graded towards the inlet (growing geometrically),
-    keeps every balance exact, and converges at second order to the fine uniform solution of
-    the same scheme (measured errors 0.108, 0.029: ratio 3.7)."""
+    keeps every balance exact (to the Newton tolerance: the deposit averaged along x is the
+    feed to 1.6e-11 on 40 columns, 5.8e-14 on 80), and converges at second order to the fine
+    uniform solution of the same scheme (measured errors 0.108, 0.029: ratio 3.7)."""
     fine = heap.solve_steady(A, THIRDS, **FIG1, nx=800, nz=80, grading="uniform")
     xs = np.linspace(0.02, 0.98, 49)
     errors = []
-    for cells in (40, 80):
+    for cells, balance in ((40, 1e-10), (80, 5e-13)):
         widths = np.geomspace(1.0, 8.0, cells)
         widths *= FIG1["L"] / widths.sum()
         r = heap.solve_steady(A, THIRDS, **FIG1, widths=widths, nz=cells // 4,
                               grading="uniform")
-        np.testing.assert_allclose(r.deposit_average(), 1 / 3, atol=1e-12)
-        np.testing.assert_allclose(r.grid.widths(0), widths, rtol=1e-12)
+        np.testing.assert_allclose(r.deposit_average(), 1 / 3, rtol=0, atol=balance)
+        np.testing.assert_allclose(r.grid.widths(0), widths, rtol=1e-14)  # measured 2.4e-15
         errors.append(max(np.abs(np.interp(xs, r.x_over_L, a)
                                  - np.interp(xs, fine.x_over_L, b)).max()
                           for a, b in zip(r.deposit, fine.deposit)))
@@ -186,32 +207,36 @@ SMALL = dict(**FIG1, nx=24, nz=6)
 
 
 def test_the_transient_reaches_the_direct_steady_state():
-    """Same scheme, both ends: measured 3e-10 (steady residual 1e-9 1/s)."""
+    """Same discrete equations at both ends (not independent): measured 8.3e-10 apart
+    (steady residual 1e-9 1/s); the deposit averaged along x is the feed (a conservation law
+    at steady state) to 3.3e-11."""
     steady = heap.solve_steady(A, [0.2, 0.3, 0.5], **SMALL)
     tr = heap.solve_transient(A, [0.2, 0.3, 0.5], **SMALL, t_end=None, steady_tol=1e-9,
                               progress=False)
     assert tr.diagnostics["steady"]
-    np.testing.assert_allclose(tr.phi, steady.phi, atol=1e-8)
-    np.testing.assert_allclose(tr.deposit_average(), [0.2, 0.3, 0.5], atol=1e-8)
+    np.testing.assert_allclose(tr.phi, steady.phi, rtol=0, atol=5e-9)
+    np.testing.assert_allclose(tr.deposit_average(), [0.2, 0.3, 0.5], rtol=0, atol=3e-10)
 
 
 @pytest.mark.fipy
 @pytest.mark.slow
 def test_the_fipy_engine_reaches_the_same_steady_state():
     """To steady state on FiPy: the direct solve's (on 24 x 6 equal cells: the graded grid
-    of SMALL, 46 x 23, takes the sweeps ten times longer; the one-step test covers it)."""
+    of SMALL, 46 x 23, takes the sweeps ten times longer; the one-step test covers it).
+    The same discrete equations (not independent): measured 3.8e-9 apart."""
     grid = {**SMALL, "grading": "uniform"}
     steady = heap.solve_steady(A, [0.2, 0.3, 0.5], **grid)
     fipy = heap.solve_transient(A, [0.2, 0.3, 0.5], **grid, t_end=None, steady_tol=1e-9,
                                 engine="fipy", dt_max=50.0, progress=False)
-    np.testing.assert_allclose(fipy.phi, steady.phi, atol=1e-8)
+    np.testing.assert_allclose(fipy.phi, steady.phi, rtol=0, atol=1e-8)
 
 
 def test_no_percolation_keeps_the_feed_everywhere():
+    """Closed form: the feed everywhere (measured 0)."""
     r = heap.solve_transient(A, [0.2, 0.3, 0.5], **FIG1, t_end=0.2, nx=12, nz=4, B=0.0,
                              progress=False)
     np.testing.assert_allclose(r.phi, np.array([0.2, 0.3, 0.5])[:, None, None] * np.ones((4, 12)),
-                               atol=1e-12)
+                               rtol=0, atol=1e-14)
 
 
 def _switch(t):
@@ -225,32 +250,35 @@ def switching():
 
 
 def test_bed_volume_plus_inventory_change_is_what_was_fed(switching):
-    """Per class, exact for the TR-BDF2 steps (measured 1e-14); what was fed is the exact
-    integral of q times the feed, the switch at t = 1 s landing on a step."""
+    """A conservation law per class, exact for the TR-BDF2 steps (measured 1.1e-15
+    relative); what was fed is the exact integral of q times the feed (closed form, the
+    switch at t = 1 s landing on a step: measured 4.6e-16)."""
     d = switching.diagnostics
     fed = np.array(d["fed_volume"])
     expect = FIG1["q"] * (1.0 * np.array(_switch(0)) + 5.0 * np.array(_switch(2)))
-    np.testing.assert_allclose(fed, expect, rtol=1e-12)
-    assert max(abs(e) for e in d["conservation_error"]) < 1e-10
+    np.testing.assert_allclose(fed, expect, rtol=1e-14)
+    assert max(abs(e) for e in d["conservation_error"]) < 1e-14
     # the same balance from the result's own bed and fields
     volume = switching.grid.volumes.reshape(switching.phi.shape[1:])
     inventory = (switching.phi * volume).sum(axis=(1, 2))
     initial = np.array(_switch(0)) * volume.sum()
     np.testing.assert_allclose(switching.bed.volume(switching.base_measure) + inventory - initial,
-                               fed, rtol=1e-10)
+                               fed, rtol=2e-14)                     # measured 1.9e-15
 
 
 def test_the_bed_follows_the_kinematics_and_shows_the_new_blend(switching):
     bed = switching.bed
     columns = switching.grid.shape[1]
     assert bed.phi.shape == (3, 12, columns) and bed.thickness.shape == (12, columns)
-    np.testing.assert_allclose(np.diff(bed.time), 0.5, rtol=1e-12)
-    # the heap rises at q/L everywhere: each layer is (q/L) 0.5 s thick
-    np.testing.assert_allclose(bed.thickness, FIG1["q"] / FIG1["L"] * 0.5, rtol=1e-9)
-    np.testing.assert_allclose(bed.phi.sum(axis=0), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.diff(bed.time), 0.5, rtol=1e-14)         # measured 0
+    # the heap rises at q/L everywhere (the kinematics, closed form): each layer is
+    # (q/L) 0.5 s thick, measured 7.6e-14 relative
+    np.testing.assert_allclose(bed.thickness, FIG1["q"] / FIG1["L"] * 0.5, rtol=5e-13)
+    np.testing.assert_allclose(bed.phi.sum(axis=0), 1.0, rtol=0, atol=1e-14)  # 2.2e-16
     assert bed.phi.min() >= 0
     assert np.all(np.diff(bed.height) > 0)
     # the coarse blend fed after t = 1 s reaches the upper layers near the inlet first
+    # (measured: 0.48 more coarse, 0.51 fewer fines)
     near = slice(0, 6)
     early, late = bed.phi[:, :2, near].mean(axis=(1, 2)), bed.phi[:, -2:, near].mean(axis=(1, 2))
     assert late[2] > early[2] + 0.15 and late[0] < early[0] - 0.15
@@ -262,12 +290,12 @@ def test_time_series_is_streamed_while_the_run_goes(tmp_path):
     r = heap.solve_transient(A, THIRDS, **SMALL, t_end=1.0, output_every=0.25,
                              series=tmp_path / "run", progress=False)
     frames = read_pvd(tmp_path / "run.pvd")
-    np.testing.assert_allclose([t for t, _ in frames], [0, 0.25, 0.5, 0.75, 1.0])
+    np.testing.assert_allclose([t for t, _ in frames], [0, 0.25, 0.5, 0.75, 1.0], rtol=1e-14)
     assert all(f.exists() for _, f in frames)
     assert r.diagnostics["series"].endswith("run.pvd")
 
 
-@pytest.mark.parametrize("kwargs, error, match", [
+BAD_HEAP = [
     (dict(L=0.0), ValueError, "L must be a finite number > 0"),
     (dict(delta=-1.0), ValueError, "delta must be"),
     (dict(q=np.nan), ValueError, "q must be a finite number"),
@@ -282,16 +310,26 @@ def test_time_series_is_streamed_while_the_run_goes(tmp_path):
     (dict(widths=[0.1, 0.1, 0.1, 0.1]), ValueError,
      "widths must add up to the layer length L 0.467 m, got 0.4 m"),
     (dict(method="lu"), ValueError, "method must be one of"),
-])
-@pytest.mark.parametrize("solver", ["steady", "transient"])
-def test_bad_input(kwargs, error, match, solver):
+]
+"""Bad heap problems, each refused by HeapProblem with its full message."""
+
+
+@pytest.mark.parametrize("kwargs, error, match", BAD_HEAP)
+def test_bad_input(kwargs, error, match):
     args = dict(diameters=A, feed_fractions=THIRDS, **FIG1)
     args.update(kwargs)
     with pytest.raises(error, match=match):
-        if solver == "steady":
-            heap.solve_steady(**args)
-        else:
-            heap.solve_transient(**args, t_end=1.0)
+        heap.solve_steady(**args)
+
+
+@pytest.mark.parametrize("kwargs, error, match", [BAD_HEAP[i] for i in (0, 4, 9, 12)])
+def test_bad_input_reaches_the_problem_from_the_transient(kwargs, error, match):
+    """solve_transient hands the problem's arguments on to the same HeapProblem: a geometry
+    number, D, the mixture and a choice (the others take the same route)."""
+    args = dict(diameters=A, feed_fractions=THIRDS, **FIG1)
+    args.update(kwargs)
+    with pytest.raises(error, match=match):
+        heap.solve_transient(**args, t_end=1.0)
 
 
 @pytest.mark.parametrize("kwargs, error, match", [
@@ -306,7 +344,7 @@ def test_bad_input(kwargs, error, match, solver):
      "summing to 1"),
     (dict(t_end=1.0, initial=np.ones(5)), ValueError, "initial must hold"),
     (dict(t_end=1.0, along="van_leer"), ValueError, "along must be one of"),
-    (dict(t_end=1.0, dt_mx=0.1), TypeError, "unknown marching option dt_mx"),
+    (dict(t_end=1.0, dt_mx=0.1), TypeError, "unknown argument dt_mx"),
 ])
 def test_bad_transient_input(kwargs, error, match):
     with pytest.raises(error, match=match):
@@ -325,11 +363,13 @@ def test_deposit_statistics_csv_and_their_meaning(tmp_path, default_steady):
     assert st.d50[x < 0.2].min() == 1e-3 and st.d50[-1] == 3e-3
     assert st.d32[-1] > 1.5 * st.d32[x < 0.2].min() and st.segregation_index.max() > 0.5
     mixed = heap.solve_steady(A, THIRDS, **FIG1, B=0.0, nx=20, nz=5)
-    np.testing.assert_allclose(mixed.deposit_statistics.segregation_index, 0.0, atol=1e-12)
-    np.testing.assert_allclose(mixed.deposit_statistics.d50, 2e-3)
+    # closed forms, measured 0
+    np.testing.assert_allclose(mixed.deposit_statistics.segregation_index, 0.0, atol=1e-14)
+    np.testing.assert_allclose(mixed.deposit_statistics.d50, 2e-3, rtol=1e-14)
     path = write_deposit_csv(default_steady, tmp_path / "deposit.csv")
     table = np.genfromtxt(path, delimiter=",", names=True)
     for name in ("d10_mm", "d50_mm", "d90_mm", "d32_mm", "d_mean_mm", "segregation_index",
                  "c_1mm"):
         assert name in table.dtype.names
+    # the CSV's 10 significant digits: measured 4.2e-10
     np.testing.assert_allclose(table["d32_mm"], 1e3 * st.d32, rtol=1e-9)

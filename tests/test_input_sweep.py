@@ -4,14 +4,15 @@ Each bad call must fail before any work with a TypeError (wrong kind of value) o
 ValueError (right kind, wrong value) whose message names the argument; each extreme but
 legal call must return a bounded, honest result: 0 <= c <= 1 and sum c = 1 to the solver
 tolerance, with diagnostics saying so (no BoundsWarning: pytest turns it into an error).
-The categories and their counts are listed in docs/verification.md; ``CATEGORIES`` counts
-them here, and a test checks the sweep holds at least 200 calls.
+The categories and what each holds are listed in docs/verification.md. Each kind of bad
+value goes once to each entry point, and each argument once to the line that checks it: the
+same check is not repeated for every argument of every function.
 """
 
 from __future__ import annotations
 
+import re
 import warnings
-from collections import Counter
 
 import numpy as np
 import pytest
@@ -31,40 +32,51 @@ SMALL_CONE = dict(diameters=A3, feed_fractions=F3, **CONE, nr=12, nz=4)
 BAD_NUMBERS = [("a string", "fast", TypeError), ("None", None, TypeError),
                ("a list", [1.0, 2.0], TypeError), ("a bool", True, TypeError),
                ("nan", float("nan"), ValueError), ("inf", float("inf"), ValueError),
-               ("-inf", -float("inf"), ValueError)]
-"""Values no number argument accepts."""
+               ("-inf", -float("inf"), ValueError), ("zero", 0.0, ValueError),
+               ("negative", -1.0, ValueError)]
+"""Every kind of value a number argument > 0 refuses (each a branch of base.checks)."""
 
-POSITIVE = {
-    "chute.solve_steady": (chute.solve_steady, CHUTE, ["Gamma", "B", "tol"]),
+ENTRY_POINTS = {
+    "chute.solve_steady": (chute.solve_steady, CHUTE, "tol"),
     "chute.solve_periodic": (chute.solve_periodic, {**CHUTE, "t_end": 0.01, "cells": 20},
-                             ["Gamma", "t_end"]),
+                             "t_end"),
     "chute.solve_marching": (chute.solve_marching, {**CHUTE, "x_end": 0.01, "cells": 20},
-                             ["Gamma", "x_end"]),
-    "heap.solve_steady": (heap.solve_steady, SMALL_HEAP, ["L", "delta", "q", "D", "k", "tol"]),
-    "heap.solve_transient": (heap.solve_transient, {**SMALL_HEAP, "t_end": 0.1},
-                             ["L", "delta", "q", "D", "k", "t_end"]),
-    "cone.solve_steady": (cone.solve_steady, SMALL_CONE, ["R", "r_feed", "delta", "Q", "D",
-                                                          "k"]),
-    "cone.solve_transient": (cone.solve_transient, {**SMALL_CONE, "t_end": 0.1},
-                             ["R", "delta", "Q", "D", "t_end"]),
+                             "x_end"),
+    "heap.solve_steady": (heap.solve_steady, SMALL_HEAP, "D"),
+    "heap.solve_transient": (heap.solve_transient, {**SMALL_HEAP, "t_end": 0.1}, "t_end"),
+    "cone.solve_steady": (cone.solve_steady, SMALL_CONE, "Q"),
+    "cone.solve_transient": (cone.solve_transient, {**SMALL_CONE, "t_end": 0.1}, "delta"),
 }
-"""Entry point -> (function, a valid call, its arguments that must be finite and > 0)."""
+"""Entry point -> (function, a valid call, one number argument > 0 it takes): every kind of
+bad number goes to every entry point through this one argument."""
+
+OTHER_NUMBERS = {
+    "chute.solve_steady": ["Gamma", "B"],
+    "chute.solve_periodic": ["steady_tol"],
+    "heap.solve_steady": ["L", "delta", "q", "k", "tol"],
+    "cone.solve_steady": ["R", "r_feed", "k"],
+}
+"""The other number arguments, each checked where it is read (the geometry, the layer, the
+mixture, the run): one bad value each shows it is checked and named. Arguments read by the
+same line for another entry point (a heap transient's L is its HeapProblem's) are not
+repeated."""
+
+LEGAL = {("t_end", "None"), ("x_end", "None")}
+"""Legal values: no end time means run until steady."""
 
 
 def _calls_bad_numbers():
-    for entry, (fn, base, names) in POSITIVE.items():
-        for name in names:
-            for label, value, error in BAD_NUMBERS + [("zero", 0.0, ValueError),
-                                                       ("negative", -1.0, ValueError)]:
-                if name in ("B", "Gamma") and label == "zero":
-                    continue                    # legal: no percolation
-                if name in ("t_end", "x_end") and label == "None":
-                    continue                    # legal: until steady
+    for entry, (fn, base, name) in ENTRY_POINTS.items():
+        for label, value, error in BAD_NUMBERS:
+            if (name, label) not in LEGAL:
                 yield pytest.param(fn, {**base, name: value}, error, name,
                                    id=f"{entry}-{name}-{label}")
-
-
-CATEGORIES: Counter = Counter()
+    for entry, names in OTHER_NUMBERS.items():
+        fn, base, _ = ENTRY_POINTS[entry]
+        for name in names:
+            # Gamma and B may be 0 (no segregation): negative is what every one refuses
+            yield pytest.param(fn, {**base, name: -1.0}, ValueError, name,
+                               id=f"{entry}-{name}-negative")
 
 
 @pytest.mark.parametrize("fn, kwargs, error, name", list(_calls_bad_numbers()))
@@ -74,8 +86,18 @@ def test_bad_numbers_are_refused_naming_the_argument(fn, kwargs, error, name):
                        else {}))
 
 
-CATEGORIES["number arguments: wrong type, non-finite, zero, negative"] = len(
-    list(_calls_bad_numbers()))
+def test_problems_are_solved_only_when_they_are_problems():
+    """fipy_seg.solve and solve_steady take a problem object, check it and their own
+    arguments."""
+    from fipy_seg import solve, solve_steady
+
+    problem = chute.ChuteProblem(**CHUTE, cells=20)
+    with pytest.raises(TypeError, match="problem must be a ChuteProblem"):
+        solve_steady(dict(CHUTE))
+    with pytest.raises(ValueError, match=r"\btol\b"):
+        solve_steady(problem, tol=0.0)
+    with pytest.raises(ValueError, match="initial does not apply to a chute"):
+        solve(problem, 0.01, initial=np.full((3, 20), 1 / 3), progress=False)
 
 
 BAD_MIXTURES = [
@@ -105,37 +127,40 @@ BAD_MIXTURES = [
 ]
 """Mixtures no solver accepts (the heap and cone name their fractions ``feed_fractions``)."""
 
+ROUTES = ("negative diameter", "fractions sum 1.2")
+"""One bad diameter and one bad fraction: enough to show an entry point checks its mixture
+with the shared checks (every kind of bad mixture goes to the heap)."""
+
 
 def _calls_bad_mixtures():
     for label, mix, error, match in BAD_MIXTURES:
-        chute_mix = {"diameters": mix["diameters"], "fractions": mix["fractions"]}
-        yield pytest.param(chute.solve_steady, chute_mix, error, match, id=f"chute-{label}")
+        bad = "fractions" if "fraction" in label else "diameters"
         layer_mix = {"diameters": mix["diameters"], "feed_fractions": mix["fractions"]}
+        layer_name = "feed_fractions" if bad == "fractions" else bad
         yield pytest.param(heap.solve_steady, {**SMALL_HEAP, **layer_mix}, error, match,
-                           id=f"heap-{label}")
+                           layer_name, id=f"heap-{label}")
+        if label not in ROUTES:
+            continue
+        chute_mix = {"diameters": mix["diameters"], "fractions": mix["fractions"]}
+        yield pytest.param(chute.solve_steady, chute_mix, error, match, bad,
+                           id=f"chute-{label}")
         yield pytest.param(cone.solve_transient, {**SMALL_CONE, **layer_mix, "t_end": 0.1},
-                           error, match, id=f"cone-transient-{label}")
-        yield pytest.param(discrete, {"diameters": mix["diameters"],
-                                      "fractions": mix["fractions"]}, error, match,
-                           id=f"discrete-{label}")
+                           error, match, layer_name, id=f"cone-transient-{label}")
+        yield pytest.param(discrete, chute_mix, error, match, bad, id=f"discrete-{label}")
 
 
-@pytest.mark.parametrize("fn, kwargs, error, match", list(_calls_bad_mixtures()))
-def test_bad_mixtures_are_refused(fn, kwargs, error, match):
-    if fn is discrete and kwargs["fractions"] is None:
-        error = TypeError
-    with pytest.raises(error, match=match):
-        fn(**kwargs)
-
-
-CATEGORIES["mixtures: diameters and fractions"] = len(list(_calls_bad_mixtures()))
+@pytest.mark.parametrize("fn, kwargs, error, match, name", list(_calls_bad_mixtures()))
+def test_bad_mixtures_are_refused(fn, kwargs, error, match, name):
+    """The message says what is wrong and names the argument."""
+    with pytest.raises(error, match=match) as info:
+        fn(**kwargs, **({"progress": False} if "t_end" in kwargs else {}))
+    assert re.search(rf"\b{name}\b", str(info.value)), info.value
 
 
 BAD_OPTIONS = [
     (chute.solve_steady, dict(**CHUTE, constraint="volume"), ValueError, "constraint"),
     (chute.solve_steady, dict(**CHUTE, profile="parabolic"), ValueError, "profile"),
     (chute.solve_steady, dict(**CHUTE, method="lu"), ValueError, "method"),
-    (chute.solve_steady, dict(**CHUTE, cells=2), ValueError, "cells"),
     (chute.solve_steady, dict(**CHUTE, cells=4), ValueError, "cells must be an integer >= 8"),
     (chute.solve_steady, dict(**CHUTE, cells=10.5), TypeError, "cells"),
     (chute.solve_steady, dict(**CHUTE, cells="many"), TypeError, "cells"),
@@ -163,8 +188,6 @@ BAD_OPTIONS = [
     (heap.solve_steady, dict(SMALL_HEAP, heights=[0.005, 0.005]), ValueError, "heights"),
     (heap.solve_steady, dict(SMALL_HEAP, heights="fine"), TypeError, "heights"),
     (heap.solve_steady, dict(SMALL_HEAP, method="lu"), ValueError, "method"),
-    (heap.solve_steady, dict(SMALL_HEAP, law=LogRatioLaw(0.26), method="krylov", B=0.1),
-     None, None),
     (heap.solve_transient, dict(SMALL_HEAP, t_end=0.1, along="van_leer"), ValueError,
      "along"),
     (heap.solve_transient, dict(SMALL_HEAP, t_end=0.1, initial=np.ones(5)), ValueError,
@@ -193,24 +216,28 @@ BAD_OPTIONS = [
     (cone.solve_transient, dict(SMALL_CONE, t_end=None, steady_tol=0.0), ValueError,
      "steady_tol"),
 ]
-"""Options: choices, grid sizes, graded grids, transient settings, functions of time.
-``None`` as the error: a legal call (here, law given with B too: the law wins)."""
+"""Options: choices, grid sizes, graded grids, transient settings, functions of time."""
 
 
 @pytest.mark.parametrize("fn, kwargs, error, match", BAD_OPTIONS,
-                         ids=[f"{f.__module__.split('.')[-1]}.{f.__name__}-{m or 'legal'}-{i}"
+                         ids=[f"{f.__module__.split('.')[-1]}.{f.__name__}-{m}-{i}"
                               for i, (f, _, _, m) in enumerate(BAD_OPTIONS)])
 def test_bad_options_are_refused(fn, kwargs, error, match):
     extra = {"progress": False} if "t_end" in kwargs or "x_end" in kwargs else {}
-    if error is None:
-        fn(**kwargs, **extra)
-        return
     with pytest.raises(error, match=match):
         fn(**kwargs, **extra)
 
 
-CATEGORIES["options: choices, grids, graded grids, transient settings, functions of time"] = \
-    len(BAD_OPTIONS)
+def test_a_law_given_with_b_is_the_one_used():
+    """law and B together: the law wins (B = 0.1 is ignored, not refused): the result is the
+    default B = 0.26's exactly and differs from B = 0.1's (on one grid: the automatic
+    grading follows S)."""
+    grid = dict(SMALL_HEAP, method="krylov", grading="uniform")
+    both = heap.solve_steady(**grid, law=LogRatioLaw(0.26), B=0.1)
+    law = heap.solve_steady(**grid)
+    weak = heap.solve_steady(**grid, B=0.1)
+    np.testing.assert_array_equal(both.phi, law.phi)
+    assert np.abs(both.phi - weak.phi).max() > 0.01
 
 
 BAD_BUILDING_BLOCKS = [
@@ -251,13 +278,13 @@ def test_bad_building_blocks_are_refused(build, error, match):
         build()
 
 
-CATEGORIES["size laws, distributions, kinematics"] = len(BAD_BUILDING_BLOCKS)
-
-
 def _bounded(result) -> None:
+    """The promise (not a measured error): the bounds to 1e-10, the sum of the classes to
+    the package's BOUND_TOLERANCE 1e-9. Measured over the cases below: at most 1.0e-11 past
+    a bound (the switching feed), the sum 1.0e-10 off (the cone at D = 1e-9)."""
     phi = result.phi
     assert phi.min() >= -1e-10 and phi.max() <= 1 + 1e-10
-    np.testing.assert_allclose(phi.sum(axis=0), 1.0, atol=1e-9)
+    np.testing.assert_allclose(phi.sum(axis=0), 1.0, rtol=0, atol=1e-9)
     assert result.diagnostics["bounded"]
 
 
@@ -328,11 +355,7 @@ def test_a_feed_zone_smaller_than_a_grain_says_how_far_off_its_bounds_it_is():
         warnings.simplefilter("ignore", PercolationWarning)
         with pytest.warns(BoundsWarning, match="off their bounds by up to"):
             r = cone.solve_steady(**{**SMALL_CONE, "r_feed": 1e-4})
-    assert not r.diagnostics["bounded"] and r.diagnostics["max_sum_error"] < 1e-8
-
-
-CATEGORIES["extreme legal values: bounded results, or a warning saying how far off"] = \
-    len(EXTREME) + 1
+    assert not r.diagnostics["bounded"] and r.diagnostics["max_sum_error"] < 1e-8  # 1.8e-9
 
 
 def test_size_guards_refuse_huge_problems_before_any_work():
@@ -343,9 +366,6 @@ def test_size_guards_refuse_huge_problems_before_any_work():
             (lambda: chute.solve_steady(**CHUTE, Gamma=1e12), "cells")]:
         with pytest.raises(ValueError, match=match):
             call()
-
-
-CATEGORIES["size guards"] = 3
 
 
 def test_saved_files_that_are_not_results_are_refused(tmp_path):
@@ -365,16 +385,3 @@ def test_saved_files_that_are_not_results_are_refused(tmp_path):
             load_result(path)
     with pytest.raises(FileNotFoundError):
         load_result(tmp_path / "missing.npz")
-
-
-CATEGORIES["saved files that are not results"] = 5
-
-
-def test_the_sweep_holds_at_least_200_calls():
-    assert sum(CATEGORIES.values()) >= 200, CATEGORIES
-
-
-if __name__ == "__main__":                       # the counts docs/verification.md lists
-    for category, count in CATEGORIES.items():
-        print(f"| {category} | {count} |")
-    print(f"| total | {sum(CATEGORIES.values())} |")

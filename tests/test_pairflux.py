@@ -14,23 +14,31 @@ def _random_case(n=6, faces=9, seed=3):
 
 
 def test_weight_limits_and_series_continuity():
+    """Against closed forms (independent): w(0) = 1/2; w(1e3) = 1 - 1e-3 (e^-1000 is below
+    round-off); on both sides of the switch to the series at P = 1e-3 the Taylor series
+    1/2 + P/12 - P^3/720 + P^5/30240 (truncation 1e-21); w(2) = 1/(1 - e^-2) - 1/2."""
     assert fitted_weight(0.0) == 0.5
-    assert abs(fitted_weight(1e3) - (1 - 1e-3)) < 1e-12
+    assert abs(fitted_weight(1e3) - (1 - 1e-3)) < 1e-15                  # measured 0
     p = np.array([0.999e-3, 1.001e-3])
-    w = fitted_weight(p)
-    assert abs(w[1] - w[0]) < 1e-6
+    series = 0.5 + p / 12 - p**3 / 720 + p**5 / 30240
+    # measured 0 below the switch, 7.4e-14 above it (cancellation in the closed form)
+    np.testing.assert_allclose(fitted_weight(p), series, rtol=0, atol=5e-13)
     np.testing.assert_allclose(fitted_weight(np.array([2.0])),
-                               1 / (1 - np.exp(-2.0)) - 0.5, rtol=1e-14)
+                               1 / (1 - np.exp(-2.0)) - 0.5, rtol=1e-14)   # measured 0
 
 
 def test_pair_fluxes_cancel_across_classes():
+    """Conservation law (exact for the scheme): the pair fluxes sum to zero on every face,
+    to round-off of max |j| (measured 7e-17 and 1.7e-16 of it)."""
     s, shear, lower, upper = _random_case()
     for fitted in (True, False):
         j = PairFlux(s, shear, np.full(9, 0.01), 1.0, fitted).flux(lower, upper)
-        np.testing.assert_allclose(j.sum(axis=0), 0.0, atol=1e-13 * np.abs(j).max())
+        np.testing.assert_allclose(j.sum(axis=0), 0.0, atol=1e-14 * np.abs(j).max())
 
 
 def test_flux_equals_pair_sum_definition():
+    """Against the pair sum written out here (an independent implementation of its
+    definition): round-off, measured 2.1e-16 relative."""
     s, shear, lower, upper = _random_case(n=3, faces=1)
     h, w = 0.05, None
     j = PairFlux(s, shear, np.array([h]), 1.0).flux(lower, upper)
@@ -48,6 +56,8 @@ def test_flux_equals_pair_sum_definition():
 
 
 def test_jacobian_matches_finite_differences():
+    """Against central differences with step 1e-7 (independent; their own error is round-off,
+    about 1e-16 |j| / 1e-7): measured 4.8e-9 at most."""
     s, shear, lower, upper = _random_case(n=4, faces=3)
     pf = PairFlux(s, shear, np.full(3, 0.02), 1.0)
     d_lower, d_upper = pf.jacobian(lower, upper)
@@ -56,12 +66,15 @@ def test_jacobian_matches_finite_differences():
         dl = np.zeros_like(lower)
         dl[j] = eps
         fd = (pf.flux(lower + dl, upper) - pf.flux(lower - dl, upper)) / (2 * eps)
-        np.testing.assert_allclose(d_lower[:, j, :], fd, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(d_lower[:, j, :], fd, rtol=0, atol=1e-8)  # measured 2.8e-9
         fd = (pf.flux(lower, upper + dl) - pf.flux(lower, upper - dl)) / (2 * eps)
-        np.testing.assert_allclose(d_upper[:, j, :], fd, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(d_upper[:, j, :], fd, rtol=0, atol=1e-8)  # measured 4.8e-9
 
 
 def test_shared_weight_log_flux_matches_its_dense_definition():
+    """The O(n) shared-weight flux against its dense pair sum written out here (independent
+    implementation; round-off), its conservation (exact), and its Jacobian-vector product
+    against central differences (step 1e-7, round-off error about 1e-9)."""
     from fipy_seg.schemes.pairflux import SharedWeightLogFlux
 
     rng = np.random.default_rng(5)
@@ -76,10 +89,11 @@ def test_shared_weight_log_flux_matches_its_dense_definition():
             ci = (w if rise else 1 - w) * lower[i] + (1 - w if rise else w) * upper[i]
             cj = (1 - w if rise else w) * lower[j] + (w if rise else 1 - w) * upper[j]
             dense[i] += shear * s[i, j] * ci * cj
-    np.testing.assert_allclose(f.flux(lower, upper), dense, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(f.flux(lower, upper).sum(axis=0), 0.0, atol=1e-14)
+    np.testing.assert_allclose(f.flux(lower, upper), dense, rtol=0, atol=1e-14)  # measured 4.4e-16
+    np.testing.assert_allclose(f.flux(lower, upper).sum(axis=0), 0.0, atol=1e-14)  # 7.4e-16
     d_lo, d_up = rng.normal(size=(7, 4)), rng.normal(size=(7, 4))
     eps = 1e-7
     fd = (f.flux(lower + eps * d_lo, upper + eps * d_up)
           - f.flux(lower - eps * d_lo, upper - eps * d_up)) / (2 * eps)
-    np.testing.assert_allclose(f.jvp(lower, upper, d_lo, d_up), fd, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(f.jvp(lower, upper, d_lo, d_up), fd, rtol=0,
+                               atol=1e-8)                                  # measured 1.7e-9

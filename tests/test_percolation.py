@@ -13,9 +13,10 @@ from fipy_seg.physics.percolation import (
 
 
 def test_log_ratio_law_values():
+    """Against the closed form B min(a_i, a_j) ln(a_i/a_j) (measured 0)."""
     law = LogRatioLaw(0.26)
-    assert law(1.0, 2.0) == pytest.approx(0.26 * 1.0 * np.log(0.5), rel=1e-15)
-    assert law(3.0, 2.0) == pytest.approx(0.26 * 2.0 * np.log(1.5), rel=1e-15)
+    assert law(1.0, 2.0) == pytest.approx(0.26 * 1.0 * np.log(0.5), rel=1e-15, abs=0)
+    assert law(3.0, 2.0) == pytest.approx(0.26 * 2.0 * np.log(1.5), rel=1e-15, abs=0)
     assert law(2.0, 2.0) == 0.0
 
 
@@ -26,6 +27,7 @@ def test_s_matrix_antisymmetric_and_velocities_cancel():
     np.testing.assert_array_equal(s, -s.T)
     c = rng.dirichlet(np.ones(12), size=7).T          # (n, points)
     w = percolation_velocities(s, c, shear=3.0)
+    # conservation law (exact: S antisymmetric): round-off, measured 3.8e-17
     np.testing.assert_allclose((w * c).sum(axis=0), 0.0, atol=1e-15)
     # the largest class rises, the smallest sinks
     assert np.all(w[-1] > 0) and np.all(w[0] < 0)
@@ -40,7 +42,7 @@ def test_tabulated_and_callable_laws_work_like_the_default():
     ref = s_matrix(a)
     np.testing.assert_array_equal(s_matrix(a, TabulatedLaw(a, ref)), ref)
     np.testing.assert_allclose(s_matrix(a, lambda x, y: 0.26 * np.minimum(x, y) * np.log(x / y)),
-                               ref, rtol=1e-15)
+                               ref, rtol=1e-15, atol=0)               # measured 0
     with pytest.raises(ValueError, match="not in its table"):
         s_matrix([1.0, 2.5], TabulatedLaw(a, ref))
 
