@@ -368,3 +368,35 @@ def test_the_recorded_closures_are_the_recorded_runs_calibrations():
     (closure,) = RECORDED_CLOSURES.values()
     assert closure["B"] == summary["calibration"]["B"]
     assert closure["D_coefficient"] == summary["calibration"]["D_coefficient"]
+
+
+PAPER_RECORDS = sorted(p.parent for p in (RECORD / "paper").glob("**/summary.json"))
+
+
+@pytest.mark.parametrize("folder", PAPER_RECORDS, ids=[p.name for p in PAPER_RECORDS])
+def test_the_paper_chute_records_are_reproduced(folder):
+    """Each run of the paper's chute (validation/dem/paper/): its decks are what the package
+    writes for its recorded set-up (the paper preset with the changes its setup.json holds),
+    and its summary, the kinematics and every closure's L1, is recomputed from its
+    profiles.npz by today's analysis (steady closures to 1e-6; the model from well mixed,
+    an adaptive transient, to 1e-4)."""
+    from fipy_seg.dem.pipeline import analyse
+
+    recorded = json.loads((folder / "run" / "setup.json").read_text())["setup"]
+    setup = ChuteSetup.from_dict(recorded)
+    paper, _ = preset("paper")
+    assert (setup.angle, setup.depth, setup.sidewall_friction, setup.base) == \
+        (paper.angle, paper.depth, paper.sidewall_friction, paper.base)
+    assert setup_deck(setup, "restart/stage0.restart") == \
+        (folder / "run" / "decks" / "setup.in").read_text()
+    summary = json.loads((folder / "summary.json").read_text())
+    with np.load(folder / "profiles.npz") as data:
+        profiles = Profiles.from_arrays(data, frames=summary["frames_averaged"])
+    entries, _ = analyse(setup, profiles)
+    for key in ("surface_velocity_m_s", "shear_rate_1_s", "diffusivity_m2_s"):
+        assert entries[key] == pytest.approx(summary[key], rel=1e-9)
+    for new, old in zip(entries["closures"], summary["closures"]):
+        assert new["closure"] == old["closure"] and new["fitted_on"] == old["fitted_on"]
+        assert new["l1_max"] == pytest.approx(old["l1_max"], rel=1e-6)
+        assert new["l1_max_transient"] == pytest.approx(old["l1_max_transient"], rel=1e-4)
+    assert summary["grains"] == setup.particles and len(summary["window_s"]) == 2
