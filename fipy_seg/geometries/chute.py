@@ -278,18 +278,17 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
         system = chute_stages(p.classes, p.s, p.profile, p.Gamma, p.cells, weight, p.fitted,
                               p.column_solver == "krylov", settings.sweep_tol,
                               settings.max_sweeps)
-    phi, rep = integrate(system, initial, t_end, steady_tol, settings, key=p.fingerprint(),
-                         label="x" if marching else "t")
     label = "x" if marching else "t"
+    phi, rep = integrate(system, initial, t_end, steady_tol, settings, key=p.fingerprint(),
+                         label=label)
     parameters = dict(p.record, solve=f"{'marching' if marching else 'periodic'}-transient",
                       engine=engine, **{name: t_end}, steady_tol=steady_tol)
     counts = (StageCounts(newton_iterations=system.iterations) if engine == "numpy"
               else system.counts())
     diagnostics = rep.diagnostics(counts)
-    if marching:
-        flux = np.array([f @ weight for f in rep.frames]) if rep.frames else None
-        if flux is not None:
-            diagnostics["flux_error"] = float(np.abs(flux / flux[0] - 1.0).max())
+    if marching and rep.frames:
+        flux = np.array([f @ weight for f in rep.frames])
+        diagnostics["flux_error"] = float(np.abs(flux / flux[0] - 1.0).max())
     else:
         diagnostics["mass_error"] = float(np.abs(phi.mean(axis=1) / p.classes.fractions
                                                  - 1.0).max())

@@ -27,12 +27,13 @@ def _checked(problem: Any) -> Problem:
 
 
 def solve_steady(problem: Problem, *, tol: float | None = None) -> Result:
-    """The steady state of ``problem``; ``tol`` is the scaled Newton residual (default 1e-10
-    for the chute, 1e-11 per column for the fed layers)."""
+    """The steady state of ``problem``; ``tol`` is the scaled Newton residual (default: the
+    geometry's own, 1e-10 for the chute, 1e-11 per column for the fed layers)."""
     problem = _checked(problem)
+    given = {} if tol is None else {"tol": tol}
     if isinstance(problem, chute.ChuteProblem):
-        return chute.steady(problem, 1e-10 if tol is None else tol)
-    return solve_layer_steady(problem, 1e-11 if tol is None else tol)
+        return chute.steady(problem, **given)
+    return solve_layer_steady(problem, **given)
 
 
 def solve(problem: Problem, t_end: float | None = None, *, steady_tol: float | None = None,
