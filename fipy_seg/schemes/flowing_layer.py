@@ -146,10 +146,15 @@ class LayerFluxes:
         """(nx, nz)."""
         return self.volume.shape
 
+    @property
+    def base(self) -> NDArray:
+        """Volume flux out through the base of each column (nx,), >= 0."""
+        return -np.minimum(self.qz[:, 0], 0.0)
+
     def base_outflow(self, c: NDArray) -> NDArray:
         """Volume flux of each class into the bed per column (n, nx), for cells c (n, nz, nx):
         the bottom cells' values carried out with the bulk flow through the base."""
-        return c[:, 0, :] * -np.minimum(self.qz[:, 0], 0.0)
+        return c[:, 0, :] * self.base
 
 
 def outflow_faces(c: NDArray, previous: NDArray, g: float | NDArray
@@ -270,7 +275,7 @@ class LayerScheme:
         f = fluxes
         self.fluxes = f
         self.qin, self.qout = f.qx[:-1].T, f.qx[1:].T                       # (nz, nx)
-        self.base = -np.minimum(f.qz[:, 0], 0.0)                            # (nx,)
+        self.base = f.base                                                  # (nx,)
         self.volume = f.volume.T                                            # (nz, nx)
         widths = np.asarray(f.widths, float)
         g = np.zeros(nx)

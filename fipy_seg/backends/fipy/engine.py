@@ -190,7 +190,7 @@ class LayerMesh:
 
     def sink(self, f: LayerFluxes) -> NDArray:
         """Base outflow rate per unit volume of the bottom cells (cells,) [1/s]."""
-        base = -np.minimum(f.qz[self.column, 0], 0.0)
+        base = f.base[self.column]
         return np.where(self.row == 0, base / self.volume, 0.0)
 
     def source(self, f: LayerFluxes, feed: NDArray) -> NDArray:
