@@ -7,7 +7,7 @@ into the 3D pile (cone_bed3d.vtu: the conical surface at the angle of repose ins
 bin), the deposit, and with ``--set paraview=all`` the time series cone_series.pvd. What a
 user discharging the bin meets: fines in a core near the axis at the bottom, coarse grains
 at the wall and on top. summary.json measures the segregation of the deposit and of the bed
-against the blend each part received (casekit.layer_summary). Runtime: about 30 s.
+against the feed each part was laid from (casekit.layer_summary). Runtime: about 30 s.
 Run: python cases/cone_drifting_feed.py   (writes out/cone_drifting_feed/)
 """
 

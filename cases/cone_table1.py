@@ -39,10 +39,11 @@ def run(out: Path, bins, **values) -> dict:
         summary[name] = cone_case(out / name, "cone",
                                   dict(diameters=classes, feed_fractions=None), **values)
     if is_root():
-        fig, axes = plots.panels(len(TABLE1), ncols=3, size=(4.2, 3.0))
+        fig, axes = plots.panels(len(TABLE1), ncols=3, size=(4.2, 3.0),
+                                 title="cone_table1: cone fed with the Table 1 "
+                                       "distributions [mm]")
         for name, ax in zip(TABLE1, axes):
             plots.deposit_diameters(load_result(out / name / "cone.npz"), ax=ax, title=name)
-        fig.suptitle("Cone fed with the Table 1 distributions [mm]", fontsize="medium")
         plots.save(fig, out / "table1_deposit_sizes.png")
     return summary
 

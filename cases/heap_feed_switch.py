@@ -7,7 +7,7 @@ heap_series.pvd, written while the run goes). The bed figure (mean diameter agai
 and height) and heap_bed.vtu (the bed in lab coordinates on a surface at the angle of
 repose) show where the new blend goes: its coarse grains run to the end wall, and the fines
 laid down before stay near the inlet under it. summary.json measures the segregation of the
-deposit and of the bed against the blend each part received (casekit.layer_summary).
+deposit and of the bed against the feed each part was laid from (casekit.layer_summary).
 The grid is half the heaps' default in each direction (100 x 20 bulk cells): the bed lies
 within 0.021 of the bed on 200 x 40 cells (``--set nx=200 --set nz=40``), at a third of the
 cost. Runtime: about 15 s.

@@ -9,7 +9,7 @@ afresh. The bed is stratified: each pulse lays down a layer graded from fine (in
 coarse (end wall). Writes the bed figure, heap_bed.vtu (with ``--set paraview=all`` the time
 series heap_series.pvd too), and in summary.json ``bed_segregation_index_mean``, the bed's
 segregation index (1/2) sum |c_i - f_i| averaged over its volume, each layer against the
-blend it received, to set against a steady feed's deposit (heap_tridisperse's
+feed it was laid from, to set against a steady feed's deposit (heap_tridisperse's
 ``deposit_segregation_index_mean``). Runtime: about 30 s.
 Run: python cases/heap_interrupted_feed.py   (writes out/heap_interrupted_feed/)
 """

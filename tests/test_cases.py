@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 
-from fipy_seg.apps.casekit import layer_summary, sieve_classes, write_layer_outputs
+from fipy_seg.apps.casekit import sieve_classes, write_layer_outputs
 from fipy_seg.apps.cases import load_case, parameter_table, run_case, warning_meaning
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
@@ -64,6 +64,10 @@ def test_case_runs_quick_and_writes_its_files(tmp_path, name):
     for npz in tmp_path.glob("**/*.npz"):
         with np.load(npz) as data:
             np.testing.assert_allclose(data["phi"].sum(axis=0), 1.0, atol=1e-10)
+        # its figure's title names the case that wrote it (figures 4, 5: a sweep's points)
+        writer = "chute_lognormal" if "sweep" in npz.relative_to(tmp_path).parts else name
+        title = json.loads(npz.with_suffix(".json").read_text())["parameters"]["figure_title"]
+        assert title.startswith(writer), title
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["case"] == name and saved["wall_time_s"] > 0
     assert set(EXPECT[name]) <= set(saved["files"])
@@ -129,6 +133,50 @@ def test_warnings_are_summarised_once_per_case_in_plain_words(tmp_path, capsys):
     assert all(w["category"] == "PercolationWarning" and w["count"] >= 1
                and w["source"].startswith("fipy_seg/") and w["meaning"]
                for w in record["warnings"])
+
+
+OUTER_CASE = """
+import warnings
+from fipy_seg.apps.cases import Parameter, report_warnings
+from fipy_seg.apps.sweep import run_sweep
+PARAMETERS, QUICK = {}, {}
+def run(out):
+    warnings.warn("sizes beyond the percolation law's fit range", UserWarning)
+    report = run_sweep(%r, {"k": [0, 1, 2]}, out / "sweep", executor="serial")
+    report_warnings(report.warnings)
+    return {"points": len(report.rows)}
+"""
+
+INNER_CASE = """
+import warnings
+from fipy_seg.apps.cases import Parameter
+PARAMETERS, QUICK = {"k": Parameter(0)}, {}
+def run(out, k):
+    if k:
+        warnings.warn("overflow encountered in exp", RuntimeWarning)
+    return {"k": k}
+"""
+
+
+def test_warnings_of_a_sweep_inside_a_case_join_the_case_summary(tmp_path, capsys):
+    """chute_fig4 and 5 sweep chute_lognormal point by point inside their run: each point
+    keeps its own warnings, and the case's summary counts and explains them with its own,
+    once; nothing is printed as a raw warning."""
+    inner, outer = tmp_path / "inner.py", tmp_path / "outer.py"
+    inner.write_text(INNER_CASE)
+    outer.write_text(OUTER_CASE % str(inner))
+    record = run_case(load_case(outer), ["--out", str(tmp_path / "out")])
+    kinds = {w["category"]: w for w in record["warnings"]}
+    assert set(kinds) == {"UserWarning", "RuntimeWarning"}
+    assert kinds["RuntimeWarning"]["count"] == 2                 # points k = 1 and 2
+    assert len(kinds["RuntimeWarning"]["points"]) == 2
+    assert kinds["UserWarning"]["count"] == 1 and "points" not in kinds["UserWarning"]
+    captured = capsys.readouterr()
+    assert captured.err == "" and "3 warnings" in captured.out
+    assert "unexpected RuntimeWarning: overflow encountered in exp" in captured.out
+    points = [json.loads(p.read_text()) for p in (tmp_path / "out" / "sweep").glob(
+        "*/summary.json")]
+    assert sorted(sum(w["count"] for w in p["warnings"]) for p in points) == [0, 1, 1]
 
 
 def test_an_unexpected_warning_says_so():
@@ -260,23 +308,69 @@ def test_a_bad_sieve_csv_is_refused_naming_psd_and_the_problem(tmp_path, text, m
     assert message in str(err.value)
 
 
-def test_segregation_of_a_changing_feed_is_measured_against_what_each_part_received():
-    """The issue: after a feed switch the inlet deposit equalled the current feed yet read
-    0.496, measured against the feed at t = 0. A deposit of the current feed and a bed whose
-    every layer is uniform read 0 now, whatever the feed was at t = 0 (against feed(0) this
-    deposit reads 0.5)."""
-    r = _switched_feed()
-    layers = np.array([[0.6, 0.3, 0.1], [0.6, 0.3, 0.1], [0.1, 0.3, 0.6], [0.1, 0.3, 0.6]]).T
-    assert r.bed.phi.shape[1] == layers.shape[1]
-    bed = dataclasses.replace(r.bed, phi=np.repeat(layers[:, :, None], r.bed.phi.shape[2], 2))
-    phi = r.phi.copy()
-    phi[:, 0, :] = layers[:, -1:]                                    # the current feed
-    summary = layer_summary(dataclasses.replace(r, phi=phi, bed=bed))
-    assert summary["deposit_segregation_index_mean"] < 1e-12
-    assert summary["bed_segregation_index_mean"] < 1e-12
-    np.testing.assert_allclose(0.5 * np.abs(phi[:, 0, 0] - r.classes.fractions).sum(), 0.5)
-    # the run as solved lays its blends down unevenly: 0 < index < 1
-    assert 0 < layer_summary(r)["bed_segregation_index_mean"] < 1
+OLD, NEW = [0.6, 0.3, 0.1], [0.1, 0.3, 0.6]
+
+
+def test_the_segregation_index_is_measured_against_the_feed_each_part_was_laid_from(tmp_path):
+    """The issue: after a feed switch the inlet deposit was the current feed yet read 0.496,
+    measured against the feed at t = 0. The heap_feed_switch situation (1, 2, 3 mm fed
+    60/30/10 %, 10/30/60 % from t = 1 s, 2 s of flow, a bed layer every 0.2 s, the default
+    grading refining the inlet): each layer is measured against the feed entering while it
+    was laid, the deposit and the layer against the feed entering now, and the whole bed
+    against the fed-volume average 35/30/35 %; the CSV, the VTUs, the figure and
+    summary.json all read these numbers."""
+    import csv
+
+    from fipy_seg import heap
+    from fipy_seg.results.result import segregation_index
+
+    r = heap.solve_transient([1e-3, 2e-3, 3e-3], lambda t: OLD if t < 1.0 else NEW,
+                             L=0.467, delta=0.01, q=5.2e-4, D=1.4e-6, t_end=2.0, nx=12, nz=4,
+                             breakpoints=(1.0,), output_every=0.2, record=True,
+                             progress=False)
+    layers = np.array([OLD] * 5 + [NEW] * 5).T
+    np.testing.assert_allclose(r.layer_feed(), layers, atol=1e-12)      # measured 2.1e-14
+    np.testing.assert_allclose(r.current_feed, NEW, atol=1e-12)         # 2.1e-14
+    np.testing.assert_allclose(r.average_feed, [0.35, 0.3, 0.35], atol=1e-14)   # 2.8e-16
+    summary = write_layer_outputs(r, tmp_path, "heap", paraview="views")
+    with open(tmp_path / "heap_deposit.csv", newline="") as fh:
+        column = np.array([float(row["segregation_index"]) for row in csv.DictReader(fh)])
+    # the inlet column, laid from the new feed: 0.0089 (against feed(0): 0.4963)
+    assert column[0] == pytest.approx(0.00894, abs=1e-4)
+    assert segregation_index(r.deposit[:, 0], r.classes.fractions) == pytest.approx(0.4963,
+                                                                                   abs=1e-4)
+    np.testing.assert_allclose(column, r.deposit_statistics.segregation_index, rtol=1e-9)
+    np.testing.assert_allclose(r.deposit_statistics.segregation_index,
+                               segregation_index(r.deposit, np.array(NEW)), atol=1e-12)
+    bed = pv.read(tmp_path / "heap_bed.vtu").cell_data["segregation_index"]
+    expected = segregation_index(r.bed.phi, layers[:, :, None])
+    np.testing.assert_allclose(bed.reshape(expected.shape), expected, atol=1e-12)
+    # the inlet column of the last layer, laid from the new feed: 0.0089 (was 0.4963)
+    assert expected[-1, 0] == pytest.approx(0.00894, abs=1e-4)
+    layer = pv.read(tmp_path / "heap_layer_x10.vtu").cell_data["segregation_index"]
+    np.testing.assert_allclose(layer, segregation_index(r.phi.reshape(3, -1), np.array(NEW)),
+                               atol=1e-12)
+    # measured: the deposit 0.582 along the layer (the flowing layer has not yet turned
+    # over: old grains still reach the bed downstream), the bed 0.309 against each layer's
+    # feed and 0.311 against the average
+    volume = r.bed.thickness * r.base_measure
+    assert summary["current_feed"] == pytest.approx(NEW, abs=1e-12)
+    assert summary["average_feed"] == pytest.approx([0.35, 0.3, 0.35], abs=1e-14)
+    assert summary["deposit_segregation_index_mean"] == pytest.approx(
+        column @ r.base_measure / r.base_measure.sum(), rel=1e-9)
+    assert summary["bed_segregation_index_mean"] == pytest.approx(
+        (expected * volume).sum() / volume.sum(), rel=1e-12)
+    assert summary["bed_segregation_index_vs_average_feed"] == pytest.approx(
+        (segregation_index(r.bed.phi, r.average_feed) * volume).sum() / volume.sum(),
+        rel=1e-12)
+    assert summary["bed_segregation_index_mean"] == pytest.approx(0.309, abs=1e-3)
+    # without its history (or with a bed that is not its own) the layers cannot be told
+    # apart: each is measured against the average feed rather than feed(0)
+    bare = dataclasses.replace(r, history=None)
+    np.testing.assert_allclose(bare.layer_feed(), np.repeat(bare.average_feed[:, None], 10, 1))
+    np.testing.assert_allclose(bare.current_feed, [0.35, 0.3, 0.35], atol=1e-14)
+    swapped = dataclasses.replace(r, bed=dataclasses.replace(r.bed, thickness=2 * r.bed.thickness))
+    np.testing.assert_allclose(swapped.layer_feed()[:, -1], [0.35, 0.3, 0.35], atol=1e-14)
 
 
 def test_help_lists_every_parameter_with_unit_default_and_range():

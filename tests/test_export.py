@@ -190,6 +190,42 @@ def test_a_transient_without_history_has_no_lab_series(tmp_path):
         export.export_lab_series(r, path=tmp_path / "none")
 
 
+def test_every_frame_and_layer_is_measured_against_the_feed_entering_then(tmp_path):
+    """A feed of 60/30/10 % that stops on [0.5, 1) s and resumes as 10/30/60 %: the bed's
+    layers (the pause one empty) and the history's frames each take the feed entering
+    while they were laid or reached, a pause the feed before it (what the pause feeds
+    measures 4e-19, round-off, not a composition), and every file's segregation_index
+    follows: the layer's time series, the lab-frame series' bed and flowing layer."""
+    from fipy_seg.results.result import segregation_index
+
+    old, new = [0.6, 0.3, 0.1], [0.1, 0.3, 0.6]
+    r = heap.solve_transient(A, lambda t: old if t < 1.0 else new, **FIG1, t_end=1.5, nx=12,
+                             nz=4, grading="uniform", breakpoints=(0.5, 1.0),
+                             rate=lambda t: 0.0 if 0.5 <= t < 1.0 else 1.0,
+                             output_every=0.25, record=True, progress=False)
+    np.testing.assert_array_equal(r.bed.time, [0, 0.25, 0.5, 1.0, 1.25, 1.5])
+    assert not r.bed.thickness[2].any()                              # the pause
+    layers = np.array([old, old, old, new, new]).T
+    frames = np.array([old] * 5 + [new] * 2).T                       # 0, 0.25 .. 1.5 s
+    np.testing.assert_allclose(r.layer_feed(), layers, atol=1e-10)  # measured 2.0e-11
+    np.testing.assert_allclose(r.frame_feed(), frames, atol=1e-10)
+    series = view.load(export.export_result(r, tmp_path / "heap")[-1])
+    for k, (_, mesh) in enumerate(series):
+        np.testing.assert_allclose(mesh.cell_data["segregation_index"],
+                                   segregation_index(r.history[k].reshape(3, -1),
+                                                     frames[:, k]), atol=1e-10)
+    lab = view.load(export.export_lab_series(r, path=tmp_path / "lab")[-1])
+    # the pause's empty layer holds no grains: NaN statistics
+    bed = np.where(r.bed.thickness > 0, segregation_index(r.bed.phi, layers[:, :, None]),
+                   np.nan).ravel()
+    for k, (t, mesh) in enumerate(lab):
+        flowing = mesh.cell_data["flowing"] == 1
+        index = mesh.cell_data["segregation_index"]
+        np.testing.assert_allclose(index[flowing], segregation_index(
+            r.history[k].reshape(3, -1), frames[:, k]), atol=1e-10)
+        np.testing.assert_allclose(index[~flowing], bed[:(~flowing).sum()], atol=1e-10)
+
+
 def test_export_keeps_the_whole_file_name(tmp_path, heap_result):
     first = export.export_result(heap_result, tmp_path / "run_Gamma-0.5")[0]
     second = export.export_result(heap_result, tmp_path / "run_Gamma-0.7")[0]

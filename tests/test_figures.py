@@ -83,6 +83,39 @@ def test_every_heap_and_cone_figure_names_its_case(name, transient, steady_cone)
     assert "conical heap, steady" in _titles(_figure(FIGURES[name](steady_cone)))
 
 
+def test_the_figures_a_case_writes_name_it_and_plot_keeps_the_title(tmp_path, monkeypatch,
+                                                                     transient, capsys):
+    """Every figure write_layer_outputs draws during a case's run carries the case's name
+    (and a stem that is not the geometry's: ``case1``); ``fipy-seg plot`` draws it again
+    with that title."""
+    import dataclasses
+
+    from fipy_seg.apps import cli
+    from fipy_seg.apps.casekit import FIGURE_TITLE, write_layer_outputs
+    from fipy_seg.apps.cases import case_run
+    from fipy_seg.results.storage import load_result
+
+    titles = {}
+    save = plots.save
+    monkeypatch.setattr(plots, "save", lambda fig, path: (
+        titles.__setitem__(Path(path).name, _titles(fig)), save(fig, path)))
+    result = dataclasses.replace(transient, parameters=dict(transient.parameters))
+    title = "heap_feed_switch: bounded heap, transient to t = 2 s"
+    with case_run("heap_feed_switch", tmp_path):
+        write_layer_outputs(result, tmp_path, "heap", paraview="none")
+        for name in ("deposit", "deposit_sizes", "fields", "bed"):
+            assert title in titles.pop(f"heap_{name}.png"), name
+        # in a sub-folder of the case's, under a stem of its own
+        write_layer_outputs(result, tmp_path / "gamma", "case1", paraview="none",
+                            figures=False)
+    assert load_result(tmp_path / "gamma" / "case1.npz").parameters[FIGURE_TITLE] == \
+        "heap_feed_switch gamma case1: bounded heap, transient to t = 2 s"
+    assert not titles
+    assert cli.main(["plot", str(tmp_path / "heap.npz")]) == 0
+    assert capsys.readouterr().out.strip() == str(tmp_path / "heap.png")
+    assert titles == {"heap.png": [title]}
+
+
 def test_a_panel_drawn_into_given_axes_is_titled_only_when_asked(transient):
     _, (bare, named) = plt.subplots(1, 2)
     plots.deposit_diameters(transient, ax=bare)

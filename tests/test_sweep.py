@@ -333,6 +333,58 @@ def test_a_point_run_again_replaces_its_own_row(tiny, tmp_path):
     assert len({row["id"] for row in index}) == 3
 
 
+NOISY_CASE = '''
+"""A point that reports its BLAS threads and warns."""
+import warnings
+from threadpoolctl import threadpool_info
+from fipy_seg.apps.cases import Parameter
+from fipy_seg.physics.percolation import PercolationWarning
+PARAMETERS, QUICK = dict(k=Parameter(0)), {}
+def run(out, k):
+    warnings.warn("sizes beyond the percolation law's fit range", PercolationWarning)
+    if k:
+        warnings.warn("overflow encountered in exp", RuntimeWarning)
+    return {"threads": max(p["num_threads"] for p in threadpool_info()
+                           if p["user_api"] == "blas")}
+'''
+
+
+def test_pool_workers_run_on_one_blas_thread_and_print_no_warning(tmp_path, capfd,
+                                                                 monkeypatch):
+    """The issue: a point on the process pool ran with OpenBLAS's default threads and its
+    warnings reached the terminal as raw Python warnings, from every worker. Each point now
+    runs as a case does: one BLAS thread (the workers start with the machine's default,
+    here more than one), its warnings in its summary.json with what they mean, and the
+    sweep says once what they mean for the results."""
+    from threadpoolctl import threadpool_info
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    case = tmp_path / "noisy_case.py"
+    case.write_text(NOISY_CASE)
+    out = tmp_path / "sweep"
+    report = run_sweep(case, {"k": [0, 1, 2]}, out, workers=2)
+    assert (report.ran, report.failed) == (3, 0)
+    assert [float(row["threads"]) for row in report.rows] == [1.0] * 3
+    assert max(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas") > 1
+    captured = capfd.readouterr()
+    assert "Warning" not in captured.err and "Warning" not in captured.out
+    saved = [json.loads((out / row["folder"] / "summary.json").read_text())
+             for row in report.rows]
+    assert [sum(w["count"] for w in p["warnings"]) for p in saved] == [1, 2, 2]
+    assert all(w["meaning"] and w["source"] for p in saved for w in p["warnings"])
+    kinds = {w["category"]: w for w in report.warnings}
+    assert kinds["PercolationWarning"]["count"] == 3 and kinds["RuntimeWarning"]["count"] == 2
+    assert sorted(kinds["RuntimeWarning"]["points"]) == sorted(r["id"] for r in report.rows[1:])
+    text = report.warning_text()
+    assert text.startswith("5 warnings in 3 of 3 points, explained below")
+    assert "[3x] sizes beyond the percolation law's fitted range" in " ".join(text.split())
+    assert "[2x] unexpected RuntimeWarning: overflow encountered in exp" in text
+    assert not re.search(r"\.py:\d+", text) and "warnings.warn" not in text
+    # a rerun skips the points and still reports what they raised
+    again = run_sweep(case, {"k": [0, 1, 2]}, out, executor="serial")
+    assert again.skipped == 3 and again.warning_text() == text
+
+
 GUARDLESS = '''
 from fipy_seg.apps.sweep import run_sweep
 report = run_sweep({case!r}, {{"k": [0, 1]}}, {out!r}, workers=1)

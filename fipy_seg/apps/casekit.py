@@ -12,7 +12,9 @@ no output code.
   views of :func:`fipy_seg.results.vtu.export_layer_views`), the deposit, field and bed
   figures.
 * :func:`layer_summary`: the headline numbers, segregation indices measured against the
-  blend each part of the deposit received.
+  feed each part of the deposit was laid from (and the whole bed against the run's
+  time-averaged feed).
+* :func:`case_label`: how the figures a case writes name it.
 * :func:`sieve_classes`: the size classes of a measured sieve analysis (``--set psd=...``).
 * :func:`chute_panels` and :func:`lognormal_sweep_figure`: one c(z, a) panel per run.
 """
@@ -30,12 +32,13 @@ from typing import Any
 import numpy as np
 
 from fipy_seg.apps.cases import Parameter as P
+from fipy_seg.apps.cases import report_warnings, running_case
 from fipy_seg.apps.sweep import run_sweep
 from fipy_seg.backends.fipy.parallel import is_root
 from fipy_seg.physics.kinematics import heap_feed_rate
 from fipy_seg.physics.sizes import SizeClasses, TabulatedDistribution, bin_distribution
 from fipy_seg.results import figures as plots
-from fipy_seg.results.result import ChuteResult, LayerResult
+from fipy_seg.results.result import ChuteResult, LayerResult, segregation_index
 from fipy_seg.results.storage import load_result, save_result, write_chute_csv, write_deposit_csv
 from fipy_seg.results.vtu import export_layer_views, export_result
 
@@ -48,16 +51,38 @@ def _stem(label: str) -> str:
     return re.sub(r"[^\w.]+", "_", label).strip("_")
 
 
+def case_label(out: Path) -> str | None:
+    """How a figure written into ``out`` names its case: the name of the case running
+    (:func:`fipy_seg.apps.cases.running_case`) and the sub-folder of its output folder that
+    ``out`` is, if any (``cone_table1 gamma``); None outside a case's run."""
+    run = running_case()
+    if run is None:
+        return None
+    try:
+        inside = out.resolve().relative_to(run.out.resolve()).parts
+    except ValueError:                  # written beside the case's folder, not in it
+        inside = ()
+    return " ".join((run.name, *inside))
+
+
+def _named(label: str | None, text: str) -> str:
+    """A title ``text`` with the case's ``label`` before it (if any)."""
+    return f"{label}: {text}" if label else text
+
+
 def write_chute_outputs(result: ChuteResult, out: Path, stem: str = "profile",
                         title: str | None = None) -> dict[str, Any]:
-    """A chute profile's files in ``out``, its figure titled ``title`` (kept with the
-    result); returns its headline numbers."""
-    if title:
-        result.parameters[FIGURE_TITLE] = title
+    """A chute profile's files in ``out``, its figure titled with the case
+    (:func:`case_label`) and ``title`` (by default the geometry and the solve), the title
+    kept with the result for ``fipy-seg plot``; returns its headline numbers."""
+    label = case_label(out)
+    result.parameters[FIGURE_TITLE] = _named(label, title) if title else \
+        plots.case_title(result, label)
     save_result(result, out / f"{stem}.npz")
     write_chute_csv(result, out / f"{stem}.csv")
     export_result(result, out / stem)
-    plots.save(plots.overview(result, title=title), out / f"{stem}.png")
+    plots.save(plots.overview(result, title=result.parameters[FIGURE_TITLE]),
+               out / f"{stem}.png")
     return chute_summary(result)
 
 
@@ -83,11 +108,16 @@ def write_layer_outputs(result: LayerResult, out: Path, stem: str,
     with every class (a PVD series with a history, unless the run streamed its own) and the
     views (:func:`fipy_seg.results.vtu.export_layer_views`), ``"views"`` the views only,
     ``"none"`` no VTU (``fipy-seg export`` writes them from the NPZ later). ``figures``: the
-    deposit, size, field and bed figures; ``reference`` overlays points on the deposit
-    figure; ``segments`` is the resolution of a cone's revolved views.
+    deposit, size, field and bed figures, each titled with the case (:func:`case_label`)
+    and ``stem`` unless it is the geometry's (``case1``), the geometry and the solve (the
+    title kept with the result for ``fipy-seg plot``); ``reference`` overlays points on the
+    deposit figure; ``segments`` is the resolution of a cone's revolved views.
     """
     if paraview not in PARAVIEW:
         raise ValueError(f"paraview must be one of {', '.join(PARAVIEW)}, got {paraview!r}")
+    label = " ".join(filter(None, (case_label(out), None if stem == result.kind else stem)))
+    title = plots.case_title(result, label)
+    result.parameters[FIGURE_TITLE] = title
     save_result(result, out / f"{stem}.npz")
     write_deposit_csv(result, out / f"{stem}_deposit.csv")
     if paraview == "all":
@@ -96,17 +126,12 @@ def write_layer_outputs(result: LayerResult, out: Path, stem: str,
     if paraview != "none":
         export_layer_views(result, out / stem, segments=segments)
     if figures:
-        plots.save(plots.heap_deposit(result, reference=reference).figure,
+        plots.save(plots.heap_deposit(result, reference=reference, title=title).figure,
                    out / f"{stem}_deposit.png")
-        plots.save(plots.deposit_sizes(result), out / f"{stem}_deposit_sizes.png")
-        plots.save(plots.layer_fields(result), out / f"{stem}_fields.png")
-        plots.save(plots.bed_section(result).figure, out / f"{stem}_bed.png")
+        plots.save(plots.deposit_sizes(result, title=title), out / f"{stem}_deposit_sizes.png")
+        plots.save(plots.layer_fields(result, title=title), out / f"{stem}_fields.png")
+        plots.save(plots.bed_section(result, title=title).figure, out / f"{stem}_bed.png")
     return layer_summary(result)
-
-
-def _index(phi: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """Segregation index (1/2) sum_i |phi_i - reference_i| over the classes (axis 0)."""
-    return 0.5 * np.abs(phi - reference).sum(axis=0)
 
 
 def layer_summary(result: LayerResult) -> dict[str, Any]:
@@ -114,28 +139,33 @@ def layer_summary(result: LayerResult) -> dict[str, Any]:
     segregation index averaged over the base and (transients) the bed's averaged over its
     volume, invariants, and what the solver did.
 
-    Each index is measured against the blend that part of the deposit received, so that it
-    says how unevenly the flow laid that blend down, whatever the feed did: the deposit
-    along the layer against its own base average (what is being laid down now: the feed at
-    steady state, the feed of a while ago after a change), each bed layer against its own
-    volume average (what the flow delivered while that layer grew). Against the feed at
-    t = 0 instead, a deposit of the current feed after a switch would read as segregated.
+    Each index is measured against the feed that part of the deposit was laid from: the
+    deposit along the layer against the feed entering now (``current_feed``:
+    :attr:`~fipy_seg.results.result.LayerResult.current_feed`), each bed layer against the
+    feed entering while it was laid (:meth:`~fipy_seg.results.result.LayerResult.layer_feed`,
+    ``bed_segregation_index_mean``), and the whole bed against the run's feed averaged over
+    time, weighted by the volume fed (``average_feed``,
+    ``bed_segregation_index_vs_average_feed``). For a feed that does not change, each is
+    the feed.
     """
     keys = ("max_sum_error", "min_concentration", "mass_balance", "newton_iterations",
             "steps", "steady", "solver_suite", "ranks")
     measure = result.base_measure
-    laid = result.deposit_average()
-    index = _index(result.deposit, laid[:, None])
-    out = {"deposit_average": laid.tolist(),
+    index = result.deposit_statistics.segregation_index
+    out = {"deposit_average": result.deposit_average().tolist(),
+           "current_feed": result.current_feed.tolist(),
            "deposit_segregation_index_mean": float(index @ measure / measure.sum())}
     if result.bed is not None:
-        volume = result.bed.thickness * measure[None, :]             # (layers, columns)
-        amount = np.einsum("nlx,lx->nl", result.bed.phi, volume)
-        total = volume.sum(axis=1)
         # a layer laid while the feed stood still holds nothing and weighs nothing
-        received = np.divide(amount, total, out=np.zeros_like(amount), where=total > 0)
-        bed_index = _index(result.bed.phi, received[:, :, None])
-        out["bed_segregation_index_mean"] = float((bed_index * volume).sum() / volume.sum())
+        volume = result.bed.thickness * measure[None, :]             # (layers, columns)
+
+        def bed_mean(feed: np.ndarray) -> float:
+            return float((segregation_index(result.bed.phi, feed) * volume).sum()
+                         / volume.sum())
+
+        out["average_feed"] = result.average_feed.tolist()
+        out["bed_segregation_index_mean"] = bed_mean(result.layer_feed()[:, :, None])
+        out["bed_segregation_index_vs_average_feed"] = bed_mean(result.average_feed)
     return {**out, **{key: result.diagnostics[key] for key in keys if key in result.diagnostics}}
 
 
@@ -425,11 +455,11 @@ _SYMBOLS = {"Gamma": r"$\Gamma$", "sigma": r"$\sigma$"}
 
 def _panel_figure(results: Mapping[str, ChuteResult], path: Path, ncols: int,
                   caption: str) -> dict[str, Any]:
-    fig, axes = plots.panels(len(results), ncols=ncols)
+    fig, axes = plots.panels(len(results), ncols=ncols,
+                             title=_named(case_label(path.parent), caption))
     for (label, result), ax in zip(results.items(), axes):
         title = re.sub(r"\b(Gamma|sigma)\b", lambda m: _SYMBOLS[m.group(1)], label)
         plots.chute_distributions(result, ax=ax, title=title)
-    fig.suptitle(caption, fontsize="medium")
     plots.save(fig, path)
     return {label: {"mean_diameter_base": float(r.mean_diameter[0]),
                     "mean_diameter_surface": float(r.mean_diameter[-1])}
@@ -447,7 +477,7 @@ def chute_panels(out: Path, runs: Mapping[str, tuple], constraint: str, cells: i
     for label, (classes, gamma) in runs.items():
         results[label] = solve_steady(classes, None, Gamma=gamma, constraint=constraint,
                                       cells=cells)
-        results[label].parameters[FIGURE_TITLE] = label
+        results[label].parameters[FIGURE_TITLE] = _named(case_label(out), label)
         stem = _stem(label)
         save_result(results[label], out / f"{stem}.npz")
         write_chute_csv(results[label], out / f"{stem}.csv")
@@ -460,9 +490,12 @@ def lognormal_sweep_figure(case: Path, out: Path, parameter: str, values: Sequen
                            caption: str) -> dict[str, Any]:
     """Figures 4 and 5: sweep the one-profile case ``case`` (chute_lognormal) over one
     parameter into ``out/sweep`` (:func:`fipy_seg.apps.sweep.run_sweep`), then one c(z, a)
-    panel per point. ``RuntimeError`` naming the failed points if any failed."""
+    panel per point; the points' warnings join the running case's
+    (:func:`fipy_seg.apps.cases.report_warnings`). ``RuntimeError`` naming the failed
+    points if any failed."""
     report = run_sweep(case, {parameter: list(values)}, out / "sweep", fixed=fixed,
                        executor=executor, workers=workers)
+    report_warnings(report.warnings)
     if report.failed:
         raise RuntimeError(f"sweep points failed: {report.errors}")
     results = {f"{parameter} = {float(row[parameter]):g}":

@@ -10,11 +10,12 @@ A case (a script in ``cases/``) defines
 and ends with ``if __name__ == "__main__": main(sys.modules[__name__])``. :func:`main` gives
 every case the same command line (``--help`` lists the parameters with units and defaults;
 ``--set name=value`` overrides one, its value checked against the parameter's type and
-range before anything runs), runs it with BLAS on one thread (:func:`one_blas_thread`),
-captures the warnings a run raises, and writes ``out/summary.json`` (the parameters, the
-headline numbers, the warnings in full with what each means for the result, the files
-written, the wall time and the versions). It prints one line per case, and one line in plain
-words per kind of warning the run raised (:data:`WARNING_MEANINGS`).
+range before anything runs), runs it in :func:`case_run` (BLAS on one thread, the warnings
+caught, the case known by name to the figures it draws), and writes ``out/summary.json``
+(the parameters, the headline numbers, the warnings in full with what each means for the
+result, the files written, the wall time and the versions). It prints one line per case,
+and one line in plain words per kind of warning the run raised (:data:`WARNING_MEANINGS`).
+Each point of a sweep runs in :func:`case_run` too.
 
 Parameter names: an input that describes the problem carries its unit in its name
 (``width_m``, ``delta_m``, ``D_m2_s``, ``feed_rate_kg_s``, ``diameters_mm``, ``switch_s``);
@@ -37,9 +38,10 @@ import textwrap
 import time
 import warnings
 from collections import Counter
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from contextvars import ContextVar
+from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
 from types import ModuleType
@@ -322,10 +324,89 @@ def _source(w: warnings.WarningMessage) -> str:
     return f"{path.as_posix()}:{w.lineno}"
 
 
-def _warning_summary(caught: list[warnings.WarningMessage]) -> list[dict[str, Any]]:
+def warning_summary(caught: Iterable[warnings.WarningMessage]) -> list[dict[str, Any]]:
+    """Caught warnings as summary.json keeps them: one entry per category, message and
+    source, with its ``count`` and its ``meaning`` (:func:`warning_meaning`)."""
     counts = Counter((w.category.__name__, str(w.message), _source(w)) for w in caught)
     return [{"category": c, "message": m, "count": k, "source": where,
              "meaning": warning_meaning(c, m)} for (c, m, where), k in counts.items()]
+
+
+def merge_warnings(entries: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Entries of :func:`warning_summary` from several runs as one list: one entry per
+    category, message and source, the counts added and the ``points`` (where entries name
+    the sweep points that raised them) joined, in the order first met."""
+    merged: dict[tuple[str, str, str], dict[str, Any]] = {}
+    for entry in entries:
+        key = (entry["category"], entry["message"], entry["source"])
+        if key not in merged:
+            merged[key] = {**entry, "count": 0}
+            if "points" in entry:
+                merged[key]["points"] = []
+        merged[key]["count"] += entry["count"]
+        if "points" in entry:
+            merged[key]["points"] += [p for p in entry["points"]
+                                      if p not in merged[key]["points"]]
+    return list(merged.values())
+
+
+def warning_lines(entries: Sequence[Mapping[str, Any]]) -> list[str]:
+    """One line per kind of warning in ``entries`` (:func:`warning_summary`): how many, and
+    what it means for the result in plain words."""
+    meanings: Counter[str] = Counter()
+    for w in entries:
+        meanings[w["meaning"]] += w["count"]
+    return [textwrap.fill(f"[{count}x] {meaning}", width=100, initial_indent="  - ",
+                          subsequent_indent="    ") for meaning, count in meanings.items()]
+
+
+@dataclass
+class CaseRun:
+    """A case running (:func:`case_run`): its name, the folder it writes into, and after
+    the run the warnings it raised (:func:`warning_summary`, with those reported to it by
+    runs elsewhere: :func:`report_warnings`)."""
+
+    name: str
+    out: Path
+    warnings: list[dict[str, Any]] = field(default_factory=list)
+
+
+_RUNNING: ContextVar[CaseRun | None] = ContextVar("running_case", default=None)
+
+
+def running_case() -> CaseRun | None:
+    """The case whose run is under way here (:func:`case_run`), or None."""
+    return _RUNNING.get()
+
+
+@contextmanager
+def case_run(name: str, out: str | PathLike) -> Iterator[CaseRun]:
+    """Run a case's code in the block: BLAS on one thread (:func:`one_blas_thread`), every
+    warning caught (none reaches the terminal: the caller says what they mean, once) and
+    the case known by name (:func:`running_case`: its figures are titled with it). After
+    the block the yielded :class:`CaseRun` holds the warnings, merged with those
+    :func:`report_warnings` passed on while it ran. The cases (:func:`run_case`) and each
+    point of a sweep (:func:`fipy_seg.apps.sweep.run_point`) run this way."""
+    run = CaseRun(name, Path(out))
+    token = _RUNNING.set(run)
+    try:
+        with one_blas_thread(), warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                yield run
+            finally:
+                run.warnings = merge_warnings([*warning_summary(caught), *run.warnings])
+    finally:
+        _RUNNING.reset(token)
+
+
+def report_warnings(entries: Iterable[Mapping[str, Any]]) -> None:
+    """Pass warnings caught elsewhere (a sweep's points, each in its own :func:`case_run`)
+    on to the case running here, so that its summary counts and explains them; outside a
+    case's run they stay where they were caught."""
+    run = running_case()
+    if run is not None:
+        run.warnings += [dict(entry) for entry in entries]
 
 
 @contextmanager
@@ -388,12 +469,11 @@ def run_case(module: ModuleType, argv: Sequence[str] | None = None,
         print(f"{name}: error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
     start = time.perf_counter()
-    with abort_on_error(), one_blas_thread(), warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with abort_on_error(), case_run(name, args.out) as run:
         args.out.mkdir(parents=True, exist_ok=True)
         summary = module.run(args.out, **params)
     record = {"case": name, "parameters": params, "summary": summary,
-              "warnings": _warning_summary(caught), "files": _files(args.out),
+              "warnings": run.warnings, "files": _files(args.out),
               "wall_time_s": round(time.perf_counter() - start, 3),
               "versions": versions()}
     if is_root():
@@ -413,13 +493,7 @@ def summary_text(record: Mapping[str, Any], out: Path) -> str:
     warn = (f"; {n_warn} warning{'s' * (n_warn != 1)}, explained below (in full in "
             f"{out / SUMMARY})" if n_warn else "")
     lines = [f"{record['case']}: {record['wall_time_s']:.1f} s, wrote {out}/ ({files}){warn}"]
-    meanings = Counter()
-    for w in record["warnings"]:
-        meanings[w["meaning"]] += w["count"]
-    for meaning, count in meanings.items():
-        lines.append(textwrap.fill(f"[{count}x] {meaning}", width=100, initial_indent="  - ",
-                                   subsequent_indent="    "))
-    return "\n".join(lines)
+    return "\n".join(lines + warning_lines(record["warnings"]))
 
 
 def main(module: ModuleType, argv: Sequence[str] | None = None) -> None:

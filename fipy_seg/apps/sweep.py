@@ -17,6 +17,11 @@ replaces its own row.
   runs in ``<id>.partial/`` and is renamed into place only when it succeeds, so an
   interrupted or failed point leaves no folder that looks finished (and is run again next
   time).
+* **Each point runs as a case does** (:func:`~fipy_seg.apps.cases.case_run`): BLAS on one
+  thread in every worker (a pool of one process per core would otherwise start a BLAS
+  thread per core in each), and its warnings caught, kept in its ``summary.json`` with
+  what each means for the result, and counted once for the sweep
+  (:meth:`SweepReport.warning_text`) instead of printed by every worker.
 * **Executors**, all through :class:`concurrent.futures.Executor`: ``"process"`` (a local
   process pool, the default), ``"serial"`` (one by one in this process) and ``"dask"`` (a
   Dask ``distributed`` cluster at ``address``, or a local one;
@@ -63,12 +68,15 @@ from tqdm.auto import tqdm
 
 from fipy_seg.apps.cases import (
     Parameter,
+    case_run,
     check_parameter,
     defaults,
     find_case,
     literal,
     load_case,
+    merge_warnings,
     split_assignment,
+    warning_lines,
 )
 from fipy_seg.base.atomic import atomic_path
 from fipy_seg.base.checks import integer, optional
@@ -162,7 +170,9 @@ def parse_grid(items: Sequence[str], parameters: Mapping[str, Parameter]
 @dataclass
 class SweepReport:
     """What a sweep did: its points' index rows (one per point, in grid order), the counts,
-    and the rows that earlier sweeps into the same folder left in the index."""
+    the rows that earlier sweeps into the same folder left in the index, and the warnings
+    its points raised (:func:`~fipy_seg.apps.cases.merge_warnings`: one entry per kind,
+    counted, with the ``points`` that raised it; each point's ``summary.json`` has its own)."""
 
     out: Path
     rows: list[dict[str, Any]]
@@ -171,10 +181,28 @@ class SweepReport:
     failed: int = 0
     errors: dict[str, str] = field(default_factory=dict)
     earlier: list[dict[str, str]] = field(default_factory=list)
+    warnings: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def index(self) -> Path:
         return self.out / INDEX
+
+    def warning_text(self) -> str:
+        """The sweep's warnings for a reader, once: how many, in how many points, then one
+        line in plain words per kind (what it means for the results); empty without any."""
+        if not self.warnings:
+            return ""
+        count = sum(w["count"] for w in self.warnings)
+        points = {p for w in self.warnings for p in w["points"]}
+        head = (f"{count} warning{'s' * (count != 1)} in {len(points)} of {len(self.rows)} "
+                f"points, explained below (in full in each point's {SUMMARY})")
+        return "\n".join([head, *warning_lines(self.warnings)])
+
+    def add_warnings(self, pid: str, record: Mapping[str, Any]) -> None:
+        """Count the warnings a point's record holds (none in a record written before
+        points kept them)."""
+        tagged = [{**w, "points": [pid]} for w in record.get("warnings", [])]
+        self.warnings = merge_warnings([*self.warnings, *tagged])
 
     @property
     def index_rows(self) -> list[dict[str, Any]]:
@@ -238,9 +266,13 @@ def run_point(case_path: str, params: dict[str, Any], folder: str,
 
     The case writes into ``<folder>.partial``, which becomes ``folder`` when it succeeds;
     the returned record (also ``summary.json``) holds the case name, parameters, the case's
-    summary and the wall time. ``point.json`` (the case, ``point``: the grid values, by
-    default all of ``params``, and ``params``) is written first, so that even an unfinished
-    folder says what it holds. Runs in a worker: everything it needs is in its arguments.
+    summary, the warnings it raised (:func:`~fipy_seg.apps.cases.warning_summary`: each
+    with its count, source and meaning) and the wall time. ``point.json`` (the case,
+    ``point``: the grid values, by default all of ``params``, and ``params``) is written
+    first, so that even an unfinished folder says what it holds. Runs in a worker:
+    everything it needs is in its arguments; the case runs as a case does
+    (:func:`~fipy_seg.apps.cases.case_run`: BLAS on one thread, so that the workers of a
+    pool do not oversubscribe the cores, and no warning printed).
     """
     module = load_case(case_path)
     folder = Path(folder)
@@ -253,12 +285,13 @@ def run_point(case_path: str, params: dict[str, Any], folder: str,
     (partial / POINT).write_text(json.dumps(holds, indent=1))
     start = time.perf_counter()
     try:
-        summary = module.run(partial, **params)
+        with case_run(holds["case"], partial) as run:
+            summary = module.run(partial, **params)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
-    record = {"case": Path(case_path).stem, "parameters": _canonical(params),
-              "summary": _canonical(summary),
+    record = {"case": holds["case"], "parameters": _canonical(params),
+              "summary": _canonical(summary), "warnings": _canonical(run.warnings),
               "wall_time_s": round(time.perf_counter() - start, 3)}
     (partial / SUMMARY).write_text(json.dumps(record, indent=1))
     shutil.rmtree(folder, ignore_errors=True)
@@ -504,8 +537,10 @@ def run_sweep(case: str | PathLike, grid: Mapping[str, Sequence[Any]],
     -------
     SweepReport
         ``rows`` (this sweep's index rows, one dict per point, in grid order), counts
-        ran/skipped/failed and the error of each failed point. Failed points are recorded,
-        not raised; ``index.csv`` (the rows of earlier sweeps into ``out`` merged with these,
+        ran/skipped/failed, the error of each failed point and the warnings the points
+        raised (:meth:`SweepReport.warning_text` says what they mean, once; no warning is
+        printed as it is raised). Failed points are recorded, not raised; ``index.csv``
+        (the rows of earlier sweeps into ``out`` merged with these,
         :attr:`SweepReport.index_rows`) is rewritten atomically as points finish.
 
     Raises
@@ -552,6 +587,7 @@ def _sweep(out: Path, path: Path, points: list[dict], ids: list[str], base: dict
         saved = _done(out / pid, path.stem, point, params)
         if saved is not None:
             report.rows[k] = _row(pid, point, "done", saved)
+            report.add_warnings(pid, saved)
             report.skipped += 1
         else:
             _check_folder(out / pid, point)
@@ -566,6 +602,7 @@ def _sweep(out: Path, path: Path, points: list[dict], ids: list[str], base: dict
                 report.failed += 1
             else:
                 report.rows[k] = _row(ids[k], points[k], "done", outcome)
+                report.add_warnings(ids[k], outcome)
                 report.ran += 1
             bar.update(1)
             _write_index(report)

@@ -122,10 +122,11 @@ def chute_distributions(result: ChuteResult, depths: Sequence[float] = DEPTHS, a
     return ax
 
 
-def chute_layer_averages(result: ChuteResult, axes=None):
+def chute_layer_averages(result: ChuteResult, axes=None, title: str | None = None):
     """The paper's figure 3: top- and bottom-half averages (eq. 3.10) with f(a) (left), and
     the mean diameter against depth (right)."""
-    if axes is None:
+    own = axes is None
+    if own:
         fig, axes = plt.subplots(1, 2, figsize=(7.6, 3.4), width_ratios=(2.2, 1),
                                  layout="constrained")
     ax, side = axes
@@ -143,6 +144,7 @@ def chute_layer_averages(result: ChuteResult, axes=None):
     side.set_xlabel(r"$\langle a\rangle / d_0$")
     side.set_ylabel(r"$z / \delta$")
     side.set_ylim(-1, 0)
+    _title(ax.figure, result, title, own)
     return axes
 
 
@@ -232,14 +234,15 @@ def deposit_diameters(result: LayerResult, ax=None, title: str | None = None):
 
 def deposit_sizes(result: LayerResult, title: str | None = None):
     """What a polydisperse deposit is made of along the layer: :func:`deposit_diameters`
-    above, the segregation index against the feed below."""
+    above, below the segregation index against the feed entering at the result's time
+    (:attr:`~fipy_seg.results.result.LayerResult.current_feed`)."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 4.8), sharex=True,
                                       height_ratios=(1.6, 1.0), layout="constrained")
     deposit_diameters(result, ax=top)
     top.set_xlabel("")
     index = result.deposit_statistics.segregation_index
     bottom.plot(result.along_over_length, index, color="k")
-    bottom.set_ylabel("segregation index")
+    bottom.set_ylabel("segregation index\nagainst the feed")
     bottom.set_ylim(0, max(0.05, 1.1 * float(index.max())))
     bottom.set_xlabel(_along_label(result))
     _title(fig, result, title, own=True)
@@ -325,13 +328,17 @@ def overview(result: Result, title: str | None = None):
     return heap_deposit(result, title=title).figure
 
 
-def panels(count: int, ncols: int = 2, size: tuple[float, float] = (4.2, 3.3)):
-    """A figure with ``count`` panels; returns (figure, flat list of axes)."""
+def panels(count: int, ncols: int = 2, size: tuple[float, float] = (4.2, 3.3),
+           title: str | None = None):
+    """A figure with ``count`` panels, titled ``title`` (the panels are the caller's to
+    title); returns (figure, flat list of axes)."""
     nrows = int(np.ceil(count / ncols))
     fig, axes = plt.subplots(nrows, ncols, figsize=(size[0] * ncols, size[1] * nrows),
                              squeeze=False, layout="constrained")
     for ax in axes.ravel()[count:]:
         ax.set_visible(False)
+    if title:
+        fig.suptitle(title, fontsize="medium")
     return fig, list(axes.ravel()[:count])
 
 

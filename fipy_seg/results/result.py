@@ -52,6 +52,15 @@ def mixture_diagnostics(phi: NDArray) -> dict[str, Any]:
     return out
 
 
+def segregation_index(phi: NDArray, reference: NDArray) -> NDArray:
+    """(1/2) sum_i |phi_i - f_i| over the classes (axis 0): 0 where the mixtures ``phi``
+    (n, ...) are the ``reference`` fractions f (shape (n,), or (n, ...) broadcasting
+    against ``phi`` from the left), 1 where they hold none of f's classes."""
+    f = np.asarray(reference, dtype=float)
+    f = f.reshape(f.shape + (1,) * (np.ndim(phi) - f.ndim))
+    return 0.5 * np.abs(phi - f).sum(axis=0)
+
+
 def class_name(diameter: float, unit: str) -> str:
     """The name of a size class in every output (CSV columns, NPZ, VTU arrays): ``1.5mm`` for
     diameters in metres, ``a0.75`` for diameters in units of d0 (the chute)."""
@@ -73,8 +82,8 @@ class SizeStatistics:
     d_mean : ndarray
         Volume-weighted mean diameter sum_i a_i c_i.
     segregation_index : ndarray
-        (1/2) sum_i |c_i - f_i| against the feed (or overall) fractions f: 0 where the
-        mixture is as fed, 1 where it holds none of the feed's classes.
+        (1/2) sum_i |c_i - f_i| (:func:`segregation_index`) against the reference fractions
+        f: 0 where the mixture is as fed, 1 where it holds none of the feed's classes.
     """
 
     d10: NDArray
@@ -87,13 +96,16 @@ class SizeStatistics:
     DIAMETERS: ClassVar[tuple[str, ...]] = ("d10", "d50", "d90", "d32", "d_mean")
 
     @classmethod
-    def of(cls, classes: SizeClasses, phi: NDArray) -> "SizeStatistics":
-        """The statistics of the mixtures phi (n, ...)."""
-        f = classes.fractions.reshape((-1,) + (1,) * (phi.ndim - 1))
+    def of(cls, classes: SizeClasses, phi: NDArray, reference: NDArray | None = None
+           ) -> "SizeStatistics":
+        """The statistics of the mixtures phi (n, ...), the segregation index against
+        ``reference`` (fractions (n,) or one set per mixture, (n, ...); default the classes'
+        own: the feed or overall fractions)."""
         return cls(d10=classes.quantile(phi, 0.1), d50=classes.quantile(phi, 0.5),
                    d90=classes.quantile(phi, 0.9), d32=classes.sauter(phi),
                    d_mean=np.tensordot(classes.diameters, phi, axes=1),
-                   segregation_index=0.5 * np.abs(phi - f).sum(axis=0))
+                   segregation_index=segregation_index(
+                       phi, classes.fractions if reference is None else reference))
 
     def arrays(self, metres: bool = True) -> dict[str, NDArray]:
         """Named arrays as in every output: diameters in mm (``d50_mm``), or in d0 for a
@@ -137,10 +149,14 @@ class Bed:
 
     r_over_R = x_over_L
 
+    def layer_volumes(self, measure: NDArray) -> NDArray:
+        """Volume of each class in each layer (n, layers), for cell widths times the area
+        measure ``measure`` (nx,) (dx per unit gap, r dr per radian)."""
+        return np.einsum("nlx,lx,x->nl", self.phi, self.thickness, measure)
+
     def volume(self, measure: NDArray) -> NDArray:
-        """Volume of each class in the bed (n,), for cell widths times the area measure
-        ``measure`` (nx,) (dx per unit gap, r dr per radian)."""
-        return np.einsum("nlx,lx,x->n", self.phi, self.thickness, measure)
+        """Volume of each class in the bed (n,), as :meth:`layer_volumes`."""
+        return self.layer_volumes(measure).sum(axis=1)
 
 
 @dataclass(kw_only=True)
@@ -209,20 +225,30 @@ class Result:
         return self.classes.sauter(self.phi)
 
     @property
-    def segregation_index(self) -> NDArray:
-        """(1/2) sum_i |phi_i - f_i| in every cell: 0 where the mixture is as fed (or as
-        overall), up to 1 where it holds none of its share."""
-        f = self.classes.fractions.reshape((-1,) + (1,) * (self.phi.ndim - 1))
-        return 0.5 * np.abs(self.phi - f).sum(axis=0)
+    def reference_fractions(self) -> NDArray:
+        """The fractions (n,) the segregation index of ``phi`` is measured against: the
+        overall fractions of a chute, the feed of a heap or cone (for a feed that changes,
+        the feed entering at the result's time: :attr:`LayerResult.current_feed`)."""
+        return self.classes.fractions
 
-    def cell_data(self, phi: NDArray | None = None) -> dict[str, NDArray]:
+    @property
+    def segregation_index(self) -> NDArray:
+        """(1/2) sum_i |phi_i - f_i| in every cell against :attr:`reference_fractions`: 0
+        where the mixture is as fed (or as overall), up to 1 where it holds none of its
+        share."""
+        return segregation_index(self.phi, self.reference_fractions)
+
+    def cell_data(self, phi: NDArray | None = None, reference: NDArray | None = None
+                  ) -> dict[str, NDArray]:
         """Named cell arrays of the result (or of one frame ``phi``), in the grid's order,
         as exported for ParaView. Names carry their units.
 
         One volume fraction per class (``c_<class>``: ``c_1mm``; ``c_a0.5`` for the chute),
         the size statistics of :class:`SizeStatistics` (``d10_mm``, ``d50_mm``, ``d90_mm``,
         ``d32_mm``, ``d_mean_mm``; chute ``d50_over_d0`` ...), the segregation index
-        (1/2) sum_i |c_i - f_i|, the mean velocity
+        (1/2) sum_i |c_i - f_i| against ``reference`` (fractions (n,): for a frame of a heap
+        or cone, the feed entering at its time; default :attr:`reference_fractions`), the
+        mean velocity
         (``velocity_m_s``; chute ``velocity_over_us``) as 3-vectors in the x-y plane of the
         mesh (y across the layer), and each class's percolation velocity across the layer,
         positive upwards (``w_p_1mm_m_s``; chute ``w_p_a0.5_D_over_delta``), a scalar.
@@ -232,7 +258,8 @@ class Result:
         metres = self.grid.unit == "m"
         v_unit, wp_unit = ("_m_s", "_m_s") if metres else ("_over_us", "_D_over_delta")
         data = {f"c_{name}": flat[i] for i, name in enumerate(self.class_names)}
-        data.update(SizeStatistics.of(self.classes, flat).arrays(metres))
+        reference = self.reference_fractions if reference is None else reference
+        data.update(SizeStatistics.of(self.classes, flat, reference).arrays(metres))
         cells = flat.shape[1]
         vel = np.zeros((cells, 3))
         vel[:, :2] = self.grid.velocity.T
@@ -345,14 +372,139 @@ class LayerResult(Result):
 
     @property
     def deposit_statistics(self) -> SizeStatistics:
-        """d10, d50, d90, d32, mean diameter [m] and segregation index of the deposit along
-        the layer, each shape (nx,)."""
-        return SizeStatistics.of(self.classes, self.deposit)
+        """d10, d50, d90, d32, mean diameter [m] and segregation index (against the
+        :attr:`current_feed`) of the deposit along the layer, each shape (nx,)."""
+        return SizeStatistics.of(self.classes, self.deposit, self.current_feed)
+
+    # -- the feed each part of the deposit was laid from ----------------------------------
+    @property
+    def _feed_varies(self) -> bool:
+        """Whether the feed's composition or rate was a function of time (the record says)."""
+        return bool(self.parameters.get("time_dependent_feed", False))
+
+    def _cumulative_fed(self) -> NDArray | None:
+        """Volume of each class fed from the first frame of the history to each frame,
+        (frames, n), or None when the history cannot tell (no history in time, or a bed
+        whose layers do not start and end on its frames).
+
+        What was fed by then is what the bed holds by then plus what the flowing layer
+        gained: the scheme conserves volume to its ``conservation_error`` (1e-11 measured),
+        so this is the controller's own integral of the feed, interval by interval. Bed
+        layers run between output times, where the history has its frames. The whole must
+        be the run's recorded ``fed_volume`` to :data:`FED_AGREEMENT` (else None).
+        """
+        if self.history is None or self.history_name != "t":
+            return None
+        times = np.asarray(self.history_axis, dtype=float)
+        frames = self.history.reshape(times.size, self.classes.n, -1)
+        gained = frames @ self.grid.volumes
+        laid = np.zeros_like(gained)
+        if self.bed is not None:
+            at = _frame_indices(times, self.bed.time)
+            if at is None:
+                return None
+            # each layer counts from the frame at its end on
+            ended = np.arange(times.size)[:, None] >= at[None, 1:]
+            laid = ended @ self.bed.layer_volumes(self.base_measure).T
+        fed = laid - laid[0] + gained - gained[0]
+        recorded = np.asarray(self.diagnostics.get("fed_volume") or (), dtype=float)
+        # a bed or history that is not the run's own (replaced, edited) fails to account
+        # for what the controller fed
+        if recorded.size != fed.shape[1] or \
+                np.abs(fed[-1] - recorded).sum() > FED_AGREEMENT * recorded.sum():
+            return None
+        return fed
+
+    @property
+    def average_feed(self) -> NDArray:
+        """The run's feed averaged over time, weighted by the volume fed (n,): the fed volume
+        of each class (``diagnostics["fed_volume"]``) over their sum; the feed itself when it
+        does not change (or nothing was fed)."""
+        fed = np.asarray(self.diagnostics.get("fed_volume") or (), dtype=float)
+        if not self._feed_varies or fed.size != self.classes.n or fed.sum() <= 0:
+            return self.classes.fractions
+        return fed / fed.sum()
+
+    def frame_feed(self) -> NDArray:
+        """The feed entering at each frame of the history (n, frames): what was fed between
+        the frame before and this one (the first frame: the feed at t = 0), or, for an
+        interval that fed nothing (a pause), the feed entering before it. Without a
+        history in time, or with a bed the history cannot account for, every frame gets
+        :attr:`average_feed`; a feed that does not change is the feed at every frame."""
+        frames = 0 if self.history is None else len(self.history)
+        fed = self._cumulative_fed() if self._feed_varies else None
+        if fed is None:
+            return np.repeat(self.average_feed[:, None], frames, axis=1)
+        shares, fed_some = _compositions(np.diff(fed, axis=0), fed[-1].sum())
+        out = [self.classes.fractions]
+        for share, some in zip(shares, fed_some):
+            out.append(share if some else out[-1])
+        return np.array(out).T
+
+    @property
+    def current_feed(self) -> NDArray:
+        """The feed entering at the result's time (n,), which the deposit along the layer and
+        the flowing layer are measured against: the feed of a steady state or of a feed that
+        does not change; for one that changes, the feed of the last frame
+        (:meth:`frame_feed`; without a history, :attr:`average_feed`)."""
+        frames = self.frame_feed()
+        return frames[:, -1] if frames.shape[1] else self.average_feed
+
+    @property
+    def reference_fractions(self) -> NDArray:
+        """:attr:`current_feed`."""
+        return self.current_feed
+
+    def layer_feed(self, bed: Bed | None = None) -> NDArray:
+        """The feed each layer of ``bed`` (default the result's own, else its
+        :meth:`steady_bed`) was laid from, (n, layers): what was fed while the layer was laid
+        (a layer laid while nothing was fed: the feed entering before it). A feed that does
+        not change is the feed of every layer; a layer whose start and end are not frames
+        of the history (or a run without one) gets :attr:`average_feed`."""
+        bed = bed if bed is not None else (self.bed or self.steady_bed())
+        layers = bed.thickness.shape[0]
+        fed = self._cumulative_fed() if self._feed_varies else None
+        at = None if fed is None else _frame_indices(np.asarray(self.history_axis), bed.time)
+        if at is None:
+            return np.repeat(self.average_feed[:, None], layers, axis=1)
+        shares, fed_some = _compositions(fed[at[1:]] - fed[at[:-1]], fed[-1].sum())
+        return np.where(fed_some[None, :], shares.T, self.frame_feed()[:, at[:-1]])
 
     def deposit_average(self) -> NDArray:
         """Deposit averaged over the base area, shape (n,); equals the feed at steady state."""
         w = self.base_measure
         return self.deposit @ (w / w.sum())
+
+
+FED_AGREEMENT = 1e-6
+"""How closely the volume a history and bed account for must match a run's recorded
+``fed_volume`` (relative to it) for :meth:`LayerResult.frame_feed` and
+:meth:`LayerResult.layer_feed` to use them (measured: 1e-11 on a run's own)."""
+
+FED_NOTHING = 1e-9
+"""An interval of a run fed nothing when it fed less than this share of the run's whole
+fed volume (the inventory differences that measure it round off at 1e-16 of the layer's
+volume, so a pause reads as nothing, not as noise of some composition)."""
+
+
+def _frame_indices(frames: NDArray, times: NDArray) -> NDArray | None:
+    """The index of the frame at each of ``times`` (to 1e-9 of the time, relative), or None
+    if one of them is no frame's time."""
+    at = np.clip(np.searchsorted(frames, times), 0, frames.size - 1)
+    below = np.maximum(at - 1, 0)
+    near = np.where(np.abs(frames[below] - times) < np.abs(frames[at] - times), below, at)
+    tol = 1e-9 * np.maximum(1.0, np.abs(times))
+    return near if np.all(np.abs(frames[near] - times) <= tol) else None
+
+
+def _compositions(fed: NDArray, total: float) -> tuple[NDArray, NDArray]:
+    """The volume fractions of what was fed in each interval, ``fed`` (intervals, n), and
+    whether the interval fed anything (more than :data:`FED_NOTHING` of ``total``, the
+    run's whole fed volume); an interval that fed nothing has zero fractions."""
+    fed = np.clip(fed, 0.0, None)
+    amount = fed.sum(axis=1)
+    fed_some = amount > FED_NOTHING * total
+    return fed / np.where(fed_some, amount, 1.0)[:, None], fed_some
 
 
 @dataclass(kw_only=True)

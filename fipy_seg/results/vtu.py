@@ -58,14 +58,23 @@ def export_result(result: Result, path: str | PathLike, history: bool = True) ->
     layer): ``<path>.vtu``, or with a history (and ``history``) a ``<path>.pvd`` index plus
     one VTU per saved frame. Returns the files written (an index
     last). A run that streamed its series while it went passes ``history=False``: one copy
-    of each series."""
+    of each series. Each frame's ``segregation_index`` is measured against the feed entering
+    at its time (:meth:`~fipy_seg.results.result.LayerResult.frame_feed`)."""
     mesh = result.grid.meshio()
     if result.history is None or not history:
         return [write_vtu(with_suffix(path, ".vtu"), mesh, result.cell_data())]
-    writer = SeriesWriter(path, mesh, lambda phi: result.cell_data(phi))
-    for t, phi in zip(result.history_axis, result.history):
-        writer.write(t, phi)
+    writer = SeriesWriter(path)
+    for t, phi, feed in zip(result.history_axis, result.history, _frame_references(result)):
+        writer.write_frame(t, mesh, result.cell_data(phi, feed))
     return writer.files
+
+
+def _frame_references(result: Result) -> NDArray:
+    """The fractions each frame of a result's history is measured against (frames, n): the
+    feed entering at its time for a heap or cone, the overall fractions of a chute."""
+    if isinstance(result, LayerResult):
+        return result.frame_feed().T
+    return np.repeat(result.reference_fractions[None, :], len(result.history), axis=0)
 
 
 # -- heaps and cones in lab coordinates --------------------------------------------------
@@ -117,10 +126,19 @@ def bed_boundaries(bed: Bed) -> NDArray:
 
 
 def bed_data(result: LayerResult, bed: Bed) -> dict[str, NDArray]:
-    """Cell arrays of a bed section (layers x columns, field order)."""
+    """Cell arrays of a bed section (layers x columns, field order); each layer's
+    ``segregation_index`` against the feed it was laid from
+    (:meth:`~fipy_seg.results.result.LayerResult.layer_feed`). The cells of a layer laid
+    while nothing was fed (zero thickness, no grains) have NaN size statistics."""
     flat = bed.phi.reshape(result.classes.n, -1)
     data = {f"c_{name}": flat[i] for i, name in enumerate(result.class_names)}
-    data.update(SizeStatistics.of(result.classes, flat).arrays())
+    feed = np.repeat(result.layer_feed(bed), bed.phi.shape[2], axis=1)
+    empty = ~(bed.thickness > 0).ravel()
+    with np.errstate(invalid="ignore", divide="ignore"):     # 0/0 in the empty cells
+        statistics = SizeStatistics.of(result.classes, flat, feed).arrays()
+    for values in statistics.values():
+        values[empty] = np.nan
+    data.update(statistics)
     mid = 0.5 * (bed.time[1:] + bed.time[:-1])
     data["deposited_at_s"] = np.repeat(mid, bed.phi.shape[2])
     return data
@@ -164,14 +182,19 @@ class _Stack:
                                                   cols))
 
 
-def _bed_stack(result: LayerResult, bed: Bed | None, layers: int | None = None) -> _Stack:
-    """The first ``layers`` layers of ``bed`` (default all; None: no bed) as a stack."""
+    def first(self, rows: int) -> "_Stack":
+        """The stack's lowest ``rows`` rows of cells."""
+        cells = rows * self.thickness.shape[1]
+        return _Stack(self.edges, self.base, self.thickness[:rows],
+                      {k: v[:cells] for k, v in self.data.items()})
+
+
+def _bed_stack(result: LayerResult, bed: Bed | None) -> _Stack:
+    """The layers of ``bed`` (None: no bed) as a stack."""
     edges, nx = result.grid.edges[0], result.grid.shape[1]
     if bed is None:
         return _Stack(edges, np.zeros(nx), np.zeros((0, nx)), {})
-    thickness = bed.thickness[:layers]
-    return _Stack(edges, np.zeros(nx), thickness,
-                  {k: v[:thickness.size] for k, v in bed_data(result, bed).items()})
+    return _Stack(edges, np.zeros(nx), bed.thickness, bed_data(result, bed))
 
 
 def _lab_vectors(data: Mapping[str, NDArray], angle: float) -> dict[str, NDArray]:
@@ -186,11 +209,13 @@ def _lab_vectors(data: Mapping[str, NDArray], angle: float) -> dict[str, NDArray
     return out
 
 
-def _layer_stack(result: LayerResult, base: NDArray, phi: NDArray, angle: float) -> _Stack:
+def _layer_stack(result: LayerResult, base: NDArray, phi: NDArray, feed: NDArray,
+                 angle: float) -> _Stack:
     """The flowing layer with the state ``phi`` at its true thickness on the heights
-    ``base`` (the bed's top), carrying the view arrays (:func:`_view_arrays`)."""
+    ``base`` (the bed's top), carrying the view arrays (:func:`_view_arrays`), its
+    segregation index against ``feed`` (n,), the feed entering at its time."""
     dz = result.grid.widths(1)
-    data = _lab_vectors(_view_arrays(result.cell_data(phi), result.classes.n), angle)
+    data = _lab_vectors(_view_arrays(result.cell_data(phi, feed), result.classes.n), angle)
     return _Stack(result.grid.edges[0], base, np.repeat(dz[:, None], base.size, axis=1), data)
 
 
@@ -231,8 +256,9 @@ def export_layer_views(result: LayerResult, path: str | PathLike,
     boundaries, with the flowing layer on top of it at its true thickness
     (``<path>_lab.vtu``). For a cone, the bed and the layer revolved through ``turn``
     radians in ``segments`` pieces (``<path>_bed3d.vtu``, ``<path>_layer3d.vtu``, on a grid
-    of at most :data:`VIEW_CELLS` cells; arrays: :func:`_view_arrays`). Returns the files
-    written.
+    of at most :data:`VIEW_CELLS` cells; arrays: :func:`_view_arrays`). The bed's
+    ``segregation_index`` is measured against the feed each layer was laid from, the
+    layer's against the feed entering at the result's time. Returns the files written.
     """
     _check_view(angle, segments)
     bed = bed if bed is not None else (result.bed or result.steady_bed())
@@ -245,7 +271,7 @@ def export_layer_views(result: LayerResult, path: str | PathLike,
     ldata = _view_arrays(result.cell_data(), result.classes.n)
     files = [write_vtu(base.with_name(base.name + "_layer_x10.vtu"), thick, ldata)]
     bed_stack = _bed_stack(result, bed)
-    layer = _layer_stack(result, bed_stack.top, result.phi, angle)
+    layer = _layer_stack(result, bed_stack.top, result.phi, result.current_feed, angle)
     for stack, suffix in ((bed_stack, "_bed.vtu"), (layer, "_lab.vtu")):
         files.append(write_vtu(base.with_name(base.name + suffix), stack.section(angle),
                                stack.data))
@@ -294,27 +320,31 @@ def export_lab_series(result: LayerResult, *, path: str | PathLike,
     ``record=True``): its flowing layer at earlier times is not known.
 
     Cell arrays: those of the views (:func:`_view_arrays`: at most :data:`VIEW_CLASSES`
-    concentrations ``c_...``, the size statistics in mm, ``segregation_index``),
-    ``velocity_m_s`` [m/s] in lab components (zero in the bed), ``deposited_at_s`` [s]
-    (NaN in the flowing layer) and ``flowing``.
+    concentrations ``c_...``, the size statistics in mm, ``segregation_index``: in the bed
+    against the feed each layer was laid from, in the flowing layer against the feed
+    entering at the frame's time), ``velocity_m_s`` [m/s] in lab components (zero in the
+    bed), ``deposited_at_s`` [s] (NaN in the flowing layer) and ``flowing``.
     """
     _check_view(angle, segments)
     if result.history is not None:
         bed = bed if bed is not None else result.bed
         times, states = np.asarray(result.history_axis, dtype=float), result.history
+        feeds = _frame_references(result)
     elif "transient" not in str(result.parameters.get("solve", "")):
         bed = bed if bed is not None else result.steady_bed()
         times, states = bed.time[1:], [result.phi] * (bed.time.size - 1)
+        feeds = [result.current_feed] * len(states)
     else:
         raise ValueError("a lab-frame series needs the flowing layer at each frame: solve the "
                          "transient with record=True (its history)")
     ends = np.empty(0) if bed is None else bed.time[1:]
     revolved = segments is not None and result.grid.axisymmetric
+    deposited = _bed_stack(result, bed)
     writer = SeriesWriter(path)
-    for t, phi in zip(times, states):
+    for t, phi, feed in zip(times, states, feeds):
         layers = int(np.searchsorted(ends, t + 1e-9 * max(1.0, abs(t)), side="right"))
-        below = _bed_stack(result, bed, layers)
-        layer = _layer_stack(result, below.top, phi, angle)
+        below = deposited.first(layers)
+        layer = _layer_stack(result, below.top, phi, feed, angle)
         # the flowing layer has not been deposited: every frame lists the array (its first
         # frames may have no bed)
         layer.data["deposited_at_s"] = np.full(layer.thickness.size, np.nan)
@@ -359,7 +389,8 @@ def _block_means(data: Mapping[str, NDArray], weight: NDArray, rows: NDArray,
         v = np.asarray(values, float).reshape(weight.shape + np.shape(values)[1:])
         w = weight.reshape(weight.shape + (1,) * (v.ndim - 2))
         t = total.reshape(total.shape + (1,) * (v.ndim - 2))
-        summed = block_sum(v * w)
+        # an empty cell (NaN statistics, no volume) adds nothing
+        summed = block_sum(np.where(w > 0, v * w, 0.0))
         # a block of no volume (the bed's layers while the feed paused) holds nothing
         mean = np.divide(summed, t, out=np.zeros(summed.shape), where=t > 0)
         out[name] = mean.reshape((-1,) + np.shape(values)[1:])
