@@ -127,6 +127,9 @@ def _cmd_sweep(args, rest) -> int:
                        workers=args.workers, address=args.address, progress=args.progress)
     print(f"{path.stem} sweep: {len(report.rows)} points, {report.ran} run, "
           f"{report.skipped} already done, {report.failed} failed; index: {report.index}")
+    text = report.warning_text()
+    if text:
+        print(text)
     for pid, error in report.errors.items():
         print(f"  {pid}: {error}", file=sys.stderr)
     return 1 if report.failed else 0
@@ -163,10 +166,10 @@ def _cmd_dem(args, rest) -> int:
     return 0
 
 
-DEM_FIELDS = ("depth", "box", "angle", "density", "contact", "contact_time", "youngs_modulus",
-              "poisson", "restitution", "friction", "base_diameter", "base", "base_size_range",
-              "sidewall_friction", "timestep", "settle_time",
-              "flow_time", "chunk_time", "dump_interval", "seed")
+DEM_FIELDS = ("depth", "box", "angle", "density", "densities", "contact", "contact_time",
+              "youngs_modulus", "poisson", "restitution", "friction", "base_diameter", "base",
+              "base_size_range", "sidewall_friction", "timestep", "settle_time", "flow_time",
+              "chunk_time", "dump_interval", "seed")
 """Inputs of a DEM chute that ``fipy-seg dem chute --set`` can change."""
 
 

@@ -99,7 +99,11 @@ class ChuteSetup:
     angle : float
         Chute inclination [degrees].
     density : float
-        Grain density [kg/m^3].
+        Grain density [kg/m^3] of the base and, unless ``densities`` says otherwise, of
+        every class.
+    densities : tuple of float or None
+        Grain density of each class [kg/m^3], in the order of ``classes`` (a mixture that
+        differs in density as well as size); None: every class at ``density``.
     contact : {"hooke", "hertz"}
         Contact law (module docstring).
     contact_time : float
@@ -132,6 +136,7 @@ class ChuteSetup:
     box: tuple[float, float] = (0.03, 0.03)
     angle: float = 27.0
     density: float = 2500.0
+    densities: tuple[float, ...] | None = None
     contact: str = "hooke"
     contact_time: float = 1e-3
     youngs_modulus: float = 5e6
@@ -160,6 +165,14 @@ class ChuteSetup:
         for name in ("depth", "density", "contact_time", "youngs_modulus", "settle_time",
                      "flow_time", "chunk_time", "dump_interval"):
             check.positive(name, getattr(self, name))
+        if self.densities is not None:
+            rho = np.asarray(self.densities, dtype=float).ravel()
+            if rho.size != a.size:
+                raise ValueError(f"densities must give one density per class ({a.size}), "
+                                 f"got {len(rho)}: {self.densities!r}")
+            for k, v in enumerate(rho.tolist()):
+                check.positive(f"densities[{k}] (class {a[k] * 1e3:.4g} mm)", v, "kg/m^3")
+            object.__setattr__(self, "densities", tuple(float(v) for v in rho))
         if len(self.box) != 2:
             raise ValueError(f"box must be (Lx, Ly), got {self.box!r}")
         for k, v in enumerate(self.box):
@@ -246,9 +259,27 @@ class ChuteSetup:
         return np.append(self.d_base, self.classes.diameters)
 
     @property
+    def class_densities(self) -> NDArray:
+        """Grain density of each class [kg/m^3] (``densities``, or ``density`` for all)."""
+        if self.densities is None:
+            return np.full(self.n, float(self.density))
+        return np.asarray(self.densities, dtype=float)
+
+    @property
+    def type_densities(self) -> NDArray:
+        """Densities of the atom types 1..n+1 (type 1 is the base) [kg/m^3]."""
+        return np.append(self.density, self.class_densities)
+
+    @property
+    def bulk_density(self) -> float:
+        """Volume-weighted mean grain density of the mixture [kg/m^3] (the lithostatic
+        pressure's rho_s)."""
+        return float(self.class_densities @ self.classes.fractions)
+
+    @property
     def masses(self) -> NDArray:
         """Masses of every atom type [kg]; the sidewalls' is infinite."""
-        m = self.density * np.pi / 6 * self.diameters**3
+        m = self.type_densities * np.pi / 6 * self.diameters**3
         return np.append(m, np.inf) if self.sidewall_friction is not None else m
 
     def lattice_base(self) -> tuple[NDArray, NDArray]:
@@ -334,6 +365,8 @@ class ChuteSetup:
         """The inputs as plain JSON-ready values (diameters in metres)."""
         out = {k: v for k, v in asdict(self).items() if k not in ("classes", "counts")}
         out["box"] = list(self.box)
+        if self.densities is not None:
+            out["densities"] = list(self.densities)
         if self.base_size_range is not None:
             out["base_size_range"] = list(self.base_size_range)
         out.update(diameters=self.classes.diameters.tolist(),
@@ -354,6 +387,8 @@ class ChuteSetup:
         for key in ("counts", "base_count", "dt", "t_c"):
             data.pop(key, None)
         data["box"] = tuple(data["box"])
+        if data.get("densities") is not None:
+            data["densities"] = tuple(data["densities"])
         if data.get("base_size_range") is not None:
             data["base_size_range"] = tuple(data["base_size_range"])
         return cls(classes=classes, **data)
@@ -490,7 +525,7 @@ def setup_deck(setup: ChuteSetup, restart: str) -> str:
         t = i + 2
         total += setup.counts[i]
         lines += [f"fix pts{t} all particletemplate/sphere {next(seeds)} atom_type {t} "
-                  f"density constant {setup.density:.10g} "
+                  f"density constant {setup.class_densities[i]:.10g} "
                   f"radius constant {setup.classes.diameters[i] / 2:.10g}",
                   f"fix pdd{t} all particledistribution/discrete {next(seeds)} 1 pts{t} 1.0",
                   f"fix ins{t} all insert/pack seed {next(seeds)} distributiontemplate pdd{t} "

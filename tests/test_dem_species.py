@@ -1,0 +1,55 @@
+"""DEM chutes of mixtures that differ in density as well as size (issue 22, item 4): the
+set-up's per-class densities reach the LIGGGHTS deck and the contact constants."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fipy_seg.dem.deck import ChuteSetup, contact_tables, setup_deck
+from fipy_seg.dem.presets import preset
+
+
+def _setup(**changes) -> ChuteSetup:
+    setup, _ = preset("tiny", diameters=(2e-3, 3e-3), fractions=(0.5, 0.5), **changes)
+    return setup
+
+
+def test_each_class_is_inserted_with_its_own_density():
+    setup = _setup(densities=(2500.0, 10000.0))
+    deck = setup_deck(setup, "stage0.restart")
+    templates = {line.split()[6]: line for line in deck.splitlines()
+                 if "particletemplate/sphere" in line}
+    assert "density constant 2500 radius constant 0.001" in templates["2"]
+    assert "density constant 10000 radius constant 0.0015" in templates["3"]
+    # the base keeps ``density``
+    assert "density constant 2500 " in templates["1"]
+    # masses, independent of the deck: rho pi d^3 / 6 per atom type (base, small, large)
+    expected = np.array([2500 * 3e-3**3, 2500 * 2e-3**3, 10000 * 3e-3**3]) * math.pi / 6
+    np.testing.assert_allclose(setup.masses, expected, rtol=1e-15)
+    assert setup.bulk_density == pytest.approx(6250.0, rel=1e-15)
+    # hooke stiffness follows the effective mass of each pair: heavy-heavy is 4x light-light
+    # at equal size (here: large-large against base-base, both 3 mm)
+    kn = contact_tables(setup)["kn"]
+    assert kn[2, 2] / kn[0, 0] == pytest.approx(4.0, rel=1e-12)
+
+
+def test_equal_densities_give_the_same_deck_as_none():
+    assert setup_deck(_setup(densities=(2500.0, 2500.0)), "r") == setup_deck(_setup(), "r")
+
+
+def test_densities_round_trip_through_the_record():
+    setup = _setup(densities=(2500.0, 7500.0))
+    again = ChuteSetup.from_dict(setup.to_dict())
+    assert again.densities == (2500.0, 7500.0)
+    assert again.to_dict() == setup.to_dict()
+
+
+@pytest.mark.parametrize("densities, match", [
+    ((2500.0,), r"one density per class \(2\), got 1"),
+    ((2500.0, -1.0), r"densities\[1\] \(class 3 mm\) must be a finite number > 0 \[kg/m\^3\]"),
+    ((2500.0, float("nan")), r"densities\[1\] \(class 3 mm\) must be a finite number"),
+])
+def test_bad_densities_are_refused_naming_the_class(densities, match):
+    with pytest.raises(ValueError, match=match):
+        _setup(densities=densities)
