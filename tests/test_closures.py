@@ -21,13 +21,14 @@ from fipy_seg.physics.closures import (
     JingInertial,
     LocalState,
     ShearDiffusion,
+    SizeLaw,
     TabulatedB,
     TrewhelaPressure,
     as_diffusion,
     as_segregation,
     percolation_velocities,
 )
-from fipy_seg.physics.percolation import LogRatioLaw, PercolationWarning, s_matrix
+from fipy_seg.physics.percolation import LogRatioLaw, PercolationWarning, TabulatedLaw, s_matrix
 
 RHO, PHI, ANGLE, G = 2500.0, 0.6, 25.0, 9.81
 GN = G * math.cos(math.radians(ANGLE))
@@ -506,10 +507,53 @@ def test_closures_bundle_and_normalisers():
     law = TrewhelaPressure(density=RHO)
     assert as_segregation(law) is law
     assert as_diffusion(ShearDiffusion()) == ShearDiffusion(0.042)
+    table = TabulatedLaw([1.0, 2.0], [[0.0, -0.2], [0.2, 0.0]])
+    assert as_segregation(table) == SizeLaw(table)
     with pytest.raises(TypeError):
         as_segregation("0.26")
     with pytest.raises(TypeError):
         as_diffusion(None)
+    with pytest.raises(TypeError, match="law must be a callable"):
+        SizeLaw(0.26)
+
+
+def test_factored_forms_are_the_s_matrix():
+    """law(a_i, a_j) times b is each closure's own s_matrix at every point of a heap column
+    (reference: s_matrix; measured 0 for ConstantB, SizeLaw and TabulatedB, which share its
+    arithmetic, and 8.8e-17 relative for TrewhelaPressure, computed another way: its S at
+    p = 0 times C rho* g dbar / (C rho* g dbar + p)). The state-independent laws have b = None
+    (1); Trewhela's b is 1 at the free surface and falls with the pressure (hand: p = 0)."""
+    _, _, st = heap_column()
+    a, c = np.array([1e-3, 2e-3, 3e-3]), np.array([0.2, 0.3, 0.5])
+    field = np.broadcast_to(c[:, None], (3,) + st.shape)
+    laws = [ConstantB(), SizeLaw(TabulatedLaw(a, s_matrix(a, LogRatioLaw(0.2)))),
+            TabulatedB(*DEM_TABLE), TrewhelaPressure(density=RHO)]
+    for law, tol in zip(laws, (0.0, 0.0, 0.0, 1e-15)):
+        size, b = law.factored(st, a, c, warn=False)
+        s = s_matrix(a, size)[:, :, None] * (1.0 if b is None else b)
+        ref = law.s_matrix(st, a, field, warn=False)
+        assert np.abs(s - ref).max() <= tol * np.abs(ref).max(), type(law).__name__
+        assert (b is None) == (not isinstance(law, (TabulatedB, TrewhelaPressure)))
+    b = laws[3].factored(st, a, c)[1]
+    assert b[-1] == 1.0 and np.all(np.diff(b) > 0)          # z increases towards the surface
+
+
+def test_factored_forms_refuse_what_they_cannot_represent():
+    _, _, st = heap_column()
+    a = [1e-3, 2e-3]
+    with pytest.raises(ValueError, match="JingInertial cannot be written"):
+        JingInertial(kinematic=0.0).factored(st, a)
+    with pytest.raises(ValueError, match=r"one composition c of shape \(2,\)"):
+        TrewhelaPressure(density=RHO).factored(st, a, np.full((2, st.shape[0]), 0.5))
+    with pytest.raises(ValueError, match="needs the local inertial_number"):
+        TabulatedB(*DEM_TABLE).factored(LocalState(shear_rate=[1.0]), a)
+
+
+def test_tabulated_b_has_a_repr_that_names_its_table():
+    """The problems' records and checkpoint fingerprints hold the closures' repr: it must
+    not depend on the object's address."""
+    assert repr(TabulatedB(*DEM_TABLE)) == ("TabulatedB(inertial_numbers=[0.26, 0.41, 0.66], "
+                                            "B=[0.091, 0.063, 0.039], interpolation='loglog')")
 
 
 def test_every_closure_on_a_heap_field_has_the_scheme_shapes():

@@ -1,5 +1,6 @@
 """Conical heap: cylindrical kinematics, boundary budget, planar limit, convergence, the
-revolved pile, bounds, and the transient's steady state."""
+revolved pile, bounds, the transient's steady state, and the closures on the cone (against
+the release before them, ConstantB and the scheme's conservation laws)."""
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ from conftest import observed_order
 from fipy_seg import cone, heap
 from fipy_seg.apps import accuracy
 from fipy_seg.base.paper import CONE
+from fipy_seg.physics.closures import ShearDiffusion, TabulatedB
 from fipy_seg.results.vtu import export_result
 
 A = np.array([1e-3, 2e-3, 3e-3])
@@ -207,3 +209,53 @@ def test_transient_reaches_the_direct_steady_solution_with_repaired_columns():
     assert tr.diagnostics["steady"]
     np.testing.assert_allclose(tr.phi, st.phi, rtol=0, atol=5e-9)
     assert tr.phi.min() >= 0
+
+
+# -- closures ------------------------------------------------------------------------------
+
+FLOW = {k: v for k, v in GEOM.items() if k != "D"}
+DEM_B = TabulatedB([0.26, 0.41, 0.66], [0.091, 0.063, 0.039])    # docs/dem.md
+FEED = [0.2, 0.3, 0.5]
+
+
+def test_the_paper_closures_give_the_numbers_of_the_release_before_them():
+    """The README's cone on 24 x 6 cells (graded: 57 x 45) against the release before the
+    closures (recorded to 17 digits; measured 0 apart); a uniform B(I) = 0.26 (a factor on
+    each face's shear rate instead of S's prefactor) is ConstantB to the round-off this
+    graded grid amplifies: measured 3.3e-12, where B one ulp above 0.26 moves the field by
+    6.7e-12 (the reference for the tolerance)."""
+    before = [[0.20677629335584624, 0.39130271991147775, 4.7286209992824875e-07],
+              [0.3034774088196221, 0.3501533057739119, 0.0014466152388418914],
+              [0.4897462978288238, 0.25854397431455856, 0.9985529118990578]]
+    r = cone.solve_steady(A, FEED, **GEOM, nr=24, nz=6)
+    np.testing.assert_allclose(r.phi[:, 0, [0, 20, -1]], before, rtol=0, atol=1e-12)
+    flat = cone.solve_steady(A, FEED, **GEOM, nr=24, nz=6,
+                             segregation=TabulatedB([1e-4, 100.0], [0.26, 0.26]))
+    np.testing.assert_allclose(flat.phi, r.phi, rtol=0, atol=2e-11)
+
+
+def test_state_dependent_closures_keep_the_cone_conservative_and_bounded():
+    """D = C gammadot dbar^2 and the DEM's B(I) on the cone (I up to 7 by the feed zone):
+    the coarse fraction at the wall falls from 0.999 to 0.81 (measured); the deposit over
+    the base area is the feed (a conservation law, measured 4.4e-16), the classes sum to 1
+    (measured 1.6e-13, the Newton tolerance) within [0, 1]."""
+    r = cone.solve_steady(A, FEED, **FLOW, nr=24, nz=6, diffusion=ShearDiffusion(),
+                          segregation=DEM_B)
+    assert r.deposit[2, -1] < 0.9
+    np.testing.assert_allclose(r.deposit_average(), FEED, rtol=0, atol=4e-15)
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=1e-12)
+    assert r.phi.min() >= 0 and r.phi.max() <= 1
+
+
+def test_a_standing_cone_stays_put_when_d_follows_the_shear():
+    """The feed stops at 0.5 s: the field at 1 s is the field at 0.5 s (measured 0 apart;
+    it moved by 0.039 between 0.25 and 0.5 s), and each class's bed plus inventory change is
+    what was fed, to the stages' Newton tolerance (measured 3.5e-13)."""
+    r = cone.solve_transient(A, FEED, **FLOW, nr=24, nz=6, diffusion=ShearDiffusion(),
+                             segregation=DEM_B, t_end=1.0, rate=lambda t: 1.0 if t < 0.5 else 0.0,
+                             breakpoints=(0.5,), output_every=0.25, record=True,
+                             progress=False)
+    assert np.abs(r.history[-1] - r.history[2]).max() <= 1e-14
+    assert np.abs(r.history[2] - r.history[1]).max() > 0.01
+    assert max(map(abs, r.diagnostics["conservation_error"])) < 2e-12
+

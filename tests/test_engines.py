@@ -14,6 +14,7 @@ import pytest
 from fipy_seg.base.paper import CONE, FIGURE1_HEAP
 from fipy_seg.geometries import cone, heap
 from fipy_seg.geometries.fed_layer import LayerTransient, _fipy_system
+from fipy_seg.physics.closures import ShearDiffusion, TabulatedB
 from fipy_seg.schemes.flowing_layer import LayerFluxes
 from fipy_seg.stepping.settings import MarchSettings
 
@@ -43,6 +44,42 @@ def test_the_fipy_terms_have_the_numpy_residual(make):
     p = make()
     numpy, fipy = _residuals(p, _random_state(p))
     assert np.abs(numpy - fipy).max() <= 1e-13 * np.abs(numpy).max()
+
+
+LOCAL = dict(diffusion=ShearDiffusion(),
+             segregation=TabulatedB([0.26, 0.41, 0.66], [0.091, 0.063, 0.039]))
+"""Closures that follow the flow: D and b differ from face to face."""
+HEAP_FLOW = {k: v for k, v in FIGURE1_HEAP.items() if k != "D"}
+
+
+@pytest.mark.fipy
+@pytest.mark.parametrize("make", [
+    lambda: heap.HeapProblem(A, FEED, **HEAP_FLOW, **LOCAL, nx=24, nz=6),
+    lambda: cone.ConeProblem(A, FEED, **{k: v for k, v in CONE.items() if k != "D"}, **LOCAL,
+                             nr=24, nz=6)], ids=["heap", "cone"])
+def test_the_fipy_terms_have_the_numpy_residual_with_closures_per_face(make):
+    """With D and the segregation factor b varying from face to face (the same face arrays,
+    mapped onto FiPy's faces), FiPy's L c - b is the numpy R(c) on a random state: measured
+    4.0e-16 and 3.2e-16 of max |R| (32 x 6 heap, 32 x 6 cone)."""
+    p = make()
+    numpy, fipy = _residuals(p, _random_state(p))
+    assert np.abs(numpy - fipy).max() <= 4e-15 * np.abs(numpy).max()
+
+
+@pytest.mark.fipy
+def test_the_engines_agree_through_a_stop_with_closures_per_face():
+    """12 x 5 heap with the closures that follow the flow, fed for 0.3 s and then stopped
+    (D and the shear vanish): the same steps, the fields within the sweep tolerance carried
+    through them (measured 1.9e-10), and on FiPy too the standing layer keeps its field
+    (measured 0 apart from 0.3 s to 1 s)."""
+    run = dict(**HEAP_FLOW, **LOCAL, nx=12, nz=5, grading="uniform",
+               rate=lambda t: 1.0 if t < 0.3 else 0.0, t_end=1.0, breakpoints=(0.3,),
+               output_every=0.3, record=True, progress=False)
+    numpy = heap.solve_transient(A, FEED, **run)
+    fipy = heap.solve_transient(A, FEED, **run, engine="fipy")
+    assert fipy.diagnostics["steps"] == numpy.diagnostics["steps"]
+    np.testing.assert_allclose(fipy.phi, numpy.phi, rtol=0, atol=2e-9)
+    assert np.abs(fipy.history[-1] - fipy.history[1]).max() <= 1e-14
 
 
 class _DoubledShear(heap.HeapGeometry):

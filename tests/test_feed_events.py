@@ -268,3 +268,27 @@ def test_a_random_feed_is_refused():
     with pytest.raises(ValueError, match="the feed is not a function of time"):
         heap.solve_transient(A, lambda t: rng.dirichlet([1, 1, 1]) if t > 5 else F,
                              t_end=20.0, **RUN)
+
+
+def test_a_streamed_frame_is_measured_against_the_feed_entering_at_its_time(tmp_path):
+    """The issue: per-frame segregation indices were against feed(t = 0). Each frame of the
+    series written while the run goes measures (1/2) sum_i |c_i - f_i(t)| against the feed
+    at its own time: recomputed here from the frame's own c arrays (read back with meshio),
+    to 1e-15 (measured 0), and it differs from the index against feed(0) after the switch."""
+    import meshio
+
+    def feed(t):
+        return [0.6, 0.3, 0.1] if t < 1.0 else [0.1, 0.3, 0.6]
+
+    heap.solve_transient(A, feed, **{**RUN, "nx": 12, "nz": 4}, t_end=2.0,
+                         breakpoints=(1.0,), output_every=1.0, series=tmp_path / "s")
+    frames = read_pvd(tmp_path / "s.pvd")
+    assert [t for t, _ in frames] == [0.0, 1.0, 2.0]
+    for t, path in frames:
+        data = {k: v[0] for k, v in meshio.read(path).cell_data.items()}
+        c = np.array([data[f"c_{d}mm"] for d in (1, 2, 3)])
+        expected = 0.5 * np.abs(c - np.array(feed(t))[:, None]).sum(axis=0)
+        np.testing.assert_allclose(data["segregation_index"], expected, rtol=0, atol=1e-15)
+        if t > 1.0:
+            against_start = 0.5 * np.abs(c - np.array(feed(0.0))[:, None]).sum(axis=0)
+            assert np.abs(against_start - expected).max() > 0.1

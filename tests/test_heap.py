@@ -2,8 +2,13 @@
 
 References: the exact discrete balances of the scheme (conservation, the deposit averaged
 along x equals the feed at steady state), the kinematics of docs/model.md, a 4x finer grid of
-the same scheme (convergence), and the two engines against each other.
+the same scheme (convergence), and the two engines against each other; for the closures, the
+numbers the release before them gave and ConstantB (the paper's path).
 """
+
+import re
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +17,15 @@ from conftest import observed_order
 from fipy_seg import heap
 from fipy_seg.apps import accuracy
 from fipy_seg.base.paper import FIGURE1_FEED, FIGURE1_HEAP, FIGURE1_MIXTURE
+from fipy_seg.physics.closures import (
+    ConstantB,
+    ConstantDiffusion,
+    JingInertial,
+    ShearDiffusion,
+    TabulatedB,
+)
 from fipy_seg.physics.kinematics import heap_feed_rate, heap_shear_rate, heap_velocity
+from fipy_seg.physics.percolation import LogRatioLaw, PercolationWarning
 
 FIG1 = FIGURE1_HEAP
 A = np.array(FIGURE1_MIXTURE["diameters"])
@@ -373,3 +386,213 @@ def test_deposit_statistics_csv_and_their_meaning(tmp_path, default_steady):
         assert name in table.dtype.names
     # the CSV's 10 significant digits: measured 4.2e-10
     np.testing.assert_allclose(table["d32_mm"], 1e3 * st.d32, rtol=1e-9)
+
+
+# -- closures ------------------------------------------------------------------------------
+
+FLOW = {k: v for k, v in FIG1.items() if k != "D"}
+DEM_B = TabulatedB([0.26, 0.41, 0.66], [0.091, 0.063, 0.039])    # docs/dem.md
+FLAT_B = TabulatedB([1e-4, 10.0], [0.26, 0.26])                  # uniform by construction
+
+
+def test_the_paper_closures_give_the_numbers_of_the_release_before_them(default_steady):
+    """The default closures (ConstantB(0.26), a constant D), by keyword or as objects, against
+    the figure-1 heap's deposit as the release before the closures computed it (recorded to
+    17 digits; measured 0 apart, bit for bit)."""
+    before = [[0.341735796226817, 0.7438447097037522, 0.18941593109655086,
+               0.0006918972622482189, 1.8862449992009814e-05],
+              [0.333791925842007, 0.21271672020524207, 0.7416514391150295,
+               0.06943044889769305, 0.005093943412237844],
+              [0.32447227793100275, 0.04343857009100193, 0.0689326297884187,
+               0.9298776538400594, 0.9948871941377702]]
+    columns = [0, 60, 120, 180, 210]
+    np.testing.assert_allclose(default_steady.deposit[:, columns], before, rtol=0, atol=1e-12)
+    objects = heap.solve_steady(A, THIRDS, **FLOW, diffusion=ConstantDiffusion(FIG1["D"]),
+                                segregation=ConstantB(0.26))
+    np.testing.assert_array_equal(objects.phi, default_steady.phi)
+    assert default_steady.parameters["segregation"] == "ConstantB(B=0.26)"
+    assert default_steady.parameters["D"] == FIG1["D"]
+
+
+def test_a_transient_with_the_paper_closures_is_unchanged():
+    """12 x 4 cells, a switch at 0.25 s and the rate halved at 0.4 s: against the release
+    before the closures (recorded to 17 digits; measured 0 apart)."""
+    before = [[0.5942624283120173, 0.6216915351092231, 0.6019983470857614],
+              [0.27947635643977387, 0.2882833663545105, 0.2989449468348698],
+              [0.12626121524821124, 0.09002509853626432, 0.0990567060793686]]
+    r = heap.solve_transient(A, lambda t: [0.6, 0.3, 0.1] if t < 0.25 else [0.1, 0.3, 0.6],
+                             **FIG1, nx=12, nz=4, grading="uniform", t_end=0.5,
+                             breakpoints=(0.25,), rate=lambda t: 1.0 if t < 0.4 else 0.5,
+                             progress=False)
+    np.testing.assert_allclose(r.phi[:, 0, [0, 6, 11]], before, rtol=0, atol=1e-12)
+
+
+def test_a_uniform_tabulated_b_is_constant_b():
+    """B(I) = 0.26 at every I enters as a factor 0.26 on each face's shear rate instead of
+    the prefactor of S: the same equations, other round-off (reference: ConstantB). Steady
+    on the graded figure-1 heap, measured 9.6e-14 apart; the 22-class Krylov path, 2.4e-14;
+    a transient with a feed switch, 4.4e-16 (the same steps)."""
+    kw = dict(nx=40, nz=10)
+    steady = heap.solve_steady(A, [0.2, 0.3, 0.5], **FIG1, **kw)
+    flat = heap.solve_steady(A, [0.2, 0.3, 0.5], **FIG1, **kw, segregation=FLAT_B)
+    np.testing.assert_allclose(flat.phi, steady.phi, rtol=0, atol=1e-12)
+    assert flat.parameters["first_cell"] == pytest.approx(steady.parameters["first_cell"],
+                                                          rel=1e-15)
+    d, f = np.linspace(1e-3, 3e-3, 22), np.full(22, 1 / 22)
+    krylov = heap.solve_steady(d, f, **FIG1, nx=30, nz=8, method="krylov")
+    flat = heap.solve_steady(d, f, **FIG1, nx=30, nz=8, method="krylov", segregation=FLAT_B)
+    assert flat.parameters["column_solver"] == "krylov"
+    np.testing.assert_allclose(flat.phi, krylov.phi, rtol=0, atol=2e-13)
+    run = dict(**FIG1, nx=12, nz=4, grading="uniform", t_end=0.5, breakpoints=(0.25,),
+               progress=False)
+
+    def switch(t):
+        return [0.6, 0.3, 0.1] if t < 0.25 else [0.1, 0.3, 0.6]
+
+    ref = heap.solve_transient(A, switch, **run)
+    flat = heap.solve_transient(A, switch, **run, segregation=FLAT_B)
+    assert flat.diagnostics["steps"] == ref.diagnostics["steps"]
+    np.testing.assert_allclose(flat.phi, ref.phi, rtol=0, atol=4e-15)
+
+
+@pytest.fixture(scope="module")
+def dem_closures():
+    """The figure-1 heap with D = C gammadot dbar^2 and the DEM's B(I) (its range warning is
+    tested on its own)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PercolationWarning)
+        return heap.solve_steady(A, THIRDS, **FLOW, nx=50, nz=10, diffusion=ShearDiffusion(),
+                                 segregation=DEM_B)
+
+
+def test_a_varying_b_changes_the_deposit_and_keeps_the_invariants(dem_closures):
+    """The DEM's B(I) (0.091..0.039, a third of the paper's 0.26 or less) and D following the
+    shear: the coarse fraction at the end wall falls from 0.994 to 0.841 (measured); what
+    holds for any closure (the bounded scheme, docs/numerics.md) holds here: the deposit
+    averaged along x is the feed (a conservation law; measured 3.9e-16), the classes sum to
+    1 within [0, 1] (to the Newton tolerance: measured 2.5e-14, the paper's closures 2.0e-13
+    on this grid), the per-class mass balance (measured 9.4e-16)."""
+    r = dem_closures
+    paper = heap.solve_steady(A, THIRDS, **FIG1, nx=50, nz=10)
+    assert paper.deposit[2, -1] - r.deposit[2, -1] > 0.1
+    np.testing.assert_allclose(r.deposit_average(), 1 / 3, rtol=0, atol=4e-15)
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=2e-13)
+    assert r.phi.min() >= 0 and r.phi.max() <= 1 and r.diagnostics["bounded"]
+    assert max(map(abs, r.diagnostics["mass_balance"])) < 9e-15
+    assert r.parameters["D"] is None and "ShearDiffusion" in r.parameters["diffusion"]
+
+
+def test_a_varying_b_conserves_every_class_in_a_transient():
+    """The DEM's B(I) through a feed switch and a rate that changes at 1 s (two sets of face
+    closures): bed + change of inventory = fed per class, a conservation law to the stages'
+    Newton tolerance (1e-10 scaled per cell: measured 3.5e-13; 3.2e-13 without the rate
+    change, 1.5e-15 with the paper's closures, whose Newton steps happen to land lower),
+    the classes sum to 1 in [0, 1] (measured 6.2e-15)."""
+    r = heap.solve_transient(A, lambda t: [0.6, 0.3, 0.1] if t < 0.5 else [0.1, 0.3, 0.6],
+                             **FLOW, diffusion=ShearDiffusion(), segregation=DEM_B, nx=24,
+                             nz=6, t_end=1.5, breakpoints=(0.5, 1.0),
+                             rate=lambda t: 1.0 if t < 1.0 else 0.4, progress=False)
+    assert max(map(abs, r.diagnostics["conservation_error"])) < 2e-12
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=5e-14)
+    assert r.phi.min() >= 0 and r.phi.max() <= 1
+
+
+def test_shear_diffusion_on_the_faces_follows_the_kinematics_and_the_rate():
+    """D_f = C gammadot_f dbar_feed^2 with the kinematics' closed-form shear rate at the face
+    (heap_shear_rate) and the feed's mean diameter 2.4 mm (measured 2.2e-16 relative), and
+    half of it at half the feed rate (measured 0)."""
+    p = heap.HeapProblem(A, [0.2, 0.3, 0.5], **FLOW, diffusion=ShearDiffusion(), nx=20,
+                         nz=6, rate=lambda t: 1.0 if t < 1.0 else 0.5)
+    g = p.geometry
+    gd = heap_shear_rate(g.x[:, None], g.z_edges[None, 1:-1], FIG1["q"], FIG1["L"],
+                         FIG1["delta"])
+    dbar = 0.2e-3 + 0.6e-3 + 1.5e-3
+    np.testing.assert_allclose(p.face_closures(0.0).diffusivity, 0.042 * gd * dbar**2,
+                               rtol=1e-15)
+    np.testing.assert_allclose(p.face_closures(1.0).diffusivity,
+                               0.5 * p.face_closures(0.0).diffusivity, rtol=1e-15)
+    assert p.face_closures(0.0).factor is None
+
+
+@pytest.mark.parametrize("diffusion, change", [(ShearDiffusion(), (0.0, 1e-14)),
+                                               (1.4e-6, (0.3, 1.0))],
+                         ids=["shear", "constant"])
+def test_a_standing_layer_stays_put_only_where_d_follows_the_shear(diffusion, change):
+    """The feed stops at 2 s (rate 0: the layer stands still) and the run goes on to 10 s.
+    With D = C gammadot dbar^2, D = 0 with the shear and nothing moves: the field at 10 s is
+    the field at 2 s (measured 0 apart: every flux vanishes, so each stage returns its old
+    value); with a constant D it remixes (measured 0.63 in the largest cell). Either way the
+    layer changed before the stop (measured 0.24 and 0.34 between 1 and 2 s)."""
+    r = heap.solve_transient(A, THIRDS, **FLOW, diffusion=diffusion, nx=24, nz=6,
+                             rate=lambda t: 1.0 if t < 2.0 else 0.0, t_end=10.0,
+                             breakpoints=(2.0,), output_every=1.0, record=True,
+                             progress=False)
+    np.testing.assert_allclose(r.history_axis, np.arange(11.0), rtol=0, atol=1e-12)
+    moved = np.abs(r.history[-1] - r.history[2]).max()
+    assert change[0] <= moved <= change[1], moved
+    assert np.abs(r.history[2] - r.history[1]).max() > 0.1
+
+
+def _steps(t):
+    return 1.0 if t < 0.1 else 0.5 if t < 0.2 else 0.0
+
+
+def test_the_range_warning_is_given_once_per_solve():
+    """The DEM table's I range (0.26..0.66) holds on few faces of the figure-1 heap (I from
+    0 to 0.81): one PercolationWarning per solve, counting the faces, for a steady solve and
+    for a transient that meets three feed rates (not one per face, rate or step)."""
+    for solve in (lambda: heap.solve_steady(A, THIRDS, **FIG1, nx=20, nz=6, segregation=DEM_B),
+                  lambda: heap.solve_transient(A, THIRDS, **FIG1, nx=20, nz=6,
+                                               segregation=DEM_B, t_end=0.3, rate=_steps,
+                                               breakpoints=(0.1, 0.2), progress=False)):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            solve()
+        messages = [str(w.message) for w in caught if issubclass(w.category,
+                                                                  PercolationWarning)]
+        assert len(messages) == 1 and re.match(r"TabulatedB: \d+ of \d+ flowing points",
+                                                messages[0]), messages
+
+
+def test_the_closures_example_of_the_model_page_prints_what_it_says(tmp_path, monkeypatch):
+    """docs/model.md's example runs as written and prints its stated numbers (the checker of
+    the README's snippets: each number to half a unit of its last digit)."""
+    from test_doc_snippets import _instrument, check
+
+    page = Path(__file__).resolve().parents[1] / "docs" / "model.md"
+    (code,) = re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)
+    assert code.count("# ->") == 4
+    monkeypatch.chdir(tmp_path)
+    exec(compile(_instrument(code), "<model.md>", "exec"),
+         {"__name__": "__snippet__", "__check": check})
+
+
+class _Pointwise:
+    """A segregation closure with S point by point only (no ``factored`` form)."""
+
+    def s_matrix(self, state, diameters, c=None, *, warn=True):
+        return ConstantB().s_matrix(state, diameters)
+
+    def check(self, state, diameters):
+        pass
+
+
+@pytest.mark.parametrize("kwargs, error, match", [
+    (dict(diffusion=ShearDiffusion()), ValueError, "give D= .* or diffusion= .*not both"),
+    (dict(D=None), TypeError, "D must be a number .*or give diffusion="),
+    (dict(segregation=DEM_B, B=0.2), ValueError, "give segregation= .* not both"),
+    (dict(segregation=DEM_B, law=LogRatioLaw(0.2)), ValueError, "not both"),
+    (dict(segregation=JingInertial(kinematic=0.0)), ValueError, "JingInertial cannot be "
+     "written as a size-only law times a factor"),
+    (dict(segregation=object()), TypeError, "segregation must be a closure"),
+    (dict(segregation=_Pointwise()), TypeError, "segregation _Pointwise has no factored"),
+    (dict(law="eq. 2.3"), TypeError, "law must be a callable"),
+    (dict(diffusion="fast", D=None), TypeError, "diffusion must be a closure or a number"),
+    (dict(density=0.0), ValueError, "density must be a finite number > 0"),
+    (dict(solid_fraction=1.5), ValueError, "solid_fraction"),
+    (dict(angle=90.0), ValueError, "angle"),
+])
+def test_bad_closures(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        heap.HeapProblem(A, THIRDS, **{**FIG1, **kwargs}, nx=8, nz=4)
+

@@ -1,7 +1,7 @@
 import numpy as np
 
 from fipy_seg.physics.percolation import s_matrix
-from fipy_seg.schemes.pairflux import PairFlux, fitted_weight
+from fipy_seg.schemes.pairflux import PairFlux, fitted_weight, shared_weight
 
 
 def _random_case(n=6, faces=9, seed=3):
@@ -126,3 +126,47 @@ def test_linearisations_give_the_coefficients_and_the_jacobians_products():
     fd = (f.flux(lower + eps * d_lo, upper + eps * d_up)
           - f.flux(lower - eps * d_lo, upper - eps * d_up)) / (2 * eps)
     np.testing.assert_allclose(jvp(d_lo, d_up), fd, rtol=0, atol=3e-10 * np.abs(fd).max())
+
+
+def _class_coefficients(weight_shear, s, shear, b, h, D, v, lower, upper):
+    """dG_i/dc_L,i and dG_i/dc_U,i of every class on every face (the other classes
+    frozen) for G_i = J_i + v (alpha c_L + (1 - alpha) c_U) - D (c_U - c_L) / h, the pair
+    flux carrying gammadot b and the shared weight from ``weight_shear``."""
+    w = shared_weight(float(np.abs(s).max()), weight_shear, h, D, v)
+    a_lower, a_upper = PairFlux(s, shear * b, h, D, weight=w).coefficients(lower, upper)
+    alpha = np.where(v >= 0, w, 1.0 - w)
+    diffusion = np.divide(D, h)
+    return a_lower + v * alpha + diffusion, a_upper + v * (1.0 - alpha) - diffusion
+
+
+def test_the_shared_weight_keeps_every_class_an_m_matrix_with_face_closures():
+    """Faces with their own D (0 on every seventh) and segregation factor b (1e-3..1e3), and
+    a mean flow either way: each class's coefficients satisfy dG/dc_U <= 0 <= dG/dc_L, the
+    M-matrix inequalities derived in docs/numerics.md, checked here face by face (measured:
+    dG/dc_U at most -6.8e-9 m/s where D > 0, dG/dc_L at least 8.4e-8; both reach 0 where
+    D = 0, where the weight is upwind). With the weight's Peclet number taken from gammadot
+    alone, b left out, they fail on 159 of the 400 faces: the product must enter both."""
+    rng = np.random.default_rng(4)
+    faces = 400
+    s = s_matrix(np.sort(rng.uniform(0.6e-3, 1.8e-3, 5)))
+    shear = rng.uniform(1.0, 300.0, faces)
+    b = 10.0 ** rng.uniform(-3.0, 3.0, faces)
+    D = 10.0 ** rng.uniform(-9.0, -5.0, faces)
+    D[::7] = 0.0
+    v = rng.normal(0.0, 1e-3, faces)
+    lower, upper = rng.dirichlet(np.ones(5), (2, faces)).transpose(0, 2, 1)
+    case = (s, shear, b, np.full(faces, 2.5e-4), D, v, lower, upper)
+    d_lower, d_upper = _class_coefficients(shear * b, *case)
+    assert d_lower.min() >= 0 and d_upper.max() <= 0
+    d_lower, d_upper = _class_coefficients(shear, *case)
+    assert ((d_lower < 0) | (d_upper > 0)).any(axis=0).sum() > 100
+
+
+def test_the_shared_weight_where_d_vanishes():
+    """D = 0: upwind (w = 1) where anything moves, 1/2 where nothing does (every coefficient
+    of such a face vanishes); no division by zero (closed forms, measured exact)."""
+    w = shared_weight(0.1, np.array([0.0, 2.0, 0.0, 1.0]), np.ones(4),
+                      np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1e-3, 0.0]))
+    np.testing.assert_array_equal(w[:3], [0.5, 1.0, 1.0])
+    assert w[3] == fitted_weight(np.array([0.1]))[0]
+

@@ -3,6 +3,7 @@
 import warnings
 
 import numpy as np
+import pytest
 
 from fipy_seg import bin_distribution, distribution
 from fipy_seg.geometries import chute
@@ -22,3 +23,24 @@ def test_a_broad_size_distribution_converges_at_gamma_300():
     assert r.diagnostics["max_sum_error"] < 1e-14
     assert r.diagnostics["constraint_error"] < 1e-13
     assert np.all(r.phi >= 0)
+
+
+def test_direct_column_solver_refused_for_many_classes_before_work():
+    """Issue: a 50-class heap with method="direct" ran for more than 400 s (O(n^3) band
+    factorisations per cell); the problem now refuses it at construction, naming the
+    alternative, while 'auto' takes it (as 'krylov') and 'direct' stays open below the
+    bound."""
+    from fipy_seg.base.paper import FIGURE1_HEAP
+    from fipy_seg.geometries.fed_layer import DIRECT_UP_TO
+    from fipy_seg.geometries.heap import HeapProblem
+
+    classes = bin_distribution(distribution("lognormal", sigma=0.3), DIRECT_UP_TO + 1,
+                               a_min=0.5, a_max=2.0)
+    a = classes.diameters * 2e-3
+    with pytest.raises(ValueError, match="method='direct' with 31 classes.*method='krylov'"):
+        HeapProblem(a, classes.fractions, **FIGURE1_HEAP, method="direct")
+    assert HeapProblem(a, classes.fractions, **FIGURE1_HEAP).column_solver == "krylov"
+    few = bin_distribution(distribution("lognormal", sigma=0.3), DIRECT_UP_TO,
+                           a_min=0.5, a_max=2.0)
+    assert HeapProblem(few.diameters * 2e-3, few.fractions, **FIGURE1_HEAP,
+                       method="direct").column_solver == "direct"

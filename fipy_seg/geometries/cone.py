@@ -27,12 +27,21 @@ from fipy_seg.geometries.fed_layer import (
     LayerGeometry,
     LayerProblem,
     cell_edges,
+    layer_closures,
     solve_layer_steady,
     solve_layer_transient,
 )
-from fipy_seg.physics.kinematics import cone_shear_rate, cone_stream_function, cone_velocity
+from fipy_seg.physics.closures import DiffusionClosure, SegregationClosure
+from fipy_seg.physics.kinematics import (
+    GRAIN_DENSITY,
+    SOLID_FRACTION,
+    cone_shear_rate,
+    cone_stream_function,
+    cone_velocity,
+)
 from fipy_seg.physics.percolation import PercolationLaw
 from fipy_seg.results.result import ConeResult
+from fipy_seg.results.vtu import ANGLE_OF_REPOSE
 from fipy_seg.stepping.settings import MarchSettings, split_run_options
 
 __all__ = ["ConeGeometry", "ConeProblem", "solve_steady", "solve_transient"]
@@ -104,16 +113,18 @@ class ConeProblem(LayerProblem):
         Flowing-layer depth [m].
     Q : float
         Volumetric feed rate [m^3/s].
-    D : float
-        Diffusion coefficient [m^2/s].
+    D : float, optional
+        A constant diffusion coefficient [m^2/s]; give it or ``diffusion``.
     nr, nz : int
         Cells along r and across the layer in its bulk: spacings (R - r_feed) / nr and
         delta / nz (``grading`` adds cells near the feed, the base and the surface).
     widths, heights : array_like, optional
         Your own cell widths along r (sum R - r_feed) and heights across the layer from the
         base up (sum delta) [m]; they override ``nr``, ``nz`` and ``grading``.
-    k, B, law, rate, grading, fitted, along, method
-        As in :class:`~fipy_seg.geometries.heap.HeapProblem`; ``rate(t)`` is a factor on Q.
+    diffusion, k, B, law, segregation, density, solid_fraction, angle, rate, grading, fitted,
+    along, method
+        As in :class:`~fipy_seg.geometries.heap.HeapProblem`; ``rate(t)`` is a factor on Q,
+        ``angle`` the slope of the cone.
     """
 
     kind = "cone"
@@ -121,20 +132,27 @@ class ConeProblem(LayerProblem):
     columns_name = "nr"
 
     def __init__(self, diameters: ArrayLike, feed_fractions: ArrayLike | Callable | None = None,
-                 *, R: float, r_feed: float, delta: float, Q: float, D: float,
-                 k: float = 2.3, B: float = 0.26, law: PercolationLaw | None = None,
+                 *, R: float, r_feed: float, delta: float, Q: float, D: float | None = None,
+                 diffusion: DiffusionClosure | float | None = None, k: float = 2.3,
+                 B: float | None = None, law: PercolationLaw | None = None,
+                 segregation: SegregationClosure | None = None,
+                 density: float = GRAIN_DENSITY, solid_fraction: float = SOLID_FRACTION,
+                 angle: float = ANGLE_OF_REPOSE,
                  rate: Callable[[float], float] | None = None, nr: int = 200, nz: int = 40,
                  grading: str | float = "auto", widths: ArrayLike | None = None,
                  heights: ArrayLike | None = None, fitted: bool = True, along: str = "linear",
                  method: str = "auto") -> None:
         geom = ConeGeometry(R, r_feed, delta, Q, k, nr, nz, widths, heights)
-        self._setup(geom, diameters, feed_fractions, D, B, law, rate, grading, widths, heights,
-                    fitted, along, method,
-                    dict(R=geom.R, r_feed=geom.r_feed, delta=geom.delta, Q=geom.Q, k=geom.k))
+        self._setup(geom, diameters, feed_fractions,
+                    layer_closures(D, diffusion, B, law, segregation), rate, grading, widths,
+                    heights, fitted, along, method,
+                    dict(R=geom.R, r_feed=geom.r_feed, delta=geom.delta, Q=geom.Q, k=geom.k),
+                    density=density, solid_fraction=solid_fraction, angle=angle)
 
 
 def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike | None = None, *, R: float,
-                 r_feed: float, delta: float, Q: float, D: float, tol: float = 1e-11,
+                 r_feed: float, delta: float, Q: float, D: float | None = None,
+                 tol: float = 1e-11,
                  **problem: Any) -> ConeResult:
     """Steady segregation in the flowing layer of a conical heap (direct solve): a
     :class:`ConeProblem` of these arguments (and ``problem``: any other of its parameters)
@@ -158,7 +176,8 @@ def solve_transient(diameters: ArrayLike,
                     settings: MarchSettings | None = None, **options: Any) -> ConeResult:
     """Transient conical heap; arguments as in
     :func:`fipy_seg.geometries.heap.solve_transient` with the :class:`ConeProblem`'s
-    parameters (``R``, ``r_feed``, ``delta``, ``Q``, ``D`` required; ``nr``, ``nz`` ...);
+    parameters (``R``, ``r_feed``, ``delta``, ``Q`` and ``D`` or ``diffusion`` required;
+    ``nr``, ``nz`` ...);
     the bed rises at Q(t) / (pi R^2)."""
     problem, options = split_run_options(ConeProblem, options)
     return solve_layer_transient(ConeProblem(diameters, feed_fractions, **problem), t_end,

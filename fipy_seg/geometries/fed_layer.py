@@ -10,8 +10,10 @@ engines consume, and the :class:`~fipy_seg.results.grid.Grid` a result carries.
 
 A :class:`LayerProblem` (:class:`~fipy_seg.geometries.heap.HeapProblem`,
 :class:`~fipy_seg.geometries.cone.ConeProblem`) is the geometry, the mixture, the closures
-(the percolation law and D) and the scheme options, validated once and immutable, with a
-record (the result's parameters) and a fingerprint (checkpoints). :func:`solve_layer_steady`
+(:class:`~fipy_seg.physics.closures.Closures`: segregation and diffusion, evaluated on the
+faces across the layer from the local state of the flow at the feed rate in force) and the
+scheme options, validated once and immutable, with a record (the result's parameters) and a
+fingerprint (checkpoints). :func:`solve_layer_steady`
 marches its steady state column by column; :func:`solve_layer_transient` steps it with the
 adaptive TR-BDF2 controller of :mod:`fipy_seg.stepping.trbdf2`, each implicit stage solved by
 the numpy column solver (:mod:`fipy_seg.schemes.flowing_layer`, ``engine="numpy"``) or by FiPy
@@ -31,12 +33,21 @@ from numpy.typing import NDArray
 
 from fipy_seg.base import checks as check
 from fipy_seg.base.immutable import Immutable
+from fipy_seg.physics.closures import (
+    Closures,
+    ConstantB,
+    ConstantDiffusion,
+    DiffusionClosure,
+    LocalState,
+    SegregationClosure,
+    as_segregation,
+)
 from fipy_seg.physics.mixture import prepare_mixture
-from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw
+from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw, check_monotonic, s_matrix
 from fipy_seg.results.grid import Grid
 from fipy_seg.results.pvd import SeriesWriter
 from fipy_seg.results.result import Bed, LayerResult, mixture_diagnostics
-from fipy_seg.schemes.flowing_layer import LayerFluxes, LayerScheme, MarchReport
+from fipy_seg.schemes.flowing_layer import FaceClosures, LayerFluxes, LayerScheme, MarchReport
 from fipy_seg.schemes.grading import refined_sizes
 from fipy_seg.stepping.settings import MarchSettings, check_run_length, march_settings
 from fipy_seg.stepping.trackers import Tracker
@@ -141,13 +152,20 @@ class LayerGeometry:
         return Grid(self.kind, (self.edges, self.z_edges), np.stack([u.ravel(), w.ravel()]),
                     self.shear_at(S, Z, rate).ravel(), self.length)
 
-    def sublayer_length(self, s_max: float, D: float) -> float:
-        """The inlet sublayer thickness l = D / (s_max gammadot_max) [m], with gammadot_max
-        the largest shear rate on the inlet face and s_max [m] the largest |S_ij|: where
-        the feed enters, percolation and diffusion balance over this length."""
+    def inlet_shear(self) -> NDArray:
+        """gammadot [1/s] at the points of the inlet face, its cell edges ``z_edges``."""
         z = self.z_edges
-        shear = float(np.max(self.shear_at(np.full(z.size, self.edges[0]), z)))
-        return D / (s_max * shear)
+        return self.shear_at(np.full(z.size, self.edges[0]), z)
+
+    def sublayer_length(self, s_max: float | NDArray, D: float | NDArray) -> float:
+        """The inlet sublayer thickness l = min D / (s_max gammadot) [m] over the points of
+        the inlet face (:meth:`inlet_shear`) where grains percolate, with s_max [m] the
+        largest |S_ij| and D [m^2/s], each a number or one value per point: where the feed
+        enters, percolation and diffusion balance over this length (for constant closures,
+        D / (s_max gammadot_max))."""
+        speed = np.broadcast_to(s_max * self.inlet_shear(), self.z_edges.shape)
+        moving = speed > 0
+        return float(np.min(np.broadcast_to(D, speed.shape)[moving] / speed[moving]))
 
     def inflow_total(self, rate: float = 1.0) -> float:
         """Volumetric inflow through the inlet (in the area measure)."""
@@ -178,22 +196,22 @@ def cell_edges(start: float, stop: float, cells: Any, sizes: Any, name: str,
     return _edges(start, w * ((stop - start) / w.sum()))
 
 
-def grade(geom: LayerGeometry, grading: Any, s: NDArray, D: float, along: bool,
-          across: bool) -> float | None:
+def grade(geom: LayerGeometry, grading: Any, s_max: float | NDArray, D: float | NDArray,
+          along: bool, across: bool) -> float | None:
     """Refine ``geom``'s grid where the sublayers form; returns the first cell size asked
     for [m] (None for a uniform grid; :func:`~fipy_seg.schemes.grading.refined_sizes` keeps
     each axis's first cell at least a thousandth of its bulk spacing).
 
-    ``grading``: "auto" (first cell = :meth:`LayerGeometry.sublayer_length`), "uniform", or
-    a first cell size [m]. ``along``: refine towards the inlet; ``across``: towards the base
-    and the free surface (:func:`fipy_seg.schemes.grading.refined_sizes`; the bulk spacing stays
-    that of the uniform grid, so the grid gains cells and never coarsens).
+    ``grading``: "auto" (first cell = :meth:`LayerGeometry.sublayer_length` of ``s_max``
+    and ``D``, numbers or one value per point of the inlet face), "uniform", or a first cell
+    size [m]. ``along``: refine towards the inlet; ``across``: towards the base and the free
+    surface (:func:`fipy_seg.schemes.grading.refined_sizes`; the bulk spacing stays that of
+    the uniform grid, so the grid gains cells and never coarsens).
     """
     if isinstance(grading, str):
         if check.choice("grading", grading, GRADINGS) == "uniform":
             return None
-        s_max = float(np.abs(s).max())
-        if s_max == 0:                  # one size: nothing segregates, no sublayers
+        if not np.any(np.asarray(s_max) > 0):    # one size: nothing segregates, no sublayers
             return None
         first = geom.sublayer_length(s_max, D)
     else:
@@ -211,18 +229,71 @@ def _edges(start: float, sizes: NDArray) -> NDArray:
     return start + np.concatenate([[0.0], np.cumsum(sizes)])
 
 
+DIRECT_UP_TO = 30
+"""The most classes ``method="direct"`` takes where the Krylov solver could do the same
+equations: its band factorisation of every column costs O(n^3) per cell. Measured on the
+figure-1 heap (loaded machine): at 30 classes 4x the Krylov solver (steady 9.4 against
+2.3 s, 0.05 s of flow 130 against 35 s); at 50 classes 0.5 s of flow did not end in 400 s.
+Larger mixtures are refused before any work."""
+
+
 def choose_method(method: str, n: int, law: PercolationLaw) -> str:
     """The column solver: "direct", or "krylov" for the log-ratio law (``"auto"``: from
-    :data:`KRYLOV_FROM` classes up)."""
+    :data:`KRYLOV_FROM` classes up; ``"direct"`` refused above :data:`DIRECT_UP_TO` classes
+    where ``"krylov"`` applies)."""
     check.choice("method", method, METHODS)
     eligible = isinstance(law, LogRatioLaw)
     if method == "krylov" and not eligible:
         raise ValueError("method='krylov' needs the default law S = B min ln (LogRatioLaw)")
+    if method == "direct" and eligible and n > DIRECT_UP_TO:
+        raise ValueError(f"method='direct' with {n} classes factors {n} x {n} blocks in every "
+                         f"cell (cost ~ n^3; up to {DIRECT_UP_TO} classes accepted): use "
+                         "method='krylov' (the same equations at O(n) per cell) or 'auto'")
     if method == "auto":
         method = "krylov" if (eligible and n >= KRYLOV_FROM) else "direct"
     return method
 
 
+
+
+def _no_segregation(a_i: NDArray, a_j: NDArray) -> NDArray:
+    """S = 0, for :func:`~fipy_seg.physics.mixture.prepare_mixture` to validate the classes
+    without a law of its own (no range or monotonicity warning to give): a problem's S comes
+    from its segregation closure."""
+    return np.zeros(np.broadcast_shapes(np.shape(a_i), np.shape(a_j)))
+
+
+def layer_closures(D: Any = None, diffusion: DiffusionClosure | float | None = None,
+                   B: Any = None, law: PercolationLaw | None = None,
+                   segregation: SegregationClosure | None = None) -> Closures:
+    """A fed layer's closures from its keywords, one meaning each.
+
+    Diffusion: ``D`` [m^2/s], a constant (:class:`~fipy_seg.physics.closures.
+    ConstantDiffusion`), or ``diffusion``, a closure (or a number, the same constant);
+    exactly one of the two. Segregation: ``segregation``, a closure; or else ``law``, a
+    size-only law S(a_i, a_j) [m] (a :class:`~fipy_seg.physics.percolation.LogRatioLaw` is
+    :class:`~fipy_seg.physics.closures.ConstantB`, any other callable
+    :class:`~fipy_seg.physics.closures.SizeLaw`; it overrides ``B``); or else ``B``, the
+    prefactor of eq. 2.3 (``ConstantB(B)``, 0.26 when None).
+    """
+    if diffusion is None:
+        if D is None:
+            raise TypeError("D must be a number [m^2/s] (a constant diffusivity), or give "
+                            "diffusion= (a closure); got neither")
+        diffusion = ConstantDiffusion(D)
+    elif D is not None:
+        raise ValueError("give D= (a constant diffusivity) or diffusion= (a closure), not both")
+    if segregation is not None:
+        if B is not None or law is not None:
+            raise ValueError("give segregation= (a closure) or B= / law= (eq. 2.3's prefactor, "
+                             "a size-only law), not both")
+    elif law is not None:
+        if not callable(law):
+            raise TypeError(f"law must be a callable S(a_i, a_j), got {type(law).__name__}")
+        segregation = as_segregation(law)
+    else:
+        segregation = ConstantB() if B is None else ConstantB(B)
+    return Closures(diffusion, segregation)
 
 
 ALONG = ("linear", "upwind")
@@ -250,10 +321,15 @@ class LayerProblem(Immutable):
         The (graded) grid and kinematics.
     classes : SizeClasses
         Diameters [m] and the feed's volume fractions at t = 0.
+    closures : Closures
+        The segregation and diffusion closures (:func:`layer_closures`).
     law : PercolationLaw
-        S(a_i, a_j) [m]; ``s`` is its matrix.
-    D : float
-        Diffusion coefficient [m^2/s].
+        The size-only law of the segregation closure's factored form S = b law(a_i, a_j)
+        [m] (``factored``); ``s`` is its matrix. b, like D, is evaluated on the faces
+        across the layer (:meth:`face_closures`).
+    density, solid_fraction, angle : float
+        The grains' material density [kg/m^3], their packing fraction in the layer and the
+        slope of its free surface [degrees]: the lithostatic state the closures see.
     fitted : bool
         Fitted shared weights across the layer (second order) or upwinding.
     along : {"linear", "upwind"}
@@ -268,38 +344,93 @@ class LayerProblem(Immutable):
     """The name of the cells along the layer in the record ("nx", "nr")."""
     geometry: LayerGeometry
 
-    def _setup(self, geometry: LayerGeometry, diameters: Any, feed_fractions: Any, D: Any,
-               B: Any, law: PercolationLaw | None, rate: Any, grading: Any, widths: Any,
-               heights: Any, fitted: Any, along: Any, method: Any,
-               inputs: dict[str, Any]) -> None:
+    def _setup(self, geometry: LayerGeometry, diameters: Any, feed_fractions: Any,
+               closures: Closures, rate: Any, grading: Any, widths: Any, heights: Any,
+               fitted: Any, along: Any, method: Any, inputs: dict[str, Any], *,
+               density: Any, solid_fraction: Any, angle: Any) -> None:
         first = feed_fractions(0.0) if callable(feed_fractions) else feed_fractions
-        self.classes, self.s, self.law = prepare_mixture(
-            diameters, first, B, law,
-            "feed_fractions(0)" if callable(feed_fractions) else "feed_fractions")
-        self.D = check.positive("D", D, "m^2/s")
+        # validates the classes only: the segregation closure gives S below
+        self.classes, _, _ = prepare_mixture(
+            diameters, first, law=_no_segregation,
+            fractions_name="feed_fractions(0)" if callable(feed_fractions) else "feed_fractions")
+        self.closures = closures
+        if not callable(getattr(closures.segregation, "factored", None)):
+            raise TypeError(f"segregation {type(closures.segregation).__name__} has no "
+                            "factored(state, diameters, c): the heap and the cone need S as a "
+                            "size-only law times a factor per point")
+        self.density = check.positive("density", density, "kg/m^3")
+        self.solid_fraction = check.in_range("solid_fraction", solid_fraction, 0.0, 1.0,
+                                             closed=(False, True))
+        self.angle = check.in_range("angle", angle, 0.0, 90.0, "degrees", closed=(True, False))
         if rate is not None:
             check.function("rate", rate)
         self.fitted = check.flag("fitted", fitted)
         self.along = check.choice("along", along, ALONG)
         self.method = check.choice("method", method, METHODS)
+        # the inlet face of the grid as given (uniform unless the user's), for the grading
+        self.law, inlet = self._closures(self._state(geometry.z_edges, geometry.inlet_shear()))
+        self.s = s_matrix(self.classes.diameters, self.law)
+        check_monotonic(self.classes.diameters, self.s)
         self.column_solver = choose_method(method, self.classes.n, self.law)
-        self.first_cell = grade(geometry, grading, self.s, self.D, widths is None,
-                                heights is None)
+        s_max = float(np.abs(self.s).max())
+        self.first_cell = grade(geometry, grading,
+                                s_max if inlet.factor is None else s_max * inlet.factor,
+                                inlet.diffusivity, widths is None, heights is None)
         check.problem_size(geometry.nx * geometry.nz, self.classes.n, BYTES_PER_UNKNOWN,
                            False, "")
         self.geometry = geometry
         self._feed, self._rate = feed_fractions, rate
+        self._fluxes = lru_cache(maxsize=8)(geometry.fluxes)
+        self._faces = lru_cache(maxsize=8)(self._face_closures)
+        # the fitted ranges, once: on the nominal feed's state (rate 1), not per face or rate
+        closures.segregation.check(self._face_state(1.0), self.classes.diameters)
+        diffusion = closures.diffusion
         # the grid's cells as graded: the record says what was solved
-        self._record = dict(inputs, **{self.columns_name: geometry.nx}, D=self.D,
-                            law=repr(self.law), nz=geometry.nz,
+        self._record = dict(inputs, **{self.columns_name: geometry.nx},
+                            D=diffusion.D if isinstance(diffusion, ConstantDiffusion) else None,
+                            diffusion=repr(diffusion), segregation=repr(closures.segregation),
+                            law=repr(self.law), density=self.density,
+                            solid_fraction=self.solid_fraction, angle=self.angle,
+                            nz=geometry.nz,
                             grading=grading if isinstance(grading, str) else float(grading),
                             first_cell=self.first_cell, own_widths=widths is not None,
                             own_heights=heights is not None, fitted=self.fitted,
                             along=self.along, method=self.method,
                             column_solver=self.column_solver,
                             time_dependent_feed=self.time_dependent)
-        self._fluxes = lru_cache(maxsize=8)(geometry.fluxes)
         self._freeze()
+
+    # -- the closures on the faces -----------------------------------------------------
+    def _state(self, z: NDArray, gammadot: NDArray) -> LocalState:
+        """The layer's state at points z [m] (the last axis of ``gammadot`` [1/s]) under
+        its own weight: lithostatic from the free surface z = 0 with the grains' density,
+        packing and slope, and the mean diameter of the feed, sum_i f_i a_i (docs/model.md:
+        the closures see the feed's composition, not the local one)."""
+        a = self.classes.diameters
+        return LocalState.lithostatic(z, 0.0, gammadot, density=self.density,
+                                      solid_fraction=self.solid_fraction, angle=self.angle,
+                                      mean_diameter=float(a @ self.classes.fractions))
+
+    def _closures(self, state: LocalState) -> tuple[PercolationLaw, FaceClosures]:
+        """The segregation closure's size-only law, and b and D at the state's points, all
+        at the feed's composition (at t = 0)."""
+        a, f = self.classes.diameters, self.classes.fractions
+        law, factor = self.closures.segregation.factored(state, a, f, warn=False)
+        c = f.reshape((-1,) + (1,) * len(state.shape))
+        return law, FaceClosures(self.closures.diffusion.value(state, c, a), factor)
+
+    def _face_state(self, rate: float) -> LocalState:
+        """The state on the interior z faces (nx, nz - 1) at feed-rate factor ``rate``: the
+        shear rate scales with it, the pressure does not."""
+        return self._state(self.geometry.z_edges[1:-1], self._fluxes(rate).shear)
+
+    def _face_closures(self, rate: float) -> FaceClosures:
+        return self._closures(self._face_state(rate))[1]
+
+    def face_closures(self, t: float) -> FaceClosures:
+        """b and D on the interior z faces at time t: they follow the feed rate in force
+        (a shear-rate closure's D vanishes with it)."""
+        return self._faces(self.rate(t))
 
     # -- the feed ----------------------------------------------------------------------
     @property
@@ -354,9 +485,11 @@ class LayerProblem(Immutable):
         """The numpy scheme of the layer at feed-rate factor ``rate``."""
         krylov = (self.classes.diameters, self.law.B) if self.column_solver == "krylov" \
             else None
-        return LayerScheme(self._fluxes(rate), self.s, self.D, method=self.column_solver,
-                           law=krylov, rtol=tol, fitted=self.fitted,
-                           second_order=self.along == "linear")
+        faces = self._faces(rate)
+        return LayerScheme(self._fluxes(rate), self.s, faces.diffusivity.T,
+                           method=self.column_solver, law=krylov, rtol=tol, fitted=self.fitted,
+                           second_order=self.along == "linear",
+                           factor=None if faces.factor is None else faces.factor.T)
 
     def initial_state(self, initial: Any) -> NDArray:
         """``initial`` checked (volume fractions on the grid's cells), or the feed at t = 0
@@ -446,10 +579,10 @@ def _fipy_system(problem: LayerProblem, settings: MarchSettings):
     from fipy_seg.backends.fipy.engine import layer_stages
 
     g = problem.geometry
-    system = layer_stages(g.edges, g.z_edges, problem.kind == "cone", problem.s, problem.D,
-                          problem.fluxes, problem.feed, problem.fitted, problem.along,
-                          settings.sweep_tol, settings.max_sweeps, problem.outflow,
-                          problem.inflow)
+    system = layer_stages(g.edges, g.z_edges, problem.kind == "cone", problem.s,
+                          problem.fluxes, problem.face_closures, problem.feed, problem.fitted,
+                          problem.along, settings.sweep_tol, settings.max_sweeps,
+                          problem.outflow, problem.inflow)
     system.time_dependent_feed = problem.time_dependent
     return system
 
@@ -498,13 +631,14 @@ def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = N
     writer = None
     if settings.series is not None and system.is_root:
         template = problem.result(y0, parameters, {})
+        mesh = g.grid().meshio()
         # a resumed run continues its series: the frames before the checkpoint stay
-        writer = SeriesWriter(settings.series, g.grid().meshio(), template.cell_data,
-                              resume=settings.resume)
+        writer = SeriesWriter(settings.series, resume=settings.resume)
 
     def on_output(t: float, y: NDArray) -> None:
+        # each frame's segregation index against the feed entering at its time
         if writer is not None:
-            writer.write(t, y)
+            writer.write_frame(t, mesh, template.cell_data(y, problem.feed(t)))
 
     y, rep = integrate(system, y0, t_end, steady_tol, settings, key=problem.fingerprint(),
                        on_output=on_output, trackers=trackers)

@@ -33,12 +33,21 @@ from fipy_seg.geometries.fed_layer import (
     LayerGeometry,
     LayerProblem,
     cell_edges,
+    layer_closures,
     solve_layer_steady,
     solve_layer_transient,
 )
-from fipy_seg.physics.kinematics import heap_shear_rate, heap_stream_function, heap_velocity
+from fipy_seg.physics.closures import DiffusionClosure, SegregationClosure
+from fipy_seg.physics.kinematics import (
+    GRAIN_DENSITY,
+    SOLID_FRACTION,
+    heap_shear_rate,
+    heap_stream_function,
+    heap_velocity,
+)
 from fipy_seg.physics.percolation import PercolationLaw
 from fipy_seg.results.result import HeapResult
+from fipy_seg.results.vtu import ANGLE_OF_REPOSE
 from fipy_seg.stepping.settings import MarchSettings, split_run_options
 
 __all__ = ["HeapGeometry", "HeapProblem", "solve_steady", "solve_transient"]
@@ -105,22 +114,36 @@ class HeapProblem(LayerProblem):
     q : float
         Feed rate per unit gap width [m^2/s]: mdot / (rho_b T)
         (:func:`fipy_seg.physics.kinematics.heap_feed_rate`).
-    D : float
-        Diffusion coefficient [m^2/s].
+    D : float, optional
+        A constant diffusion coefficient [m^2/s]; give it or ``diffusion``.
+    diffusion : DiffusionClosure or float, optional
+        The diffusion closure (:mod:`fipy_seg.physics.closures`), e.g. ``ShearDiffusion()``,
+        D = C gammadot dbar^2 on each face with the feed's mean diameter dbar (a number is
+        a constant D).
     k : float
         Velocity-profile decay constant (dimensionless; 2.3).
-    B : float
-        Prefactor of S = B min(a_i, a_j) ln(a_i/a_j); ``law`` overrides it (S in metres).
+    B : float, optional
+        Prefactor of S = B min(a_i, a_j) ln(a_i/a_j) (0.26 when none of ``B``, ``law`` and
+        ``segregation`` is given); ``law`` overrides it (S in metres).
     law : callable, optional
-        Any antisymmetric S(a_i, a_j) [m].
+        Any antisymmetric S(a_i, a_j) [m], the same on every face.
+    segregation : SegregationClosure, optional
+        A segregation closure instead of ``B`` or ``law``: S = b law(a_i, a_j) with the
+        factor b from the local state of each face (e.g. ``TabulatedB``, B(I); docs/model.md
+        "Closures"); concentration-dependent laws are evaluated at the feed's composition.
+    density, solid_fraction, angle : float
+        The state the closures see: the grains' material density [kg/m^3] (2500), their
+        packing fraction (0.6; with the density the lithostatic pressure) and the slope of
+        the heap's surface [degrees] (27). Constant closures do not use them.
     rate : callable, optional
-        ``rate(t)`` >= 0, a factor on q at time t [s] (the kinematics follow it
-        quasi-steadily; D stays constant).
+        ``rate(t)`` >= 0, a factor on q at time t [s] (the kinematics, and the closures on
+        the local state, follow it quasi-steadily; a constant D stays constant).
     nx, nz : int
         Cells along and across the layer in its bulk: spacings L / nx and delta / nz.
     grading : {"auto", "uniform"} or float
         Where the feed enters, and at the base and the surface, the sublayers of one class
-        are l = D / (max|S| gammadot_inlet) thick, much thinner than delta / nz: "auto"
+        are l = D / (max|S| gammadot_inlet) thick (the smallest such ratio on the inlet face
+        where the closures vary), much thinner than delta / nz: "auto"
         refines the grid there from a first cell of size l, growing by
         :data:`fipy_seg.schemes.grading.GROWTH` up to the bulk spacing (adding cells);
         a number is that first cell size [m]; "uniform" keeps nx x nz equal cells.
@@ -143,26 +166,33 @@ class HeapProblem(LayerProblem):
     columns_name = "nx"
 
     def __init__(self, diameters: ArrayLike, feed_fractions: ArrayLike | Callable | None = None,
-                 *, L: float, delta: float, q: float, D: float, k: float = 2.3,
-                 B: float = 0.26, law: PercolationLaw | None = None,
+                 *, L: float, delta: float, q: float, D: float | None = None,
+                 diffusion: DiffusionClosure | float | None = None, k: float = 2.3,
+                 B: float | None = None, law: PercolationLaw | None = None,
+                 segregation: SegregationClosure | None = None,
+                 density: float = GRAIN_DENSITY, solid_fraction: float = SOLID_FRACTION,
+                 angle: float = ANGLE_OF_REPOSE,
                  rate: Callable[[float], float] | None = None, nx: int = 200, nz: int = 40,
                  grading: str | float = "auto", widths: ArrayLike | None = None,
                  heights: ArrayLike | None = None, fitted: bool = True, along: str = "linear",
                  method: str = "auto") -> None:
         geom = HeapGeometry(L, delta, q, k, nx, nz, widths, heights)
-        self._setup(geom, diameters, feed_fractions, D, B, law, rate, grading, widths, heights,
-                    fitted, along, method,
-                    dict(L=geom.L, delta=geom.delta, q=geom.q, k=geom.k))
+        self._setup(geom, diameters, feed_fractions,
+                    layer_closures(D, diffusion, B, law, segregation), rate, grading, widths,
+                    heights, fitted, along, method,
+                    dict(L=geom.L, delta=geom.delta, q=geom.q, k=geom.k), density=density,
+                    solid_fraction=solid_fraction, angle=angle)
 
 
 def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike | None = None, *, L: float,
-                 delta: float, q: float, D: float, tol: float = 1e-11,
+                 delta: float, q: float, D: float | None = None, tol: float = 1e-11,
                  **problem: Any) -> HeapResult:
     """Steady segregation in the flowing layer of a bounded heap (direct solve).
 
-    Builds a :class:`HeapProblem` (its parameters: ``k``, ``B``, ``law``, ``nx``, ``nz``,
-    ``grading``, ``widths``, ``heights``, ``fitted``, ``along``, ``method``) and marches the
-    steady balance along the flow column by column with Newton's method
+    Builds a :class:`HeapProblem` (its parameters: ``diffusion`` instead of ``D``, ``k``,
+    ``B``, ``law``, ``segregation``, ``density``, ``solid_fraction``, ``angle``, ``nx``,
+    ``nz``, ``grading``, ``widths``, ``heights``, ``fitted``, ``along``, ``method``) and
+    marches the steady balance along the flow column by column with Newton's method
     (:mod:`fipy_seg.schemes.flowing_layer`); :func:`solve_transient` run to steady state
     reaches the same discrete solution. ``tol``: each column's Newton solve converges when
     its residual, relative to the fluxes through its cells, is below this (else
@@ -186,9 +216,9 @@ def solve_transient(diameters: ArrayLike,
                     settings: MarchSettings | None = None, **options: Any) -> HeapResult:
     """Transient heap from ``initial`` (default: the feed everywhere).
 
-    ``options`` are the :class:`HeapProblem`'s parameters (``L``, ``delta``, ``q``, ``D``
-    required; ``feed_fractions`` may be a function of time t [s] returning the feed
-    composition, ``rate(t)`` >= 0 a factor on q) and the fields of
+    ``options`` are the :class:`HeapProblem`'s parameters (``L``, ``delta``, ``q`` and
+    ``D`` or ``diffusion`` required; ``feed_fractions`` may be a function of time t [s]
+    returning the feed composition, ``rate(t)`` >= 0 a factor on q) and the fields of
     :class:`~fipy_seg.stepping.settings.MarchSettings` (``output_every`` [s], ``record``,
     ``series`` (a path: a PVD time series written while the run goes), ``checkpoint``,
     ``resume``, ``progress``, ``dt0``, ``rtol`` ...). Runs to ``t_end`` [s], or with

@@ -15,11 +15,16 @@ Diffusion: :class:`ConstantDiffusion` (the paper's constant D) and :class:`Shear
 Segregation, each returning S with shape (n, n) + the state's shape:
 
 * :class:`ConstantB`: eq. 2.3 with a constant B (default 0.26): every figure of the paper;
+* :class:`SizeLaw`: any size-only law S(a_i, a_j) (a measured table), state-independent;
 * :class:`TrewhelaPressure`: the shear-rate and pressure scaling of Trewhela, Ancey & Gray
   (2021), concentration dependent;
 * :class:`JingInertial`: the segregation force of Jing et al. (2021) over an
   inertial-number-dependent drag, in the single-intruder limit;
 * :class:`TabulatedB`: eq. 2.3 with B(I) interpolated in a table measured by the DEM loop.
+
+The heap and the cone take S in the form ``factored`` gives, S = b law(a_i, a_j): one
+size-only law and a factor b per point, which multiplies the shear rate of each face in
+their scheme (all but :class:`JingInertial`, whose drag couples size ratio and state).
 
 Each closure has a ``fit_range`` and warns (:class:`~fipy_seg.physics.percolation.
 PercolationWarning`) where the state or the size ratios leave it. The state-dependent laws
@@ -47,6 +52,7 @@ from fipy_seg.physics.percolation import (
     LogRatioLaw,
     PercolationLaw,
     PercolationWarning,
+    TabulatedLaw,
     check_fit_range,
     s_matrix,
 )
@@ -331,6 +337,13 @@ def _points(s: NDArray, shape: tuple[int, ...]) -> NDArray:
     return np.broadcast_to(s.reshape(s.shape + (1,) * len(shape)), s.shape + shape)
 
 
+def _everywhere(law: PercolationLaw, diameters: ArrayLike, state: LocalState | None
+                ) -> NDArray:
+    """A size-only law's S at every point of ``state``: (n, n) + its shape ((n, n) for
+    None)."""
+    return _points(s_matrix(_diameters(diameters), law), () if state is None else state.shape)
+
+
 def _pairs(a: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """For every pair (i, j): the index of its larger class, the size ratio large/small and
     the sign +1 (i larger), -1 (j larger), 0 (i == j)."""
@@ -454,6 +467,11 @@ class SegregationClosure(Protocol):
     def check(self, state: LocalState | None, diameters: ArrayLike) -> None:
         ...
 
+    def factored(self, state: LocalState | None, diameters: ArrayLike,
+                 c: ArrayLike | None = None, *, warn: bool = True
+                 ) -> tuple[PercolationLaw, NDArray | None]:
+        ...
+
 
 @dataclass(frozen=True)
 class ConstantB:
@@ -488,14 +506,59 @@ class ConstantB:
         """Warn for size ratios outside 1/3..3."""
         check_fit_range(_diameters(diameters))
 
+    def factored(self, state: LocalState | None, diameters: ArrayLike,
+                 c: ArrayLike | None = None, *, warn: bool = True
+                 ) -> tuple[LogRatioLaw, None]:
+        """(:attr:`law`, None): S is the law's at every point (factor 1)."""
+        if warn:
+            self.check(state, diameters)
+        return self.law, None
+
     def s_matrix(self, state: LocalState | None, diameters: ArrayLike,
                  c: ArrayLike | None = None, *, warn: bool = True) -> NDArray:
         """S [m, or the diameters' unit], shape (n, n) + the state's shape (read-only;
         (n, n) when ``state`` is None). ``c`` is not used."""
-        a = _diameters(diameters)
-        if warn:
-            self.check(state, a)
-        return _points(s_matrix(a, self.law), () if state is None else state.shape)
+        law, _ = self.factored(state, diameters, warn=warn)
+        return _everywhere(law, diameters, state)
+
+
+@dataclass(frozen=True)
+class SizeLaw:
+    """S_ij = law(a_i, a_j) at every point: a size-only percolation law (any antisymmetric
+    callable, e.g. a :class:`~fipy_seg.physics.percolation.TabulatedLaw` of measured S) as
+    a state-independent closure, in the unit of its diameters. No range is known, so
+    :meth:`check` warns of nothing (the geometries still warn of a non-monotonic S).
+
+    Parameters
+    ----------
+    law : callable
+        ``law(a_i, a_j) -> S``, broadcasting over numpy arrays.
+    """
+
+    law: PercolationLaw
+    concentration_dependent: ClassVar[bool] = False
+
+    def __post_init__(self) -> None:
+        if not callable(self.law):
+            raise TypeError(f"law must be a callable S(a_i, a_j), got {type(self.law).__name__}")
+
+    @property
+    def fit_range(self) -> FitRange:
+        return FitRange()
+
+    def check(self, state: LocalState | None, diameters: ArrayLike) -> None:
+        """Nothing to check: the law states no range."""
+
+    def factored(self, state: LocalState | None, diameters: ArrayLike,
+                 c: ArrayLike | None = None, *, warn: bool = True
+                 ) -> tuple[PercolationLaw, None]:
+        """(``law``, None): S is the law's at every point (factor 1)."""
+        return self.law, None
+
+    def s_matrix(self, state: LocalState | None, diameters: ArrayLike,
+                 c: ArrayLike | None = None, *, warn: bool = True) -> NDArray:
+        """S, shape (n, n) + the state's shape ((n, n) when ``state`` is None)."""
+        return _everywhere(self.law, diameters, state)
 
 
 class _FittedRanges:
@@ -598,7 +661,42 @@ class TrewhelaPressure(_FittedRanges):
             self.check(state, a)
         rg = self.density * state.gravity                                  # rho* g [Pa/m]
         scale = self.B * rg * dbar**2 / (self.C * rg * dbar + p)
-        return sign * scale * (r1 + self.E * c[large] * r1**2)
+        return sign * scale * self._shape(c[large], r1)
+
+    def _shape(self, c_large: NDArray, r1: NDArray) -> NDArray:
+        """F = (R - 1) + E c_l (R - 1)^2 of every pair."""
+        return r1 + self.E * c_large * r1**2
+
+    def factored(self, state: LocalState | None, diameters: ArrayLike,
+                 c: ArrayLike | None = None, *, warn: bool = True
+                 ) -> tuple[TabulatedLaw, NDArray]:
+        """S = b s0 for one composition ``c`` (n,) at every point (the fed layers pass the
+        feed's, docs/model.md):
+
+            s0_ls = B dbar F / C  (S at p = 0),     b = C rho* g dbar / (C rho* g dbar + p),
+
+        dbar = sum_k c_k a_k. s0 is returned as a
+        :class:`~fipy_seg.physics.percolation.TabulatedLaw` of the diameters, b with the
+        state's shape (1 at the free surface, falling with the pressure). Exact for that
+        composition: a field whose local composition differs from ``c`` is not represented.
+        """
+        if state is None:
+            raise ValueError("TrewhelaPressure needs the local state (pressure, gravity)")
+        state.require("TrewhelaPressure", "pressure", "gravity")
+        a = _diameters(diameters)
+        if c is None or np.shape(c) != (a.size,):
+            raise ValueError(f"TrewhelaPressure.factored needs one composition c of shape "
+                             f"({a.size},) for every point (S depends on c), got "
+                             f"{None if c is None else np.shape(c)}")
+        c = check.fractions("c", c, n=a.size)
+        if warn:
+            self.check(state, a)
+        dbar = float(a @ c)
+        large, ratio, sign = _pairs(a)
+        r1 = ratio - 1.0
+        s0 = sign * (self.B * dbar / self.C) * self._shape(c[large], r1)
+        rg = self.density * state.gravity
+        return TabulatedLaw(a, s0), self.C * rg * dbar / (self.C * rg * dbar + state.pressure)
 
     def s_matrix_derivative(self, state: LocalState | None, diameters: ArrayLike,
                             c: ArrayLike) -> NDArray:
@@ -612,7 +710,7 @@ class TrewhelaPressure(_FittedRanges):
         den = self.C * rg * dbar + p
         scale = self.B * rg * dbar**2 / den
         dscale = self.B * rg * dbar * (self.C * rg * dbar + 2.0 * p) / den**2     # / a_k
-        f = r1 + self.E * c[large] * r1**2
+        f = self._shape(c[large], r1)
         n = a.size
         out = (sign * f)[:, :, None] * (a.reshape((1, 1, n) + (1,) * dbar.ndim) * dscale)
         onehot = (large[:, :, None] == np.arange(n)[None, None, :])
@@ -764,6 +862,17 @@ class JingInertial(_FittedRanges):
             s = s + al2 * self.f_k(r) * relative / denom
         return sign.reshape(sign.shape + extra) * s
 
+    def factored(self, state: LocalState | None, diameters: ArrayLike,
+                 c: ArrayLike | None = None, *, warn: bool = True
+                 ) -> tuple[PercolationLaw, NDArray | None]:
+        """Not available: the drag c_d(R, I) couples the size ratio and the inertial number,
+        so S is not one size-only law times a factor per point (``ValueError``)."""
+        raise ValueError("JingInertial cannot be written as a size-only law times a factor "
+                         "per point (its drag c_d couples the size ratio and the inertial "
+                         "number), which is the form the heap's and the cone's scheme takes; "
+                         "use its s_matrix pointwise, or ConstantB, TabulatedB, "
+                         "TrewhelaPressure or SizeLaw there")
+
 
 class TabulatedB(Immutable):
     """S_ij = B(I) min(a_i, a_j) ln(a_i/a_j): eq. 2.3 with B a measured function of the
@@ -810,6 +919,10 @@ class TabulatedB(Immutable):
         self.B = _readonly(b)
         self._freeze()
 
+    def __repr__(self) -> str:
+        return (f"TabulatedB(inertial_numbers={self.inertial_numbers.tolist()}, "
+                f"B={self.B.tolist()}, interpolation={self.interpolation!r})")
+
     @property
     def fit_range(self) -> FitRange:
         return FitRange(FIT_RANGE, (float(self.inertial_numbers[0]),
@@ -837,17 +950,22 @@ class TabulatedB(Immutable):
                               f"clamped to the table's end values there", PercolationWarning,
                               stacklevel=2)
 
-    def s_matrix(self, state: LocalState | None, diameters: ArrayLike,
-                 c: ArrayLike | None = None, *, warn: bool = True) -> NDArray:
-        """S [the diameters' unit], shape (n, n) + the state's shape; ``c`` unused."""
+    def factored(self, state: LocalState | None, diameters: ArrayLike,
+                 c: ArrayLike | None = None, *, warn: bool = True
+                 ) -> tuple[LogRatioLaw, NDArray]:
+        """(eq. 2.3 with B = 1, B(I) with the state's shape); ``c`` unused."""
         if state is None:
             raise ValueError("TabulatedB needs the local state (its inertial number)")
         state.require("TabulatedB", "inertial_number")
-        a = _diameters(diameters)
         if warn:
-            self.check(state, a)
-        base = s_matrix(a, LogRatioLaw(1.0))
-        return _points(base, state.shape) * self.value(state.inertial_number)
+            self.check(state, diameters)
+        return LogRatioLaw(1.0), self.value(state.inertial_number)
+
+    def s_matrix(self, state: LocalState | None, diameters: ArrayLike,
+                 c: ArrayLike | None = None, *, warn: bool = True) -> NDArray:
+        """S [the diameters' unit], shape (n, n) + the state's shape; ``c`` unused."""
+        law, b = self.factored(state, diameters, warn=warn)
+        return _everywhere(law, diameters, state) * b
 
 
 # ---------------------------------------------------------------------------------------------
@@ -858,7 +976,8 @@ def as_segregation(closure: SegregationClosure | PercolationLaw | float | None =
                    ) -> SegregationClosure:
     """A segregation closure from a user's choice: None -> :class:`ConstantB` (B = 0.26), a
     number -> ``ConstantB(B)``, a :class:`~fipy_seg.physics.percolation.LogRatioLaw` -> the
-    same B; a closure (anything with ``s_matrix``) passes through."""
+    same B, any other size-only law (a callable S(a_i, a_j)) -> :class:`SizeLaw`; a closure
+    (anything with ``s_matrix`` and ``check``) passes through."""
     if closure is None:
         return ConstantB()
     if check.is_number(closure):
@@ -867,8 +986,10 @@ def as_segregation(closure: SegregationClosure | PercolationLaw | float | None =
         return ConstantB(closure.B)
     if hasattr(closure, "s_matrix") and hasattr(closure, "check"):
         return closure
-    raise TypeError(f"segregation must be a closure, a LogRatioLaw, a number B or None, got "
-                    f"{type(closure).__name__}")
+    if callable(closure):
+        return SizeLaw(closure)
+    raise TypeError(f"segregation must be a closure, a percolation law S(a_i, a_j), a number "
+                    f"B or None, got {type(closure).__name__}")
 
 
 def as_diffusion(closure: DiffusionClosure | float) -> DiffusionClosure:

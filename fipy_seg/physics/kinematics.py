@@ -19,6 +19,13 @@ from numpy.typing import NDArray
 
 from fipy_seg.base import checks as check
 
+GRAIN_DENSITY = 2500.0
+"""Material density of the glass beads of the paper's experiments [kg/m^3]."""
+
+SOLID_FRACTION = 0.6
+"""Packing fraction of their flowing layer (with :data:`GRAIN_DENSITY`, the bulk density
+1500 kg/m^3 of the feed rate q = mdot / (rho_b T))."""
+
 
 @dataclass(frozen=True)
 class ChuteProfile:
@@ -75,7 +82,6 @@ def gamma_number(d0: float, shear_rate: float, depth: float, diffusivity: float)
     return d0 * shear_rate * depth / diffusivity
 
 
-
 def _layer_checks(flow: tuple[str, float], length: tuple[str, float], delta: float,
                   k: float) -> None:
     """The flow (q or Q) may be 0 (an interrupted feed: the layer stands still); the
@@ -120,7 +126,8 @@ def heap_shear_rate(x: NDArray, z: NDArray, q: float, L: float, delta: float,
     return (k / delta) * heap_velocity(x, z, q, L, delta, k)[0]
 
 
-def heap_feed_rate(mdot: float, gap: float, bulk_density: float = 0.6 * 2500.0) -> float:
+def heap_feed_rate(mdot: float, gap: float,
+                   bulk_density: float = SOLID_FRACTION * GRAIN_DENSITY) -> float:
     """q = mdot / (rho_b T) [m^2/s] from a mass feed rate mdot [kg/s], the gap T [m] and the
     bulk density rho_b [kg/m^3] (default 0.6 x 2500, glass at packing fraction 0.6)."""
     for name, v, unit in (("mdot", mdot, "kg/s"), ("gap", gap, "m"),

@@ -11,10 +11,13 @@ cell (i, j) is
 with, across the layer (the percolation flux of :mod:`fipy_seg.schemes.pairflux`, the mean flow and
 diffusion on one face of area A, centre distance dz, mean velocity v = Qz/A),
 
-    G = A [ J_pair(c_L, c_U) + v (alpha_v c_L + (1 - alpha_v) c_U) - D (c_U - c_L)/dz ],
+    G = A [ J_pair(c_L, c_U) + v (alpha_v c_L + (1 - alpha_v) c_U) - D_f (c_U - c_L)/dz ],
 
 where every pair and the mean flow take one fitted weight w of the face
-(:func:`fipy_seg.schemes.pairflux.shared_weight`, alpha_v = w for v >= 0, 1 - w otherwise). Along
+(:func:`fipy_seg.schemes.pairflux.shared_weight`, alpha_v = w for v >= 0, 1 - w otherwise).
+The closures may vary from face to face: D_f, and S_f = b_f S, the segregation closure's
+factor b_f entering as gammadot_f b_f in the pair flux and in the weight's Peclet number
+alike (:class:`FaceClosures`), so that each face's bound below holds with its own values. Along
 the layer the face value is based on the linear upwind extrapolation
 
     c^x_(i+1/2) = c_i + g_i (c_i - c_(i-1)),   g_i = h_i / (h_i + h_(i-1)),
@@ -61,7 +64,7 @@ Plain numpy/scipy: this module never imports FiPy.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -134,11 +137,6 @@ class LayerFluxes:
     shear: NDArray
     widths: NDArray
 
-    def scaled(self, rate: float) -> "LayerFluxes":
-        """The same layer with every flux and the shear multiplied by ``rate`` (a feed
-        rate q(t) = rate q: the kinematics scale with it)."""
-        return replace(self, qx=rate * self.qx, qz=rate * self.qz, shear=rate * self.shear)
-
     def divergence(self) -> float:
         """Largest relative discrete divergence of the flow (round-off for a valid layer)."""
         div = (self.qx[1:] - self.qx[:-1]) + (self.qz[:, 1:] - self.qz[:, :-1])
@@ -158,6 +156,39 @@ class LayerFluxes:
         """Volume flux of each class into the bed per column (n, nx), for cells c (n, nz, nx):
         the bottom cells' values carried out with the bulk flow through the base."""
         return c[:, 0, :] * self.base
+
+
+@dataclass(frozen=True)
+class FaceClosures:
+    """The closures on the interior z faces of a layer at one feed rate, per column and row
+    like :attr:`LayerFluxes.shear` (nx, nz - 1); what both engines take besides the fluxes.
+
+    Attributes
+    ----------
+    diffusivity : ndarray (nx, nz - 1)
+        D_f [m^2/s] >= 0.
+    factor : ndarray (nx, nz - 1) or None
+        The segregation closure's factor b_f (S_f = b_f S); None is 1 on every face.
+    """
+
+    diffusivity: NDArray
+    factor: NDArray | None = None
+
+    def percolation_shear(self, fluxes: LayerFluxes) -> NDArray:
+        """gammadot_f b_f (nx, nz - 1) [1/s]: what multiplies S in each face's pair flux."""
+        return fluxes.shear if self.factor is None else fluxes.shear * self.factor
+
+
+def _face_array(name: str, value: float | NDArray, nz: int, nx: int) -> NDArray:
+    """A coefficient of the interior z faces: a number (a 0-d array) or an array
+    (nz - 1, nx), finite and >= 0; ``ValueError`` naming it otherwise."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim and a.shape != (nz - 1, nx):
+        raise ValueError(f"{name} must be a number or one value per interior z face, shape "
+                         f"{(nz - 1, nx)}, got {a.shape}")
+    if not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f"{name} must be finite and >= 0 on every face")
+    return a
 
 
 def outflow_faces(c: NDArray, previous: NDArray, g: float | NDArray
@@ -383,13 +414,14 @@ class LayerScheme:
     ----------
     fluxes : LayerFluxes
     s : ndarray (n, n)
-        S matrix [m].
-    diffusivity : float
-        D [m^2/s].
+        S matrix [m] (the size-only law of the segregation closure: S_f = b_f s).
+    diffusivity : float or ndarray (nz - 1, nx)
+        D [m^2/s] >= 0, one value or one per interior z face (where it is 0, the face's
+        weight is upwind: :func:`~fipy_seg.schemes.pairflux.shared_weight`).
     method : {"direct", "krylov"}
         Column solver; "krylov" needs ``law`` (the log-ratio law's diameters and B).
     law : (ndarray, float), optional
-        (diameters, B) of S = B min(a_i, a_j) ln(a_i/a_j), for the O(n) flux.
+        (diameters, B) of s = B min(a_i, a_j) ln(a_i/a_j), for the O(n) flux.
     rtol : float
         Scaled residual every cell must reach.
     fitted : bool
@@ -397,20 +429,24 @@ class LayerScheme:
         order).
     second_order : bool
         Linear upwind extrapolation along the layer or upwinding (g = 0, first order).
+    factor : ndarray (nz - 1, nx), optional
+        The segregation closure's factor b_f >= 0 on each interior z face (S_f = b_f s);
+        None is 1 everywhere. It multiplies the face's shear rate in the pair flux and in the
+        shared weight's Peclet number alike, so the bound holds face by face.
     """
 
-    def __init__(self, fluxes: LayerFluxes, s: NDArray, diffusivity: float,
+    def __init__(self, fluxes: LayerFluxes, s: NDArray, diffusivity: float | NDArray,
                  method: str = "direct", law: tuple[NDArray, float] | None = None,
                  rtol: float = 1e-11, max_iter: int = 40, fitted: bool = True,
-                 second_order: bool = True) -> None:
+                 second_order: bool = True, factor: NDArray | None = None) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if method == "krylov" and law is None:
             raise ValueError("method='krylov' needs the log-ratio law (diameters, B)")
         self.method, self.rtol, self.max_iter = method, rtol, max_iter
-        self.s, self.D = np.asarray(s, float), float(diffusivity)
-        self.n = self.s.shape[0]
         self.nx, self.nz = nx, nz = fluxes.shape
+        self.s, self.D = np.asarray(s, float), _face_array("diffusivity", diffusivity, nz, nx)
+        self.n = self.s.shape[0]
         f = fluxes
         self.fluxes = f
         self.qin, self.qout = f.qx[:-1].T, f.qx[1:].T                       # (nz, nx)
@@ -425,17 +461,20 @@ class LayerScheme:
         v = f.qz[:, 1:-1].T / area                                          # (nz-1, nx)
         dz = np.asarray(f.dz, float).reshape(-1, 1)                        # (nz-1, 1)
         s_max = float(np.abs(self.s).max())
-        w = (shared_weight(s_max, f.shear.T, dz, self.D, v) if fitted
+        # what multiplies S on each face: gammadot_f b_f
+        shear = f.shear.T if factor is None else f.shear.T * _face_array("factor", factor,
+                                                                         nz, nx)
+        w = (shared_weight(s_max, shear, dz, self.D, v) if fitted
              else np.ones((nz - 1, nx)))
         alpha = np.where(v >= 0, w, 1.0 - w)
         self.area = area
         self.lin_lower = area * (v * alpha + self.D / dz)                   # dG/dc_L (linear)
         self.lin_upper = area * (v * (1 - alpha) - self.D / dz)             # dG/dc_U
         if method == "krylov":
-            self.flux = SharedWeightLogFlux(*law, f.shear.T, dz, self.D, weight=w)
+            self.flux = SharedWeightLogFlux(*law, shear, dz, self.D, weight=w)
         else:
-            self.flux = PairFlux(self.s, f.shear.T, dz, self.D, weight=w)
-        diff = area * (np.abs(v) + 2 * self.D / dz + s_max * f.shear.T)     # (nz-1, nx)
+            self.flux = PairFlux(self.s, shear, dz, self.D, weight=w)
+        diff = area * (np.abs(v) + 2 * self.D / dz + s_max * shear)         # (nz-1, nx)
         scale = self.qin + self.qout * (1 + g)
         scale[0] += self.base
         scale[:-1] += diff

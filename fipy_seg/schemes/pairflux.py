@@ -53,27 +53,37 @@ def class_cumsum(x: NDArray, out: NDArray | None = None) -> NDArray:
 
 
 def fitted_weight(peclet: NDArray) -> NDArray:
-    """Exponential-fitting weight w(P) = 1/(1 - e^-P) - 1/P for P >= 0 (w(0) = 1/2)."""
+    """Exponential-fitting weight w(P) = 1/(1 - e^-P) - 1/P for P >= 0 (w(0) = 1/2,
+    w(inf) = 1)."""
     p = np.asarray(peclet, dtype=float)
     small = p < 1e-3
     ps = np.where(small, 1.0, p)
+    pt = np.where(small, p, 0.0)        # the series only where used (inf - inf elsewhere)
     # -expm1(-P) = 1 - e^-P without cancellation; the series covers P -> 0.
     big = 1.0 / -np.expm1(-ps) - 1.0 / ps
-    return np.where(small, 0.5 + p / 12.0 - p**3 / 720.0, big)
+    return np.where(small, 0.5 + pt / 12.0 - pt**3 / 720.0, big)
 
 
 def shared_weight(s_max: float, shear: NDArray, spacing: NDArray,
                   diffusivity: float | NDArray, velocity: NDArray | float = 0.0) -> NDArray:
     """One fitted weight per face for every pair and the mean flow through it:
-    w(P_f) with P_f = (gammadot_f max|S_ij| + |v_f|) h_f / D.
+    w(P_f) with P_f = (gammadot_f max|S_ij| + |v_f|) h_f / D_f.
+
+    ``shear`` is what multiplies S in the face's pair fluxes: the shear rate [1/s], times
+    the segregation closure's factor b_f where S varies along the layer (S_f = b_f S), so
+    that P_f holds the face's own largest percolation velocity scale. D_f >= 0 per face
+    (a number or an array): where it is 0 the weight is 1 (upwind; P = inf), or 1/2 where
+    nothing moves either (P = 0: every coefficient of the face vanishes).
 
     With this weight the downwind coefficient of every class on a face is at most
     (1 - w) (gammadot max|S| + |v|) = (D/h) P (1 - w(P)) < D/h, which the diffusion
     outweighs: each class's linearised operator is an M-matrix, so concentrations stay in
     [0, 1] for any Peclet number (docs/numerics.md).
     """
-    peclet = ((np.asarray(shear, float) * s_max + np.abs(np.asarray(velocity, float)))
-              * np.asarray(spacing, float) / np.asarray(diffusivity, float))
+    carried = ((np.asarray(shear, float) * s_max + np.abs(np.asarray(velocity, float)))
+               * np.asarray(spacing, float))
+    d = np.asarray(diffusivity, float)
+    peclet = np.divide(carried, d, out=np.where(carried > 0, np.inf, 0.0), where=d > 0)
     return fitted_weight(peclet)
 
 
@@ -86,7 +96,9 @@ class PairFlux:
         Antisymmetric S matrix [m] (or dimensionless).
     shear : ndarray, shape (F,) or any face shape
         Shear rate gammadot at each face [1/s] (or dimensionless, e.g. Gamma times the
-        profile's shear factor). Concentration arrays then have shape (n, *face shape).
+        profile's shear factor), times the segregation closure's factor b_f on the face
+        where S varies along a layer (the flux then carries S_f = b_f S). Concentration
+        arrays then have shape (n, *face shape).
     spacing : ndarray, shape (F,)
         Distance between the centres of the two cells of each face [m].
     diffusivity : float or ndarray, shape (F,)

@@ -32,7 +32,7 @@ from fipy_seg.backends.fipy.terms import SegregationProblem
 from fipy_seg.linalg.newton import ConvergenceError
 from fipy_seg.physics.kinematics import ChuteProfile
 from fipy_seg.physics.sizes import SizeClasses
-from fipy_seg.schemes.flowing_layer import LayerFluxes
+from fipy_seg.schemes.flowing_layer import FaceClosures, LayerFluxes
 from fipy_seg.stepping.trbdf2 import StageCounts
 
 
@@ -181,12 +181,13 @@ class LayerMesh:
         vel[1, ~along] = f.qz[col[~along], row[~along]] / self.area[~along]
         return vel
 
-    def shear(self, f: LayerFluxes) -> NDArray:
-        """Shear rate at the interior z faces (faces,); zero elsewhere (unused there)."""
+    def z_faces(self, values: NDArray) -> NDArray:
+        """An array of the interior z faces (nx, nz - 1), like ``LayerFluxes.shear``, on the
+        mesh's faces (faces,); zero elsewhere (unused there)."""
         col, row = self.face_column, self.face_row
         inner = ~self.along & (row > 0) & (row < self.z_edges.size - 1)
         out = np.zeros(self.along.size)
-        out[inner] = f.shear[col[inner], row[inner] - 1]
+        out[inner] = values[col[inner], row[inner] - 1]
         return out
 
     def sink(self, f: LayerFluxes) -> NDArray:
@@ -201,31 +202,36 @@ class LayerMesh:
         return np.outer(feed, inflow)
 
 
-def layer_stages(edges: NDArray, z_edges: NDArray, cylindrical: bool, s: NDArray, D: float,
-                 fluxes: Callable[[float], LayerFluxes], feed: Callable[[float], NDArray],
+def layer_stages(edges: NDArray, z_edges: NDArray, cylindrical: bool, s: NDArray,
+                 fluxes: Callable[[float], LayerFluxes],
+                 closures: Callable[[float], FaceClosures], feed: Callable[[float], NDArray],
                  fitted: bool, along: str, tol: float, max_sweeps: int,
                  outflow: Callable[[NDArray, float], NDArray],
                  inflow: Callable[[float], NDArray]) -> FipyStages:
-    """A fed layer on FiPy: ``fluxes(t)`` and ``feed(t)`` are the scheme's arrays and the feed
-    composition at time t (the same functions the numpy engine uses)."""
+    """A fed layer on FiPy: ``fluxes(t)``, ``closures(t)`` and ``feed(t)`` are the scheme's
+    arrays (the flow; D and the segregation factor b on the z faces, S_f = b_f s) and the
+    feed composition at time t (the same functions the numpy engine uses)."""
     lm = LayerMesh(edges, z_edges, cylindrical)
     n, nz, nx = s.shape[0], z_edges.size - 1, edges.size - 1
-    f0, c0 = fluxes(0.0), feed(0.0)
+    f0, k0, c0 = fluxes(0.0), closures(0.0), feed(0.0)
     problem = SegregationProblem(lm.mesh, s, np.repeat(c0[:, None], nz * nx, axis=1),
-                                 lm.shear(f0), D, velocity=lm.velocity(f0), widths=lm.widths,
-                                 sink=lm.sink(f0), source=lm.source(f0, c0), fitted=fitted,
-                                 along=along)
-    state = {"fluxes": f0, "feed": c0}
+                                 lm.z_faces(k0.percolation_shear(f0)),
+                                 lm.z_faces(k0.diffusivity), velocity=lm.velocity(f0),
+                                 widths=lm.widths, sink=lm.sink(f0), source=lm.source(f0, c0),
+                                 fitted=fitted, along=along)
+    state = {"fluxes": f0, "closures": k0, "feed": c0}
 
     def forcing(t: float) -> None:
-        f, c = fluxes(t), feed(t)
+        f, k, c = fluxes(t), closures(t), feed(t)
         if f is not state["fluxes"]:
             problem.set_velocity(lm.velocity(f), update=False)
             problem.set_sink(lm.sink(f))
-            problem.set_shear(lm.shear(f), update=False)
+        if f is not state["fluxes"] or k is not state["closures"]:
+            problem.set_shear(lm.z_faces(k.percolation_shear(f)), lm.z_faces(k.diffusivity),
+                              update=False)
         if f is not state["fluxes"] or not np.array_equal(c, state["feed"]):
             problem.set_source(lm.source(f, c))
-        state.update(fluxes=f, feed=c)
+        state.update(fluxes=f, closures=k, feed=c)
 
     mass = np.broadcast_to(f0.volume.T, (n, nz, nx))
     return FipyStages(problem, mass, tol, max_sweeps, forcing, outflow, inflow)

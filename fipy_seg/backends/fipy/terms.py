@@ -14,7 +14,8 @@ The discretisation is the numpy solvers' own, so both reach the same discrete so
 * on the faces normal to z (the last coordinate), the pair flux of
   :class:`fipy_seg.schemes.pairflux.PairFlux` (per-pair weights for the chute; for a fed layer one
   weight per face shared with the mean flow, :func:`fipy_seg.schemes.pairflux.shared_weight`, the
-  bounded scheme of :mod:`fipy_seg.schemes.flowing_layer`). Per class the flux is
+  bounded scheme of :mod:`fipy_seg.schemes.flowing_layer`; there D and the segregation
+  closure's factor b on the shear rate may vary from face to face). Per class the flux is
   c_L A_L + c_U A_U + v (alpha c_L + (1 - alpha) c_U) - D (c_U - c_L)/d, which FiPy carries
   exactly as a central-difference convection term with face velocity A_L + A_U + v plus a
   diffusion coefficient D + d (A_L - A_U + v (2 alpha - 1)) / 2. The classes are coupled
@@ -123,9 +124,11 @@ class SegregationProblem:
         Initial concentrations over all cells of the mesh, in FiPy's global cell order
         (under MPI each rank takes its own cells from it).
     shear : ndarray (faces,)
-        Shear rate at every face of the mesh (only the z faces are used).
-    diffusivity : float
-        D, in mesh length^2 per time unit.
+        Shear rate at every face of the mesh (only the z faces are used), times the
+        segregation closure's factor b_f where S varies along a layer (S_f = b_f s).
+    diffusivity : float or ndarray (faces,)
+        D, in mesh length^2 per time unit: one value, or one per face of the mesh (a fed
+        layer; only its z faces are used, D >= 0).
     velocity : ndarray (dim, faces), optional
         Mean face velocity (a fed layer); its normal components should come from
         face-integrated fluxes so that it is divergence-free cell by cell, and the flow
@@ -149,8 +152,9 @@ class SegregationProblem:
         Linear solver of the coupled system; default :func:`default_solver`.
     """
 
-    def __init__(self, mesh, s: NDArray, initial: NDArray, shear: NDArray, diffusivity: float,
-                 velocity: NDArray | None = None, widths: NDArray | None = None,
+    def __init__(self, mesh, s: NDArray, initial: NDArray, shear: NDArray,
+                 diffusivity: float | NDArray, velocity: NDArray | None = None,
+                 widths: NDArray | None = None,
                  transient: float | NDArray = 1.0, sink: NDArray | None = None,
                  source: NDArray | None = None, fitted: bool = True,
                  shared: bool | None = None, along: str = "linear", solver=None) -> None:
@@ -159,7 +163,6 @@ class SegregationProblem:
         self.mesh = mesh
         self.n = n = s.shape[0]
         self.zf = AxisFaces.of(mesh, -1)
-        self.diffusivity = float(diffusivity)
         self._s, self._fitted = s, fitted
         self._layer = velocity is not None
         self._shared = self._layer if shared is None else shared
@@ -197,16 +200,24 @@ class SegregationProblem:
             lhs = lhs + fp.ImplicitSourceTerm(coeff=self._sink, var=self.var)
         self.equation = lhs == (fp.DiffusionTerm(coeff=[self._diff], var=self.var)
                                 + self._explicit)
-        self._shear = np.asarray(shear, dtype=float)[self.zf.ids]
         if self._layer:
             self.set_velocity(velocity, update=False)
         if source is not None:
             self.set_source(source)
-        self.set_shear(shear)
+        self.set_shear(shear, diffusivity)
 
-    def set_shear(self, shear: NDArray, update: bool = True) -> None:
-        """Replace the shear rate at the faces (faces,) [1/time]."""
+    def set_shear(self, shear: NDArray, diffusivity: float | NDArray | None = None,
+                  update: bool = True) -> None:
+        """Replace the shear rate at the faces (faces,) [1/time] (times the segregation
+        factor b_f) and, if given, D (a number or (faces,)): the pair fluxes and the shared
+        weights follow."""
         self._shear = np.asarray(shear, dtype=float)[self.zf.ids]
+        if diffusivity is not None:
+            d = np.asarray(diffusivity, dtype=float)
+            if d.ndim and not self._layer:
+                raise ValueError("diffusivity per face needs a fed layer (velocity given)")
+            # D on the z faces (the only faces with diffusion in a fed layer): one per face
+            self.diffusivity = float(d) if d.ndim == 0 else d[self.zf.ids]
         weight = None
         if self._shared:
             weight = (shared_weight(float(np.abs(self._s).max()), self._shear, self.zf.distance,
