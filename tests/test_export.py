@@ -388,3 +388,35 @@ def test_resuming_with_another_problem_is_an_error(tmp_path):
         solve_periodic(**args, Gamma=20.0, resume=True)
     with pytest.raises(ValueError, match="belongs to another problem"):
         solve_periodic(**{**args, "fractions": [0.4, 0.6]}, Gamma=10.0, resume=True)
+
+
+def test_the_bed_views_lie_at_the_problems_angle(tmp_path):
+    """The lab-coordinate views take the slope the problem was solved with (its recorded
+    ``angle``, kept through a save): the bed's lower surface (the initial surface) and its
+    upper surface both fall at -tan(35 degrees) against the closed form (measured 3.3e-16
+    and 1.1e-16 relative, a least-squares line through the points read back; 27 degrees
+    would be 0.37 off); a result
+    recording no angle (saved before problems had one) lies at ANGLE_OF_REPOSE, 27 degrees,
+    and an angle given overrides the record."""
+    import dataclasses
+
+    r = heap.solve_steady(A, [1 / 3] * 3, **FIG1, nx=16, nz=4, grading="uniform", angle=35.0)
+    assert r.parameters["angle"] == 35.0
+
+    def slopes(result, name, **kw):
+        files = export.export_layer_views(result, tmp_path / name, **kw)
+        points = meshio.read(files[1]).points                          # <name>_bed.vtu
+        x = np.unique(points[:, 0])
+        ends = [[f(points[points[:, 0] == v, 2]) for v in x] for f in (np.min, np.max)]
+        return [np.polyfit(x, z, 1)[0] for z in ends]
+
+    back = load_result(save_result(r, tmp_path / "heap35"))
+    for result in (r, back):
+        np.testing.assert_allclose(slopes(result, "a35"), -np.tan(np.radians(35.0)),
+                                   rtol=3e-15)
+    old = dataclasses.replace(r, parameters={k: v for k, v in r.parameters.items()
+                                             if k != "angle"})
+    np.testing.assert_allclose(slopes(old, "old"), -np.tan(np.radians(export.ANGLE_OF_REPOSE)),
+                               rtol=3e-15)
+    np.testing.assert_allclose(slopes(r, "given", angle=20.0), -np.tan(np.radians(20.0)),
+                               rtol=3e-15)

@@ -596,3 +596,46 @@ def test_bad_closures(kwargs, error, match):
     with pytest.raises(error, match=match):
         heap.HeapProblem(A, THIRDS, **{**FIG1, **kwargs}, nx=8, nz=4)
 
+
+# -- the closures in a result -------------------------------------------------------------
+
+def test_exported_percolation_velocities_carry_the_closure_factor(tmp_path):
+    """w_p = gammadot b sum_j s_ij c_j per cell. A uniform B(I) = 0.26 exports the w_p of
+    ConstantB(0.26) (on ConstantB's field: measured 3.5e-16 of max |w_p|; each on its own
+    field, in the VTU: 5.5e-14); a varying B(I) = 0.4 - 0.3 I (0.15..0.40 here) against
+    b(I), the shear rate and eq. 2.3 with B = 1 computed here from the closed-form
+    kinematics and the lithostatic state of docs/model.md (measured 3.4e-16 of max |w_p|,
+    b itself 1.4e-16; the shear rate without b is off by 4.4 max |w_p|)."""
+    import meshio
+
+    from fipy_seg.results.vtu import export_result
+
+    kw = dict(nx=20, nz=6)
+    paper = heap.solve_steady(A, THIRDS, **FIG1, **kw)
+    flat = heap.solve_steady(A, THIRDS, **FIG1, **kw, segregation=FLAT_B)
+    scale = np.abs(paper.percolation_velocity()).max()
+    np.testing.assert_allclose(flat.percolation_velocity(paper.phi),
+                               paper.percolation_velocity(), rtol=0, atol=4e-15 * scale)
+    exported = [meshio.read(export_result(r, tmp_path / name)[0]).cell_data
+                for r, name in ((paper, "paper"), (flat, "flat"))]
+    for c in ("1mm", "2mm", "3mm"):
+        np.testing.assert_allclose(exported[1][f"w_p_{c}_m_s"][0],
+                                   exported[0][f"w_p_{c}_m_s"][0], rtol=0, atol=5e-13 * scale)
+
+    rho, phi_s, angle = 2600.0, 0.58, 30.0
+    r = heap.solve_steady(A, THIRDS, **FIG1, **kw, density=rho, solid_fraction=phi_s,
+                          angle=angle, segregation=TabulatedB([0.0, 1.0], [0.4, 0.1],
+                                                              interpolation="linear"))
+    X, Z = np.meshgrid(r.x, r.z)                                     # (nz, nx): grid order
+    gd = heap_shear_rate(X, Z, FIG1["q"], FIG1["L"], FIG1["delta"]).ravel()
+    dbar = float(A @ THIRDS)
+    weight = phi_s * rho * 9.81 * np.cos(np.radians(angle))           # dp/d(-z) [Pa/m]
+    p = np.maximum(weight * -Z.ravel(), weight * dbar / 2)
+    inertial = gd * dbar / np.sqrt(p / rho)
+    assert 0.05 < inertial.max() < 1.0                               # inside the table
+    b = 0.4 - 0.3 * inertial
+    s = np.minimum(A[:, None], A[None, :]) * np.log(A[:, None] / A[None, :])
+    expected = b * gd * (s @ r.phi.reshape(3, -1))
+    np.testing.assert_allclose(r.percolation_velocity(), expected, rtol=0,
+                               atol=3e-15 * np.abs(expected).max())
+    np.testing.assert_allclose(r.segregation_factor, b, rtol=1e-15)

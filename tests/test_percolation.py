@@ -74,3 +74,33 @@ def test_no_warning_inside_the_fit_range(recwarn):
     check_fit_range(a)
     check_monotonic(a, s_matrix(a))      # ratio 3 > e, but no class lies in the anomaly
     assert not [w for w in recwarn if issubclass(w.category, PercolationWarning)]
+
+
+def test_a_tabulated_law_is_fingerprinted_by_its_values():
+    """A heap's record and checkpoint fingerprint hold the law's repr: two tables of equal
+    values (built apart) give equal fingerprints and a record without a memory address, a
+    table differing in one entry pair (1e-12 relative) another fingerprint; the law's
+    arrays are read-only copies, so the values cannot change under a built problem. So do
+    TrewhelaPressure's heaps, whose size-only law is such a table."""
+    from fipy_seg import heap
+    from fipy_seg.physics.closures import TrewhelaPressure
+
+    a = np.array([1e-3, 2e-3, 3e-3])
+    ref = s_matrix(a)
+    other = ref.copy()
+    other[0, 2], other[2, 0] = ref[0, 2] * (1 + 1e-12), -ref[0, 2] * (1 + 1e-12)
+    geometry = dict(L=0.4, delta=0.01, q=5e-4, D=1.4e-6, nx=8, nz=4, grading="uniform")
+
+    def problem(**closure) -> heap.HeapProblem:
+        return heap.HeapProblem(a, [1 / 3] * 3, **geometry, **closure)
+
+    first, twin = (problem(law=TabulatedLaw(a.copy(), ref.copy())) for _ in range(2))
+    assert first.fingerprint() == twin.fingerprint()
+    assert " at 0x" not in first.record["law"] + first.record["segregation"]
+    assert problem(law=TabulatedLaw(a, other)).fingerprint() != first.fingerprint()
+    law = TabulatedLaw(a, ref)
+    with pytest.raises(ValueError, match="read-only"):
+        law.table[0, 1] = 0.0
+    trewhela = [problem(segregation=TrewhelaPressure(2500.0)) for _ in range(2)]
+    assert trewhela[0].record["law"].startswith("TabulatedLaw(diameters=[0.001, 0.002, 0.003]")
+    assert trewhela[0].fingerprint() == trewhela[1].fingerprint()

@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 
 from fipy_seg.geometries import chute, cone, heap
+from fipy_seg.physics.closures import ShearDiffusion, TabulatedB
+from fipy_seg.physics.percolation import PercolationWarning
 from fipy_seg.physics.sizes import bin_distribution, lognormal
 from fipy_seg.results.result import BoundsWarning, Result, mixture_diagnostics
 from fipy_seg.results.storage import (CONCENTRATION_TOLERANCE, RECORDED_ERROR_LIMIT,
@@ -23,16 +25,24 @@ from fipy_seg.results.storage import (CONCENTRATION_TOLERANCE, RECORDED_ERROR_LI
 
 MIXTURE = ([1e-3, 2e-3, 3e-3], [1 / 3] * 3)
 HEAP = dict(L=0.4, delta=0.01, q=5e-4, D=1.4e-6, grading="uniform")
+DEM_B = TabulatedB([0.26, 0.41, 0.66], [0.091, 0.063, 0.039])    # docs/dem.md
 Arrays = dict[str, np.ndarray]
 
 
 @pytest.fixture(scope="module")
 def results() -> dict[str, Result]:
     """One small result of every layout the loader must take (each solves in ~0.05 s): a
-    steady heap, a heap transient with its bed and history, a cone, a chute with a history,
-    and a chute of binned classes (with bin edges)."""
+    steady heap, a heap with closures that vary (a segregation factor and D per cell), a
+    heap transient with its bed and history, a cone, a chute with a history, and a chute of
+    binned classes (with bin edges)."""
+    with warnings.catch_warnings():
+        # most cells lie outside the DEM table's I: B is clamped there (tested elsewhere)
+        warnings.simplefilter("ignore", PercolationWarning)
+        closures = heap.solve_steady(*MIXTURE, **{**HEAP, "D": None}, nx=20, nz=6,
+                                     diffusion=ShearDiffusion(), segregation=DEM_B)
     return {
         "heap": heap.solve_steady(*MIXTURE, **HEAP, nx=20, nz=6),
+        "closures": closures,
         "bed": heap.solve_transient(*MIXTURE, **HEAP, t_end=0.2, nx=10, nz=4,
                                     output_every=0.1, record=True, progress=False),
         "cone": cone.solve_steady(*MIXTURE, R=0.5, r_feed=0.03, delta=0.01, Q=8.7e-4,
@@ -142,6 +152,18 @@ CORRUPTIONS = {
                                       "grid_edges_0", "must start at r >= 0"),
     "negative deposition rate": ("heap", _meta(deposition_rate=-1.0),
                                  'meta_json["deposition_rate"]', "must be a finite number >= 0"),
+    "a segregation factor per column": ("closures", _set("segregation_factor",
+                                                         lambda b: b[:20]),
+                                        "segregation_factor", r"must have shape \(120,\)"),
+    "a NaN segregation factor": ("closures", _set("segregation_factor", _poke((7,), np.nan)),
+                                 "segregation_factor", "non-finite values"),
+    "a negative segregation factor": ("closures", _set("segregation_factor",
+                                                       _poke((7,), -0.01)),
+                                      "segregation_factor", "must be >= 0, got -0.01 at cell 7"),
+    "a negative D": ("closures", _set("diffusivity", _poke((3,), -1e-7)), "diffusivity",
+                     "must be >= 0"),
+    "an infinite D": ("closures", _set("diffusivity", _poke((3,), np.inf)), "diffusivity",
+                      "non-finite values"),
     "bed_phi of the wrong shape": ("bed", _set("bed_phi", lambda p: p[:, :, :-1]), "bed_phi",
                                    r"must have shape \(3, 2, 10\)"),
     "bed_phi summing to 2": ("bed", _set("bed_phi", lambda p: 2 * p), "bed_phi",
@@ -280,7 +302,7 @@ def test_an_empty_archive_says_what_is_missing(tmp_path: Path) -> None:
         load_result(bad)
 
 
-@pytest.mark.parametrize("name", ["heap", "bed", "cone", "chute", "bins"])
+@pytest.mark.parametrize("name", ["heap", "closures", "bed", "cone", "chute", "bins"])
 def test_every_saved_result_round_trips_exactly(name: str, results: dict[str, Result],
                                                 saved: dict[str, Path],
                                                 tmp_path: Path) -> None:
@@ -306,8 +328,13 @@ def test_every_saved_result_round_trips_exactly(name: str, results: dict[str, Re
     np.testing.assert_array_equal(back.grid.shear, result.grid.shear)
     assert back.parameters == json.loads(json.dumps(result.parameters, default=repr))
     assert back.history_name == result.history_name
-    if name in ("heap", "bed", "cone"):
+    if name in ("heap", "closures", "bed", "cone"):
         assert back.deposition_rate == result.deposition_rate
+        for attr in result.CELL_CLOSURES:
+            if getattr(result, attr) is None:
+                assert getattr(back, attr) is None
+            else:
+                np.testing.assert_array_equal(getattr(back, attr), getattr(result, attr))
         assert (back.bed is None) == (result.bed is None)
         if result.bed is not None:
             for k in ("along", "time", "height", "thickness", "phi"):
@@ -409,3 +436,33 @@ def test_the_error_survives_a_trip_between_processes(saved: dict[str, Path],
     back = pickle.loads(pickle.dumps(err.value))
     assert type(back) is ResultFileError and str(back) == str(err.value)
     assert (back.path, back.field) == (bad, "grid_shear")
+
+
+def test_a_reloaded_result_keeps_its_percolation_velocities(results: dict[str, Result],
+                                                             saved: dict[str, Path],
+                                                             tmp_path: Path) -> None:
+    """A heap whose B(I) and D vary: the reloaded result gives the w_p and D of the one saved
+    (equal: the same arrays), D = C gammadot dbar_feed^2 at the cell centres against the
+    closed-form shear rate (measured 0 apart), and b varies within the table's B (0.039 to
+    0.091: measured 0.0394 to 0.091, clamped where I is below the table). A file saved before
+    the closures' arrays were kept loads with b = 1 and no D (the paper's closures: its w_p is
+    then that of its S)."""
+    from fipy_seg.physics.kinematics import heap_shear_rate
+
+    result, back = results["closures"], load_result(saved["closures"])
+    np.testing.assert_array_equal(back.percolation_velocity(), result.percolation_velocity())
+    np.testing.assert_array_equal(back.cell_data()["D_m2_s"], result.cell_data()["D_m2_s"])
+    X, Z = np.meshgrid(result.x, result.z)
+    gd = heap_shear_rate(X, Z, HEAP["q"], HEAP["L"], HEAP["delta"]).ravel()
+    np.testing.assert_allclose(back.diffusivity, 0.042 * gd * 2e-3**2, rtol=1e-15, atol=0)
+    assert 0.039 <= back.segregation_factor.min() < 0.045
+    assert back.segregation_factor.max() == pytest.approx(0.091, rel=1e-15)
+
+    def before(arrays: Arrays) -> None:
+        for name in result.CELL_CLOSURES:
+            del arrays[name]
+
+    old = load_result(_rewrite(saved["closures"], tmp_path / "old.npz", before))
+    assert old.segregation_factor is None and old.diffusivity is None
+    assert "D_m2_s" not in old.cell_data()
+    np.testing.assert_array_equal(old.percolation_shear, old.grid.shear)

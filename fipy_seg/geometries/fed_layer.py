@@ -512,13 +512,22 @@ class LayerProblem(Immutable):
 
     def result(self, phi: NDArray, parameters: dict, diagnostics: dict,
                **extra: Any) -> LayerResult:
-        """A result of this problem (the grid with the nominal feed's kinematics)."""
+        """A result of this problem: the grid with the nominal feed's kinematics (rate 1),
+        and the closures at its cell centres, evaluated on the lithostatic state the faces
+        are given (:meth:`_state`) with the grid's shear rate: the segregation factor b
+        (S = b s; None when it is 1) and D [m^2/s], one value per cell in the grid's order."""
         g = self.geometry
         phi = np.asarray(phi).reshape(self.classes.n, g.nz, g.nx)
-        return self.result_type(grid=g.grid(), phi=phi, classes=self.classes,
+        grid = g.grid()
+        # the grid's cells flatten (nz, nx); the state has z on its last axis, (nx, nz)
+        cells = self._closures(self._state(g.z, grid.shear.reshape(g.nz, g.nx).T))[1]
+        return self.result_type(grid=grid, phi=phi, classes=self.classes,
                                 parameters=parameters,
                                 diagnostics={**diagnostics, **mixture_diagnostics(phi)},
-                                s=self.s, deposition_rate=g.deposition_rate(), **extra)
+                                s=self.s, deposition_rate=g.deposition_rate(),
+                                segregation_factor=None if cells.factor is None
+                                else cells.factor.T.ravel(),
+                                diffusivity=cells.diffusivity.T.ravel(), **extra)
 
 
 def solve_layer_steady(problem: LayerProblem, tol: float = 1e-11) -> LayerResult:

@@ -78,8 +78,15 @@ class TabulatedLaw:
                 f"got {t.shape}")
         if not np.allclose(t, -t.T, atol=1e-12 * max(1.0, np.abs(t).max())):
             raise ValueError("table must be antisymmetric: table[i, j] == -table[j, i]")
-        self.diameters = d
-        self.table = t
+        # copies, read-only: the law's repr (and so a problem's fingerprint) is its values
+        self.diameters = d.copy()
+        self.table = t.copy()
+        self.diameters.flags.writeable = self.table.flags.writeable = False
+
+    def __repr__(self) -> str:
+        # built from the values (a problem's record and checkpoint fingerprint hold it):
+        # equal tables give equal text, float repr round-trips exactly
+        return f"TabulatedLaw(diameters={self.diameters.tolist()}, table={self.table.tolist()})"
 
     def _index(self, a: NDArray) -> NDArray:
         match = np.isclose(a[..., None], self.diameters, rtol=1e-9, atol=0.0)

@@ -186,7 +186,9 @@ class Result:
     history_name : str
         ``"t"`` or ``"x"``; empty without history.
     s : ndarray (n, n) or None
-        The S matrix used (same length unit as the diameters).
+        The S matrix used (same length unit as the diameters); for a heap or cone the
+        matrix of the segregation closure's size-only law, S = b s in each cell
+        (:attr:`LayerResult.segregation_factor`).
     """
 
     kind: ClassVar[str] = ""
@@ -269,11 +271,19 @@ class Result:
             data[f"w_p_{name}{wp_unit}"] = wp[i]
         return data
 
+    @property
+    def percolation_shear(self) -> NDArray:
+        """What multiplies sum_j s_ij c_j in the percolation velocity, in every cell
+        (cells,): the shear rate gammadot [1/s] (the chute: in D/delta^2)."""
+        return self.grid.shear
+
     def percolation_velocity(self, phi: NDArray | None = None) -> NDArray:
-        """w_p,i = gammadot sum_j S_ij c_j (eq. 2.4) in every cell, shape (n, cells)."""
+        """w_p,i = gammadot b sum_j s_ij c_j (eq. 2.4 with S = b s) in every cell, shape
+        (n, cells): gammadot b the :attr:`percolation_shear`, s the matrix :attr:`s`."""
         phi = self.phi if phi is None else np.asarray(phi)
         s = np.zeros((self.classes.n,) * 2) if self.s is None else self.s
-        return percolation_velocities(s, phi.reshape(self.classes.n, -1), self.grid.shear)
+        return percolation_velocities(s, phi.reshape(self.classes.n, -1),
+                                      self.percolation_shear)
 
 
 @dataclass(kw_only=True)
@@ -328,10 +338,47 @@ class LayerResult(Result):
     ``deposition_rate`` [m/s] is the speed at which the bed rises (the outflow through the
     base per unit base area: q/L for the heap, Q/(pi R^2) for the cone); ``bed`` (transient
     runs) holds the layers deposited (:class:`Bed`).
+
+    The closures at the cell centres, at the nominal feed (rate 1, the grid's kinematics),
+    each (cells,) in the grid's order: ``segregation_factor`` b >= 0, the factor of the
+    segregation closure, S_ij = b s_ij with s = :attr:`s` (None: b = 1 everywhere, as for
+    ``ConstantB``; ``TabulatedB`` gives b = B(I)), and ``diffusivity`` D >= 0 [m^2/s] (None
+    for results saved before it was kept).
     """
 
     deposition_rate: float
     bed: Bed | None = None
+    segregation_factor: NDArray | None = None
+    diffusivity: NDArray | None = None
+
+    CELL_CLOSURES: ClassVar[tuple[str, ...]] = ("segregation_factor", "diffusivity")
+    """The closures' per-cell arrays (each (cells,); a saved file's are checked finite and
+    >= 0 by :func:`~fipy_seg.results.storage.load_result`)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in self.CELL_CLOSURES:
+            value = getattr(self, name)
+            if value is not None and np.shape(value) != (self.grid.cells,):
+                raise ValueError(f"{name} must hold one value per cell, shape "
+                                 f"({self.grid.cells},), got {np.shape(value)}")
+
+    @property
+    def percolation_shear(self) -> NDArray:
+        """gammadot b in every cell [1/s]: the shear rate times the
+        :attr:`segregation_factor` (the shear rate alone without one)."""
+        if self.segregation_factor is None:
+            return self.grid.shear
+        return self.grid.shear * self.segregation_factor
+
+    def cell_data(self, phi: NDArray | None = None, reference: NDArray | None = None
+                  ) -> dict[str, NDArray]:
+        """:meth:`Result.cell_data`, with ``D_m2_s``, the :attr:`diffusivity` [m^2/s],
+        when the result holds it."""
+        data = super().cell_data(phi, reference)
+        if self.diffusivity is not None:
+            data["D_m2_s"] = self.diffusivity
+        return data
 
     @property
     def z(self) -> NDArray:

@@ -1,7 +1,8 @@
 """Writing results to files: atomic writes, tables (CSV), and saved results (NPZ + JSON).
 
 A saved result is an NPZ holding the fields, the grid (:class:`~fipy_seg.results.grid.Grid`), the
-size classes, the S matrix, any history and bed, and ``meta_json`` (format, kind, parameters,
+size classes, the S matrix, any history and bed, a heap's or cone's closures at the cell
+centres (segregation factor b, D), and ``meta_json`` (format, kind, parameters,
 diagnostics, versions), plus the same JSON beside it for reading. :func:`load_result` checks
 every array against the format before it builds anything (shapes against the grid and the
 number of classes, finiteness, ranges, sums, ordering, an antisymmetric S) and names the
@@ -87,6 +88,8 @@ def save_result(result: Result, path: str | PathLike) -> Path:
             "history_name": result.history_name}
     if isinstance(result, LayerResult):
         meta["deposition_rate"] = result.deposition_rate
+        arrays.update({name: getattr(result, name) for name in result.CELL_CLOSURES
+                       if getattr(result, name) is not None})
         if result.bed is not None:
             arrays.update({f"bed_{k}": getattr(result.bed, k) for k in _BED})
             meta["bed_length"] = result.bed.length
@@ -319,9 +322,10 @@ def load_result(path: str | PathLike) -> Result:
     Every array is checked against the format before anything is built: the format (one of
     :data:`FORMATS`), shapes against the grid and the number of classes, finiteness, ranges
     (0 <= concentrations and fractions <= 1, diameters > 0 and distinct, bin edges and cell
-    edges increasing, bed thickness >= 0), sums over the classes (tolerances
-    :data:`CONCENTRATION_TOLERANCE` and :data:`SAVED_FRACTION_TOLERANCE`), times in order and an
-    antisymmetric S (:data:`ANTISYMMETRY_TOLERANCE`). Nothing is unpickled.
+    edges increasing, bed thickness and a layer's per-cell segregation factor and D >= 0),
+    sums over the classes (tolerances :data:`CONCENTRATION_TOLERANCE` and
+    :data:`SAVED_FRACTION_TOLERANCE`), times in order and an antisymmetric S
+    (:data:`ANTISYMMETRY_TOLERANCE`). Nothing is unpickled.
 
     Parameters
     ----------
@@ -386,6 +390,7 @@ def _build(r: _Reader) -> Result:
                                             "the speed at which the bed rises [m/s]")
         if "bed_length" in meta or any(r.has(f"bed_{k}") for k in _BED):
             extra["bed"] = _bed(r, meta, grid, n, tol)
+        extra.update(_cell_closures(r, grid))
     return RESULT_TYPES[kind](classes=classes, phi=phi, grid=grid,
                               parameters=meta["parameters"], diagnostics=meta["diagnostics"],
                               versions=meta["versions"], history_name=meta["history_name"],
@@ -522,6 +527,28 @@ def _s_matrix(r: _Reader, n: int) -> np.ndarray:
         r.fail("s", f"s must be antisymmetric, S_ij = -S_ji (within {ANTISYMMETRY_TOLERANCE:g} "
                     f"of max |S| = {scale:.3g}), got |S_ij + S_ji| up to {asymmetry:.3g}")
     return s
+
+
+_CELL_CLOSURES = {"segregation_factor": "the segregation closure's factor b at each cell "
+                                         "centre (S = b s)",
+                  "diffusivity": "D [m^2/s] at each cell centre"}
+"""What a heap's or cone's per-cell closure arrays hold
+(:attr:`~fipy_seg.results.result.LayerResult.CELL_CLOSURES`), for the messages."""
+
+
+def _cell_closures(r: _Reader, grid: Grid) -> dict[str, np.ndarray]:
+    """The closures' arrays a file holds (results saved before them hold none, and a
+    closure whose factor is 1 saves no factor): one finite value >= 0 per cell."""
+    out = {}
+    for name in LayerResult.CELL_CLOSURES:
+        if not r.has(name):
+            continue
+        value = r.array(name, (grid.cells,), what=_CELL_CLOSURES[name])
+        if value.min() < 0:
+            r.fail(name, f"{name} ({_CELL_CLOSURES[name]}) must be >= 0, got "
+                         f"{value.min():.6g} at cell {int(value.argmin())}")
+        out[name] = value
+    return out
 
 
 def _history(r: _Reader, shape: tuple[int, ...], tol: float) -> dict[str, np.ndarray]:

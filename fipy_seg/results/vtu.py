@@ -19,9 +19,10 @@ saved result exports without FiPy and without its geometry's code. Every file ha
   exactly 2 pi r dA (a polygon of m sides with the area of the circle).
 
 Lab coordinates: horizontal X is the position along the layer (x or r) [m], vertical Z the
-height above the initial surface, a plane at the angle of repose through the inlet, Z = h -
-X tan(angle) [m]. That shear keeps areas (and a cone's volumes of revolution), so a bed
-holds in the file exactly the volume deposited. Each column is drawn on points of its own,
+height above the initial surface, a plane at the slope of the heap's or cone's surface
+through the inlet (the problem's ``angle``, :func:`view_angle`), Z = h - X tan(angle) [m].
+That shear keeps areas (and a cone's volumes of revolution), so a bed holds in the file
+exactly the volume deposited. Each column is drawn on points of its own,
 every layer between its own lower and upper surface in that column (its true boundaries:
 the cumulative thicknesses, :func:`bed_boundaries`), so neighbouring columns need not meet.
 Vectors map with the same shear: (u, w) along and across the layer to (u, 0, w - u tan(angle)).
@@ -50,7 +51,8 @@ EXAGGERATION = 10.0
 """Factor on the layer thickness of the ``_layer_x10`` view."""
 
 ANGLE_OF_REPOSE = 27.0
-"""Default slope of the free surface in the lab-coordinate bed views [degrees]."""
+"""Default slope of the free surface [degrees]: of a heap's or cone's problem, and of the
+lab-coordinate views of a result that records none (saved before problems had an angle)."""
 
 
 def export_result(result: Result, path: str | PathLike, history: bool = True) -> list[Path]:
@@ -234,22 +236,36 @@ def _layer_rows(result: LayerResult) -> NDArray:
     return _view_edges(result.grid.edges[1], VIEW_CELLS[1])
 
 
-def _check_view(angle: float, segments: int | None) -> None:
-    from fipy_seg.base.checks import in_range, integer
+def view_angle(result: LayerResult, angle: float | None = None) -> float:
+    """The slope [degrees] of the surface the lab-coordinate views lie on: ``angle`` when
+    given, else the problem's ``angle`` recorded in the result's parameters, else
+    :data:`ANGLE_OF_REPOSE` (a result saved before problems had one). Checked as the
+    problems check it: 0 <= angle < 90."""
+    from fipy_seg.base.checks import in_range
 
-    in_range("angle", angle, 0.0, 60.0, "degrees")
+    if angle is None:
+        angle = result.parameters.get("angle", ANGLE_OF_REPOSE)
+    return in_range("angle", angle, 0.0, 90.0, "degrees", closed=(True, False))
+
+
+def _check_view(result: LayerResult, angle: float | None, segments: int | None) -> float:
+    """The views' :func:`view_angle`, ``segments`` checked."""
+    from fipy_seg.base.checks import integer
+
     if segments is not None:
         integer("segments", segments, 3)
+    return view_angle(result, angle)
 
 
 def export_layer_views(result: LayerResult, path: str | PathLike,
-                       angle: float = ANGLE_OF_REPOSE, bed: Bed | None = None,
+                       angle: float | None = None, bed: Bed | None = None,
                        segments: int = 48, turn: float = 1.5 * np.pi) -> list[Path]:
     """Views of a heap or cone a viewer can read without a transform.
 
     Writes ``<path>_layer_x10.vtu`` (the layer in its own frame, thickness x
     :data:`EXAGGERATION`), and in lab coordinates (module docstring), on a surface at
-    ``angle`` degrees, the bed ``<path>_bed.vtu`` (``bed``, default: the result's own
+    ``angle`` degrees (default: the problem's, :func:`view_angle`), the bed
+    ``<path>_bed.vtu`` (``bed``, default: the result's own
     :attr:`~fipy_seg.results.result.LayerResult.bed`, else the bed a steady feed lays down in
     the time it takes to build 5 layer depths,
     :meth:`~fipy_seg.results.result.LayerResult.steady_bed`), each layer between its true
@@ -260,7 +276,7 @@ def export_layer_views(result: LayerResult, path: str | PathLike,
     ``segregation_index`` is measured against the feed each layer was laid from, the
     layer's against the feed entering at the result's time. Returns the files written.
     """
-    _check_view(angle, segments)
+    angle = _check_view(result, angle, segments)
     bed = bed if bed is not None else (result.bed or result.steady_bed())
     base = Path(path)
     thick = result.grid.meshio()
@@ -303,7 +319,7 @@ def _merge(parts: Sequence[tuple[meshio.Mesh, Mapping[str, NDArray]]]
 
 
 def export_lab_series(result: LayerResult, *, path: str | PathLike,
-                      angle: float = ANGLE_OF_REPOSE, bed: Bed | None = None,
+                      angle: float | None = None, bed: Bed | None = None,
                       segments: int | None = None, turn: float = 1.5 * np.pi) -> list[Path]:
     """The heap or cone growing, as ParaView plays it: a PVD time series ``<path>.pvd`` and
     one VTU per frame (``<path>_0000.vtu`` ...), in lab coordinates (module docstring).
@@ -313,19 +329,21 @@ def export_lab_series(result: LayerResult, *, path: str | PathLike,
     flowing layer of that time on it; the cell array ``flowing`` is 1 in the layer, 0 in the
     bed. A steady result without history grows its
     :meth:`~fipy_seg.results.result.LayerResult.steady_bed` (or ``bed``) layer by layer under
-    its steady layer, one frame at each layer's end. The surface is at ``angle`` degrees;
-    with ``segments``, a cone's frames are revolved through ``turn`` radians into the 3D
-    pile on the views' coarser grid (:data:`VIEW_CELLS`). Returns the files written, the
-    index last. ``ValueError`` for a transient without a history (solved without
-    ``record=True``): its flowing layer at earlier times is not known.
+    its steady layer, one frame at each layer's end. The surface is at ``angle`` degrees
+    (default: the problem's, :func:`view_angle`); with ``segments``, a cone's frames are
+    revolved through ``turn`` radians into the 3D pile on the views' coarser grid
+    (:data:`VIEW_CELLS`). Returns the files written, the index last. ``ValueError`` for a
+    transient without a history (solved without ``record=True``): its flowing layer at
+    earlier times is not known.
 
     Cell arrays: those of the views (:func:`_view_arrays`: at most :data:`VIEW_CLASSES`
     concentrations ``c_...``, the size statistics in mm, ``segregation_index``: in the bed
     against the feed each layer was laid from, in the flowing layer against the feed
     entering at the frame's time), ``velocity_m_s`` [m/s] in lab components (zero in the
-    bed), ``deposited_at_s`` [s] (NaN in the flowing layer) and ``flowing``.
+    bed), ``D_m2_s`` [m^2/s] where the result holds D (NaN in the bed), ``deposited_at_s``
+    [s] (NaN in the flowing layer) and ``flowing``.
     """
-    _check_view(angle, segments)
+    angle = _check_view(result, angle, segments)
     if result.history is not None:
         bed = bed if bed is not None else result.bed
         times, states = np.asarray(result.history_axis, dtype=float), result.history
