@@ -256,6 +256,196 @@ def test_calibration_recovers_B_from_a_model_steady_state(B):
     assert compare.distances(compare.on_dem_slabs(model, p), p, a)["L1_max"] < 0.02
 
 
+# -- closures that follow the local state in the model chute --------------------------------
+
+
+def _layer(D=3e-6, gamma_dot=40.0, delta=0.012, slabs=120, a=(1e-3, 2e-3), window=(0.0, 1.0)):
+    """Profiles of a well-mixed layer with prescribed kinematics: slabs tiling [0, delta],
+    uniform shear, packing 0.6, diffusivity ``D`` (a number or one per slab)."""
+    z = (np.arange(slabs) + 0.5) * delta / slabs
+    n = len(a)
+    p = Profiles(z=z, dz=delta / slabs, c=np.full((n, slabs), 1 / n), phi=np.full(slabs, 0.6),
+                 u=gamma_dot * z, gammadot=np.full(slabs, gamma_dot),
+                 D=np.broadcast_to(np.asarray(D, float), (slabs,)).copy(),
+                 drift=np.zeros((n, slabs)), w=np.zeros(slabs), bottom=0.0, top=delta,
+                 window=window, frames=1)
+    return p, np.array(a)
+
+
+def _run(p, a, name="synthetic"):
+    from fipy_seg.dem.crossfit import Run
+
+    return Run(name, p, a, 2500.0, 24.0, "synthetic layer")
+
+
+def _measured(p, a, law, segregation, diffusion=None):
+    """The layer as a DEM would measure the model's steady state: zero drift, the model's
+    concentrations at the slab centres."""
+    result, _ = compare.model_profile(p, a, law, diffusion, segregation, cells=800)
+    p.c = compare.on_dem_slabs(result, p)
+    return p
+
+
+def test_a_constant_segregation_factor_is_the_constant_B_path():
+    """b(z) = 0.37 at every slab with B / 0.37 is the constant-B model, steady and from well
+    mixed, on the validation record's kinematics (shear from 6 to 190 1/s): equal to 1e-12
+    (measured 2e-16 and 3e-16). ConstantB through position_factor gives eq. 2.3 with the
+    same B and b = 1 exactly (measured), so the same numbers."""
+    from fipy_seg.dem.crossfit import Run
+    from fipy_seg.physics.closures import ConstantB
+    from fipy_seg.physics.percolation import LogRatioLaw
+
+    with np.load(RECORD / "profiles.npz") as data:
+        p = Profiles.from_arrays(data)
+    run = Run.from_setup("validation/dem", preset("validation")[0], p)
+    a = run.diameters
+    plain, _ = compare.model_profile(p, a, LogRatioLaw(0.05))
+    factor = np.full(p.z.size, 0.37)
+    scaled, info = compare.model_profile(p, a, LogRatioLaw(0.05 / 0.37), segregation=factor)
+    assert np.abs(scaled.phi - plain.phi).max() < 1e-12
+    assert info["segregation_factor"] == pytest.approx(0.37, rel=1e-15)
+    developing = compare.model_transient(p, a, LogRatioLaw(0.05))
+    assert np.abs(compare.model_transient(p, a, LogRatioLaw(0.05 / 0.37), segregation=factor)
+                  - developing).max() < 1e-12
+    law, b = compare.position_factor(ConstantB(0.05), run.state, a, run.fractions)
+    assert isinstance(law, LogRatioLaw) and law.B == 0.05 and np.all(b == 1.0)
+
+
+def test_a_step_in_B_keeps_the_local_balance():
+    """Two classes, uniform shear and D, B three times larger in the upper half. At the
+    steady state every face balances percolation against diffusion: c_i w_p,i = D dc_i/dz
+    for both classes is d ln(c_1/c_2)/dzeta = Gamma g(zeta) S_12 (the continuum equation,
+    with the solver's own Gamma g including b(z)). On the grid the ratio of the two sides is
+    1 to 1.2e-4 at 400 cells (measured 1.08e-4; 4.3e-4 at 200: second order), and the
+    slopes above and below the step are in the ratio 3 to 1e-4 (measured 5.6e-5)."""
+    from fipy_seg.geometries.chute import steady
+    from fipy_seg.physics.percolation import LogRatioLaw
+
+    p, a = _layer()
+    b = np.where(p.zeta < -0.5, 1.0, 3.0)
+    errors = []
+    for cells in (200, 400):
+        problem, _ = compare.model_problem(p, a, LogRatioLaw(0.05), segregation=b, cells=cells)
+        phi = steady(problem).phi
+        faces = -1.0 + np.arange(1, cells) / cells
+        slope = np.diff(np.log(phi[0] / phi[1])) * cells
+        balance = problem.Gamma * problem.profile.shear(faces) * problem.s[0, 1]
+        errors.append(float(np.abs(slope / balance - 1.0).max()))
+    assert errors[1] < 1.2e-4
+    assert errors[0] / errors[1] == pytest.approx(4.0, rel=0.05)
+    below, above = (faces > -0.9) & (faces < -0.6), (faces > -0.4) & (faces < -0.1)
+    assert slope[above].mean() / slope[below].mean() == pytest.approx(3.0, abs=1e-4)
+    assert phi[0].max() > 0.95 and phi[0].min() < 1e-3           # a strongly segregated layer
+
+
+def test_the_model_from_well_mixed_follows_a_depth_dependent_D():
+    """D falling linearly from 3e-6 at the base to 0.75e-6 m^2/s at the surface, two
+    classes, B = 0.2, averaged over 2-8 s from well mixed: the stretched-coordinate chute of
+    model_transient against an independent method-of-lines solve of
+    dc/dt + d(c w)/dz = d(D dc/dz)/dz on the physical grid (central fluxes, 400 cells,
+    scipy BDF; 3.5e-5 from its own 800-cell solution): concentrations within 4e-4
+    (measured 2.8e-4 at the transient's 400 cells)."""
+    import scipy.sparse as sp
+    from scipy.integrate import solve_ivp
+
+    from fipy_seg.physics.percolation import LogRatioLaw
+
+    delta, B, window = 0.012, 0.2, (2.0, 8.0)
+    p, a = _layer(window=window)
+    p.D = 3e-6 * (1.0 - 0.75 * p.z / delta)
+    model = compare.model_transient(p, a, LogRatioLaw(B), diffusion=p.D)
+    cells = 400
+    h = delta / cells
+    centres, faces = (np.arange(cells) + 0.5) * h, np.arange(1, cells) * h
+    d_face = 3e-6 * (1.0 - 0.75 * faces / delta)
+    w = 40.0 * B * a.min() * np.log(a[0] / a[1])               # gammadot S_12 [m/s]
+
+    def rate(t, y):
+        c = y.reshape(2, cells)
+        cf = 0.5 * (c[:, 1:] + c[:, :-1])
+        flux = np.array([w, -w])[:, None] * cf[0] * cf[1] - d_face * np.diff(c, axis=1) / h
+        div = np.zeros_like(c)
+        div[:, :-1] += flux
+        div[:, 1:] -= flux
+        return (-div / h).ravel()
+
+    band = sp.diags([1.0, 1.0, 1.0], [-1, 0, 1], shape=(cells, cells))
+    times = np.linspace(*window, 7)
+    sol = solve_ivp(rate, (0.0, window[1]), np.full(2 * cells, 0.5), method="BDF",
+                    t_eval=times, jac_sparsity=sp.bmat([[band, band], [band, band]]),
+                    rtol=1e-9, atol=1e-12)
+    mean = sol.y.reshape(2, cells, -1).mean(axis=2)
+    reference = np.array([np.interp(p.z, centres, row) for row in mean])
+    assert np.abs(model - reference).max() < 4e-4
+    assert reference[0].max() - reference[0].min() > 0.5          # it did segregate
+
+
+def test_state_dependent_laws_as_a_factor_of_position():
+    """On the validation record's state: TrewhelaPressure with E = 0 factorises into its
+    (R - 1) table times b(z) proportional to 1 / (C rho g d0 + p) (closed form at the mixture's
+    mean diameter, to 1e-12; measured 6e-16); JingInertial does not (its drag couples I and
+    the size ratio), and is refused with the residual."""
+    from fipy_seg.dem.crossfit import Run
+    from fipy_seg.physics.closures import JingInertial, TrewhelaPressure
+    from fipy_seg.physics.percolation import TabulatedLaw
+
+    with np.load(RECORD / "profiles.npz") as data:
+        run = Run.from_setup("validation/dem", preset("validation")[0],
+                             Profiles.from_arrays(data))
+    a, g, d0 = run.diameters, run.state.gravity, run.d0
+    law, b = compare.position_factor(TrewhelaPressure(2500.0, B=0.2, C=0.3, E=0.0),
+                                     run.state, a, run.fractions)
+    scale = 1.0 / (0.3 * 2500.0 * g * d0 + run.state.pressure)
+    np.testing.assert_allclose(b, scale / scale.mean(), rtol=1e-12)
+    ratio = a[:, None] / a[None, :]
+    table = np.sign(ratio - 1) * (np.maximum(ratio, 1 / ratio) - 1) * 0.2 * 2500.0 * g * d0**2
+    assert isinstance(law, TabulatedLaw)
+    np.testing.assert_allclose(law.table, table * scale.mean(), rtol=1e-12, atol=1e-18)
+    with pytest.raises(ValueError, match=r"JingInertial: S\(z\) is not one table times a "
+                                         r"factor of position .*relative residual 0.27"):
+        compare.position_factor(JingInertial(kinematic=0.0), run.state, a, run.fractions)
+
+
+def test_closure_fits_recover_the_laws_of_a_model_steady_state():
+    """The model's steady state with a known closure, measured as a DEM would (zero drift,
+    the percolation velocity from D dc/dz / c): the constant-B fit returns B, the pressure
+    fit Trewhela's B and C, the B(I) fit the table at its own points, and the
+    depth-by-depth B(z) the step of a two-valued B, each to the finite differences of the
+    slabs (120 across the layer; tolerances measured, below)."""
+    from fipy_seg.dem import crossfit
+    from fipy_seg.physics.closures import TabulatedB, TrewhelaPressure
+    from fipy_seg.physics.percolation import LogRatioLaw
+
+    p, a = _layer(delta=0.02, a=(1e-3, 1.5e-3, 2e-3))
+    run = _run(p, a)
+    truth = TrewhelaPressure(2500.0, B=0.2, C=0.3, E=0.0)
+    law, b = compare.position_factor(truth, run.state, a, run.fractions)
+    run = _run(_measured(p, a, law, run.on_slabs(b)), a)
+    fit = crossfit.fit_trewhela(run).coefficients
+    assert fit["B"] == pytest.approx(0.2, rel=0.03)              # measured 2.3 %
+    assert fit["C"] == pytest.approx(0.3, rel=1e-3)              # measured 0.05 %
+
+    p, a = _layer(delta=0.02, a=(1e-3, 1.5e-3, 2e-3))
+    run = _run(p, a)
+    table = TabulatedB([0.05, 0.5], [0.2, 0.05], interpolation="linear")
+    law, b = compare.position_factor(table, run.state, a, run.fractions)
+    run = _run(_measured(p, a, law, run.on_slabs(b)), a)
+    fitted = crossfit.fit_tabulated(run).segregation
+    error = fitted.B / table.value(fitted.inertial_numbers) - 1.0
+    # measured 1.1 %; the last group spans I = 0.4-2.8, over which B(I) bends (10 %)
+    assert np.abs(error[:-1]).max() < 0.012 and abs(error[-1]) < 0.11
+
+    p, a = _layer(delta=0.02, a=(1e-3, 1.5e-3, 2e-3))
+    step = np.where(p.zeta < -0.5, 1.0, 3.0)
+    run = _run(_measured(p, a, LogRatioLaw(0.02), step), a)
+    assert crossfit.fit_constant(run).coefficients["B"] == pytest.approx(
+        0.02 * (1 + 3) / 2, rel=0.02)                         # both halves alike; 1.2 %
+    depth = crossfit.depth_profile(run)
+    clear = np.abs(depth.band_zeta + 0.5) > 0.15
+    expect = np.where(depth.band_zeta < -0.5, 0.02, 0.06)[clear]
+    np.testing.assert_allclose(depth.band_B[clear], expect, rtol=2e-3)     # measured 1.6e-3
+
+
 @pytest.mark.dem
 def test_tiny_preset_end_to_end(tmp_path):
     if shutil.which("liggghts") is None:
@@ -297,15 +487,19 @@ def test_presets_are_valid_and_changes_apply():
 
 
 def test_inertial_number_of_a_uniform_layer():
-    """Uniform packing phi and shear: P(z) = rho g cos(theta) phi (top - z) at the slab
-    centres' integral, so I = gammadot d / sqrt(g cos(theta) phi (top - z)) (closed form;
-    the integral is exact for slabs of constant phi up to the half slab at the centre)."""
+    """Uniform packing phi and shear, slabs tiling the layer from its base to its surface:
+    p(z) = rho g cos(theta) phi (top - z) at the slab centres (the weight of the grains
+    above, half of the slab's own: exact for slabs of constant phi), so
+    I = gammadot d / sqrt(g cos(theta) phi (top - z)) (closed form, to round-off)."""
     p, a = _model_profiles(gamma_dot=40.0)
     p.c = np.tile(np.array([[0.0], [1.0], [0.0]]), (1, p.z.size))      # all 2 mm grains
-    inertial = p.inertial_number(a, 2500.0, 24.0)
-    depth = p.top - p.z + 0.5 * p.dz              # the slab's own thickness counts in full
-    expect = 40.0 * 2e-3 / np.sqrt(9.81 * np.cos(np.radians(24.0)) * 0.6 * depth)
-    np.testing.assert_allclose(inertial, expect, rtol=1e-12)
+    g = 9.81 * np.cos(np.radians(24.0))
+    np.testing.assert_allclose(p.pressure(2500.0, 24.0), 2500.0 * g * 0.6 * (p.top - p.z),
+                               rtol=1e-12)
+    expect = 40.0 * 2e-3 / np.sqrt(g * 0.6 * (p.top - p.z))
+    np.testing.assert_allclose(p.inertial_number(a, 2500.0, 24.0), expect, rtol=1e-12)
+    np.testing.assert_allclose(p.inertial_number(a, 2500.0, 24.0, 1e-3), expect / 2,
+                               rtol=1e-12)
 
 
 def test_a_chute_at_rest_is_reported_not_fitted():
@@ -323,7 +517,8 @@ def test_a_chute_at_rest_is_reported_not_fitted():
 
 # -- the recorded validation run (validation/dem/) -----------------------------------------
 
-RECORD = Path(__file__).resolve().parents[1] / "validation" / "dem"
+ROOT = Path(__file__).resolve().parents[1]
+RECORD = ROOT / "validation" / "dem"
 
 
 def test_the_recorded_decks_are_what_the_package_writes():
@@ -341,33 +536,100 @@ def test_the_recorded_decks_are_what_the_package_writes():
 
 def test_the_recorded_analysis_is_reproduced_from_the_recorded_profiles():
     """The fits and model distances of summary.json, recomputed from profiles.npz (the
-    window-averaged DEM profiles) by today's analysis: equal to round-off."""
+    window-averaged DEM profiles) by today's analysis: equal to round-off; and every
+    closure's L1 as the cross table (closures.json) has it for this run."""
     from fipy_seg.dem.pipeline import analyse
 
     summary = json.loads((RECORD / "summary.json").read_text())
     with np.load(RECORD / "profiles.npz") as data:
         profiles = Profiles.from_arrays(data, frames=summary["frames_averaged"])
     setup, _ = preset("validation")
-    entries, _ = analyse(setup, profiles)
+    entries, _ = analyse(setup, profiles, "validation/dem")
     assert entries["calibration"]["B"] == pytest.approx(summary["calibration"]["B"], rel=1e-9)
     assert entries["calibration"]["D_coefficient"] == pytest.approx(
         summary["calibration"]["D_coefficient"], rel=1e-9)
     for model in ("model_no_fitting", "model_calibrated"):
         assert entries[model]["L1_max"] == pytest.approx(summary[model]["L1_max"], rel=1e-6)
+    _as_in_the_cross_table(entries["closures"], "validation/dem")
     # what docs/dem.md reports
     assert summary["calibration"]["B"] == pytest.approx(0.0168, abs=5e-5)
     assert summary["calibration"]["D_coefficient"] == pytest.approx(0.0396, abs=5e-5)
 
 
-def test_the_recorded_closures_are_the_recorded_runs_calibrations():
-    """The closures a new run is judged against are those the record holds (not copies that
-    drift from it)."""
+def test_the_recorded_closures_are_the_fits_on_the_recorded_runs():
+    """The closures a new run is judged against (presets.RECORDED_CLOSURES) are what the
+    fits give today on the recorded runs' profiles and on the study's table, not copies that
+    drift from them; each constant B is its summary's calibrated B (the same estimator)."""
+    from fipy_seg.dem import crossfit
     from fipy_seg.dem.presets import RECORDED_CLOSURES
 
-    summary = json.loads((RECORD / "summary.json").read_text())
-    (closure,) = RECORDED_CLOSURES.values()
-    assert closure["B"] == summary["calibration"]["B"]
-    assert closure["D_coefficient"] == summary["calibration"]["D_coefficient"]
+    for record in RECORDED_CLOSURES:
+        if record["closure"] == "constant B":
+            folder = ROOT / record["fitted_on"]
+            fit = crossfit.fit_constant(crossfit.Run.load(folder)).coefficients
+            summary = json.loads((folder / "summary.json").read_text())
+            assert record["B"] == pytest.approx(fit["B"], rel=1e-12)
+            assert record["B"] == pytest.approx(summary["calibration"]["B"], rel=1e-12)
+            assert record["D_coefficient"] == pytest.approx(fit["D_coefficient"], rel=1e-12)
+        else:
+            fit = crossfit.study_closure(RECORD / "study" / "study.csv").coefficients
+            assert {k: record[k] for k in ("I", "B", "D_coefficient")} == \
+                {k: fit[k] for k in ("I", "B", "D_coefficient")}
+
+
+CLOSURES = json.loads((RECORD / "closures.json").read_text())
+"""The cross table of the recorded runs (python -m fipy_seg.dem.crossfit, docs/dem.md)."""
+
+
+def _as_in_the_cross_table(rows, name):
+    """Each closures-table row of the run ``name`` equals the cross table's entry for the
+    same closure, fitted on the same run (steady to 1e-6, the adaptive transient to
+    1e-4), and is a prediction exactly where it was fitted elsewhere."""
+    table = {(r["closure"], r["fitted_on"]): r for r in CLOSURES["cross_table"]
+             if r["evaluated_on"] == name}
+    for row in rows:
+        entry = table[(row["closure"], row["fitted_on"])]
+        assert row["l1_max"] == pytest.approx(entry["l1_max"], rel=1e-6)
+        assert row["l1_max_transient"] == pytest.approx(entry["l1_max_transient"], rel=1e-4)
+        assert row["prediction"] == entry["prediction"] == (row["fitted_on"] != name)
+
+
+def test_the_cross_table_fits_are_reproduced():
+    """Every closure of closures.json, fitted again today on its run's profiles, has the
+    recorded coefficients (to 1e-9: the pressure fit's bounded search stops at 1e-4 in
+    log10 C, the same search every time)."""
+    from fipy_seg.dem import crossfit
+
+    runs = {name: crossfit.Run.load(ROOT / name) for name in CLOSURES["runs"]}
+    fits = {(fit(run).name, name): fit(run).coefficients
+            for name, run in runs.items() for fit in crossfit.FAMILIES.values()}
+    recorded = [c for c in CLOSURES["closures"] if c["fitted_on"] in runs]
+    assert len(recorded) == len(fits) == 3 * len(runs)
+    for closure in recorded:
+        fit = fits[(closure["closure"], closure["fitted_on"])]
+        for key, value in fit.items():
+            np.testing.assert_allclose(closure[key], value, rtol=1e-9)
+
+
+def test_the_cross_table_entry_point(tmp_path, capsys):
+    """``python -m fipy_seg.dem.crossfit RUN --study CSV`` on the validation record alone:
+    every family fitted on it and judged on it (so no prediction), the paper's closure
+    and the study's (predictions), the table printed, the record and the figure written."""
+    from fipy_seg.dem import crossfit
+
+    out, figure = tmp_path / "closures.json", tmp_path / "closures.png"
+    assert crossfit.main([str(RECORD), "--study", str(RECORD / "study" / "study.csv"),
+                          "--out", str(out), "--figure", str(figure)]) == 0
+    record = json.loads(out.read_text())
+    assert [r["prediction"] for r in record["cross_table"]] == [True, False, False, False,
+                                                                True]
+    assert {r["closure"] for r in record["ranking"]} == {"paper (B = 0.26, the DEM's D)",
+                                                         "B(I) of the study"}
+    depth = record["runs"][str(RECORD)]["depth_by_depth"]
+    assert len(depth["B"]) == len(depth["pressure_Pa"]) == len(depth["inertial_number"]) > 50
+    assert figure.stat().st_size > 50_000
+    text = capsys.readouterr().out
+    assert "Trewhela p (E = 0)" in text and "mean over 1 predictions" in text
 
 
 PAPER_RECORDS = sorted(p.parent for p in (RECORD / "paper").glob("**/summary.json"))
@@ -377,9 +639,9 @@ PAPER_RECORDS = sorted(p.parent for p in (RECORD / "paper").glob("**/summary.jso
 def test_the_paper_chute_records_are_reproduced(folder):
     """Each run of the paper's chute (validation/dem/paper/): its decks are what the package
     writes for its recorded set-up (the paper preset with the changes its setup.json holds),
-    and its summary, the kinematics and every closure's L1, is recomputed from its
-    profiles.npz by today's analysis (steady closures to 1e-6; the model from well mixed,
-    an adaptive transient, to 1e-4)."""
+    and its summary is recomputed from its profiles.npz by today's analysis: the kinematics
+    (to 1e-9), the paper closure's steady L1 as summary.json records it (1e-6), and every
+    closure's L1 as the cross table (closures.json) has it for this run."""
     from fipy_seg.dem.pipeline import analyse
 
     recorded = json.loads((folder / "run" / "setup.json").read_text())["setup"]
@@ -392,11 +654,12 @@ def test_the_paper_chute_records_are_reproduced(folder):
     summary = json.loads((folder / "summary.json").read_text())
     with np.load(folder / "profiles.npz") as data:
         profiles = Profiles.from_arrays(data, frames=summary["frames_averaged"])
-    entries, _ = analyse(setup, profiles)
+    name = folder.relative_to(ROOT).as_posix()
+    entries, _ = analyse(setup, profiles, name)
     for key in ("surface_velocity_m_s", "shear_rate_1_s", "diffusivity_m2_s"):
         assert entries[key] == pytest.approx(summary[key], rel=1e-9)
-    for new, old in zip(entries["closures"], summary["closures"]):
-        assert new["closure"] == old["closure"] and new["fitted_on"] == old["fitted_on"]
-        assert new["l1_max"] == pytest.approx(old["l1_max"], rel=1e-6)
-        assert new["l1_max_transient"] == pytest.approx(old["l1_max_transient"], rel=1e-4)
+    new, old = entries["closures"][0], summary["closures"][0]
+    assert new["closure"] == old["closure"] and new["l1_max"] == pytest.approx(
+        old["l1_max"], rel=1e-6)
+    _as_in_the_cross_table(entries["closures"], name)
     assert summary["grains"] == setup.particles and len(summary["window_s"]) == 2

@@ -1,4 +1,5 @@
-"""The DEM comparison figure: the paper's figure 3 for a DEM run, and the calibration.
+"""The DEM figures: the paper's figure 3 for a DEM run with the calibration, and the
+closures measured depth by depth with their cross table (:func:`closures_figure`).
 
 One key for the four panels, below them, where it covers no data: colours are the size
 classes (and the top and bottom halves of the layer), open markers the DEM, line styles the
@@ -7,16 +8,19 @@ models; the labels are math text (:func:`math_label`).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from os import PathLike
+from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
+from matplotlib.ticker import NullFormatter
 from numpy.typing import NDArray
 
 from fipy_seg.dem import compare
 from fipy_seg.dem.profiles import Profiles
+from fipy_seg.physics.closures import LocalState, TrewhelaPressure
 from fipy_seg.physics.sizes import SizeClasses
 from fipy_seg.results.figures import save
 
@@ -27,6 +31,10 @@ _HALVES = ((r"top half $\langle c_i\rangle_t$", "tab:purple"),
 _B_LINES = (("B = 0.26 (paper)", dict(ls="-.", lw=1.5, color="0.3")),
             ("fit B = {:.3g}", dict(ls="-", lw=3.0, color="0.6")))
 """The lines of slope B in the calibration panel: grey, apart from the models' black."""
+
+_CROSS_MAX = 1.5
+"""Top of the cross table's colour scale (an L1 distance between distributions is at most
+2)."""
 
 _MATH = {"gd dbar^2": r"$\dot\gamma\,\bar d^2$", "gammadot dbar^2": r"$\dot\gamma\,\bar d^2$"}
 """Plain-text symbols in the models' names and what the figure writes for them."""
@@ -112,3 +120,117 @@ def compare_figure(p: Profiles, classes: SizeClasses, models: Mapping[str, NDArr
     percolation velocity estimated from the DEM against gammadot sum_j m_ij c_j (its slope
     is B)."""
     save(compare_panels(p, classes, models, title), path)
+
+
+def _array(values: Sequence[float | None]) -> NDArray:
+    """A record's list (null for NaN) as an array."""
+    return np.array([np.nan if v is None else v for v in values], float)
+
+
+def closures_panels(record: Mapping[str, Any]):
+    """The figure of :func:`closures_figure`, returned rather than written."""
+    fig, axes = plt.subplots(2, 3, figsize=(15.5, 9.5), layout="constrained")
+    runs = record["runs"]
+    colour = {name: f"C{k}" for k, name in enumerate(runs)}
+    depth = {name: {key: _array(v) for key, v in run["depth_by_depth"].items()}
+             for name, run in runs.items()}
+    ax = axes[0, 0]
+    for name, d in depth.items():
+        ax.plot(np.clip(d["B"], -0.1, 0.4), d["zeta"], ".", ms=2, color=colour[name],
+                alpha=0.4)
+        ax.plot(d["band_B"], d["band_zeta"], "o-", color=colour[name])
+    ax.axvline(0.26, ls="-.", color="0.3", lw=1)
+    ax.set_xlim(-0.1, 0.4)
+    ax.set_xlabel(r"$B$ (dots: slabs; line: bands one $a_{max}$ thick; dash-dot: 0.26)")
+    ax.set_ylabel(r"$z / \delta$")
+    ax = axes[0, 1]
+    for name, d in depth.items():
+        ax.semilogx(d["inertial_number"], d["zeta"], "-", color=colour[name])
+        ax.semilogx(d["inertial_number_d0"], d["zeta"], "--", color=colour[name])
+    ax.set_xlabel(r"$I = \dot\gamma\,\bar d / \sqrt{p/\rho_s}$ (solid: local $\bar d$; "
+                  r"dashed: $d_0$)")
+    ax.set_ylabel(r"$z / \delta$")
+    ax = axes[0, 2]
+    for name, d in depth.items():
+        ax.plot(d["C"], d["zeta"], "-", color=colour[name])
+    ax.axvline(0.042, ls="-.", color="0.3", lw=1)
+    ax.set_xlim(0.0, 0.1)
+    ax.set_xlabel(r"$C = D / (\dot\gamma\,\bar d^2)$ (dash-dot: 0.042, Fan et al. 2014)")
+    ax.set_ylabel(r"$z / \delta$")
+    ax = axes[1, 0]
+    for name, d in depth.items():
+        ax.semilogx(d["band_inertial_number_d0"], d["band_B"], "o", color=colour[name])
+    for closure in record["closures"]:
+        if "I" in closure:
+            ax.semilogx(closure["I"], closure["B"], "--" if closure["fitted_on"] in runs
+                        else "-", color=colour.get(closure["fitted_on"], "k"))
+    ax.set_ylim(-0.05, 0.4)
+    ax.set_xlabel(r"$I$ with $d_0$, band mean")
+    ax.set_ylabel(r"$B$ (points: bands; dashed: fitted $B(I)$ tables; black: the study)")
+    ax = axes[1, 1]
+    pressure = np.geomspace(min(np.nanmin(d["band_pressure_Pa"]) for d in depth.values()),
+                            max(np.nanmax(d["band_pressure_Pa"]) for d in depth.values()), 100)
+    for name, d in depth.items():
+        ax.semilogx(d["band_pressure_Pa"], d["band_B"], "o", color=colour[name])
+    for closure in record["closures"]:
+        if "C" in closure:
+            ax.semilogx(pressure, _log_ratio_equivalent(closure, runs[closure["fitted_on"]],
+                                                        pressure),
+                        "--", color=colour[closure["fitted_on"]])
+    ax.set_ylim(-0.05, 0.4)
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel(r"lithostatic pressure $p$ [Pa], band mean")
+    ax.set_ylabel(r"$B$ (points: bands; dashed: Trewhela fits, as eq. 2.3's $B$)")
+    _cross_panel(axes[1, 2], list(runs), record["cross_table"])
+    key = [Line2D([], [], color=colour[name], lw=2, label=name) for name in runs]
+    key.append(Line2D([], [], color="k", lw=2, label="bidisperse study"))
+    fig.legend(handles=key, loc="outside lower center", ncol=len(key), frameon=False)
+    return fig
+
+
+def _log_ratio_equivalent(closure: Mapping[str, Any], run: Mapping[str, Any],
+                          pressure: NDArray) -> NDArray:
+    """The B of eq. 2.3 closest to a fitted pressure law's S at each pressure (least squares
+    over the pairs), for the mixture of the run it was fitted on, at its mean diameter."""
+    law = TrewhelaPressure(closure["density"], B=closure["B"], C=closure["C"],
+                           E=closure["E"])
+    state = LocalState(shear_rate=np.ones_like(pressure), pressure=pressure,
+                       gravity=run["gravity_normal_m_s2"], density=closure["density"])
+    a = np.asarray(run["diameters_m"])
+    c = np.broadcast_to(np.asarray(run["fractions"])[:, None], (a.size, pressure.size))
+    pair = compare._pair_matrix(a)
+    return np.einsum("ijk,ij->k", law.s_matrix(state, a, c, warn=False), pair) / np.sum(
+        pair**2)
+
+
+def _cross_panel(ax, names: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> None:
+    """The cross table as a map of l1_max_transient, steady / transient written in each
+    cell, framed where the closure was fitted on the run judged."""
+    keys = list(dict.fromkeys((r["closure"], r["fitted_on"]) for r in rows))
+    values = np.full((len(keys), len(names)), np.nan)
+    for r in rows:
+        k, j = keys.index((r["closure"], r["fitted_on"])), names.index(r["evaluated_on"])
+        values[k, j] = r["l1_max_transient"]
+        ax.text(j, k, f"{r['l1_max']:.2f} / {r['l1_max_transient']:.2f}", ha="center",
+                va="center", fontsize="small",
+                color="w" if r["l1_max_transient"] > 0.7 * _CROSS_MAX else "k",
+                bbox=None if r["prediction"] else dict(fc="none", ec="r", lw=1.5))
+    image = ax.imshow(values, cmap="viridis_r", aspect="auto", vmin=0.0, vmax=_CROSS_MAX)
+    ax.figure.colorbar(image, ax=ax, label=r"$L_1$ max, from well mixed over the window")
+    ax.set_xticks(range(len(names)), [_short(n).replace("/", "/\n") for n in names])
+    ax.set_yticks(range(len(keys)), [f"{c} [{_short(f.split(' (')[0])}]" for c, f in keys],
+                  fontsize="small")
+    ax.set_xlabel("run judged (cells: steady / from well mixed; framed: fitted on it)")
+
+
+def _short(name: str) -> str:
+    """A run's folder without its leading ``validation/``."""
+    return name.removeprefix("validation/")
+
+
+def closures_figure(record: Mapping[str, Any], path: str | PathLike) -> None:
+    """Six panels of a cross-fit record (:func:`fipy_seg.dem.crossfit.crossfit`) written to
+    ``path``: B(z), I(z) and C(z) against depth for each run; B against I with the fitted
+    B(I) tables and the study's; B against the pressure with the fitted pressure laws; the
+    cross table."""
+    save(closures_panels(record), path)

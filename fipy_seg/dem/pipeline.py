@@ -10,8 +10,9 @@ fitting and after calibration (:mod:`fipy_seg.dem.compare`), and writes
   steadiness, the measured kinematics (``surface_velocity_m_s``, ``shear_rate_1_s`` the
   layer's mean, ``diffusivity_m2_s`` depth-averaged, and more under ``kinematics``), fitted
   B and D coefficient with standard errors, the S table, the model-vs-DEM distances before
-  and after calibration, and ``closures``: each closure's ``l1_max`` against this run with
-  the run it was fitted on (:func:`closures_table`);
+  and after calibration, ``closures``: each closure's ``l1_max`` against this run with
+  the run it was fitted on (:func:`closures_table`), and ``depth_by_depth``: p(z) [Pa],
+  I(z), B(z), C(z) slab by slab (:func:`~fipy_seg.dem.crossfit.depth_profile`);
 * ``<out>/compare.png``: the paper's figure 3 for this run (concentrations against depth,
   top- and bottom-half averages, the mean diameter against depth) and the calibration.
 
@@ -30,10 +31,16 @@ import numpy as np
 from fipy_seg.base.atomic import atomic_path
 from fipy_seg.base.versions import versions
 from fipy_seg.dem import compare
+from fipy_seg.dem.crossfit import (
+    Run,
+    closure_from_record,
+    depth_profile,
+    fit_constant,
+    paper_closure,
+)
 from fipy_seg.dem.deck import ChuteSetup
 from fipy_seg.dem.engine import open_run, run_chute
 from fipy_seg.dem.profiles import Profiles, measure
-from fipy_seg.physics.percolation import LogRatioLaw
 
 STOPPED = 0.01
 """Surface speed [m/s] below which a chute counts as at rest."""
@@ -47,8 +54,10 @@ def _json(value: Any) -> Any:
     raise TypeError(f"not JSON: {type(value).__name__}")
 
 
-def analyse(setup: ChuteSetup, profiles: Profiles) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The comparisons of a measured run: (summary entries, model profiles for the figure).
+def analyse(setup: ChuteSetup, profiles: Profiles, name: str = "this run"
+            ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The comparisons of a measured run named ``name`` (its folder: a recorded closure
+    fitted on it is not a prediction): (summary entries, model profiles for the figure).
 
     ``RuntimeError`` if the layer did not flow over the window (a chute below its flow
     threshold comes to rest: nothing shears, nothing segregates)."""
@@ -72,6 +81,7 @@ def analyse(setup: ChuteSetup, profiles: Profiles) -> tuple[dict[str, Any], dict
                   compare.model_transient(profiles, a)}
     sel = compare.core(profiles, a)
     inertial = profiles.inertial_number(a, setup.density, setup.angle)
+    run = Run.from_setup(name, setup, profiles)
     inside = profiles.inside
     summary = {
         "surface_velocity_m_s": surface,
@@ -79,7 +89,8 @@ def analyse(setup: ChuteSetup, profiles: Profiles) -> tuple[dict[str, Any], dict
         "diffusivity_m2_s": float(np.nanmean(profiles.D[inside])),
         "relaxation_time_s": profiles.delta ** 2 / (np.pi ** 2 * float(
             np.nanmean(profiles.D[inside]))),
-        "closures": closures_table(profiles, a, cal),
+        "closures": closures_table(run),
+        "depth_by_depth": depth_profile(run).to_json(),
         "layer": {"bottom_m": profiles.bottom, "top_m": profiles.top,
                   "depth_m": profiles.delta},
         "kinematics": {"surface_speed_m_s": float(np.interp(profiles.top, profiles.z,
@@ -104,36 +115,33 @@ def analyse(setup: ChuteSetup, profiles: Profiles) -> tuple[dict[str, Any], dict
     return summary, models
 
 
-def closures_table(profiles: Profiles, diameters: np.ndarray,
-                   calibration: compare.Calibration) -> list[dict[str, Any]]:
-    """Each closure against this run: S = B min(a_i, a_j) ln(a_i/a_j) with the paper's B and
-    the run's own D; each recorded calibration
-    (:data:`~fipy_seg.dem.presets.RECORDED_CLOSURES`, B and D = C gammadot dbar^2, fitted on
-    another run); and this run's own calibration (fitted on it, so not a prediction). Each
-    row: the closure, its B and D coefficient (None: the DEM's D), the run it was fitted on,
-    ``l1_max``, the largest L1 distance between the model's steady distributions and the
-    DEM's over depth, and ``l1_max_transient``, the same for the model run from well mixed
-    over the DEM's window (:func:`~fipy_seg.dem.compare.model_transient`: what the model
-    predicts where the layer has not reached its steady state)."""
+def closures_table(run: Run) -> list[dict[str, Any]]:
+    """Each closure against ``run``: the paper's (B = 0.26 with the run's own D, nothing
+    fitted); each recorded closure fitted on another run
+    (:data:`~fipy_seg.dem.presets.RECORDED_CLOSURES`); and one B with D = C gammadot d0^2
+    fitted on the run itself (not a prediction). Each row: the closure's family, its ``B``
+    (a table over I for B(I)) and ``D_coefficient`` (None: the DEM's D), the run it was
+    fitted on, whether it is a ``prediction`` (fitted on another run), ``l1_max``, the
+    largest L1 distance between the model's steady distributions and the DEM's over depth,
+    and ``l1_max_transient``, the same for the model run from well mixed over the DEM's
+    window (:func:`~fipy_seg.dem.compare.model_transient`: what the model predicts where
+    the layer has not reached its steady state), both also over the core only
+    (:meth:`~fipy_seg.dem.crossfit.ModelClosure.evaluate`)."""
     from fipy_seg.dem.presets import RECORDED_CLOSURES
 
-    dbar2 = profiles.mean_diameter(diameters) ** 2
-    rows = [("paper (B = 0.26, the DEM's D)", 0.26, None, "none: the paper's B")]
-    rows += [(name, c["B"], c["D_coefficient"], c["fitted_on"])
-             for name, c in RECORDED_CLOSURES.items()]
-    rows.append(("this run (B, D coefficient fitted)", calibration.B,
-                 calibration.D_coefficient, "this run (not a prediction)"))
+    closures = [paper_closure()]
+    closures += [closure_from_record(r, run.density) for r in RECORDED_CLOSURES
+                 if r["fitted_on"] != run.name]          # a recorded run's own: the fit below
+    closures.append(fit_constant(run))
     out = []
-    for name, B, C, source in rows:
-        diffusion = None if C is None else C * profiles.gammadot * dbar2
-        law = LogRatioLaw(B)
-        model, _ = compare.model_profile(profiles, diameters, law=law, diffusion=diffusion)
-        developing = compare.model_transient(profiles, diameters, law=law, diffusion=diffusion)
-        out.append({"closure": name, "B": B, "D_coefficient": C, "fitted_on": source,
-                    "l1_max": compare.distances(compare.on_dem_slabs(model, profiles),
-                                                profiles, diameters)["L1_max"],
-                    "l1_max_transient": compare.distances(developing, profiles,
-                                                          diameters)["L1_max"]})
+    for closure in closures:
+        numbers = closure.evaluate(run)
+        out.append({"closure": closure.name, "B": closure.coefficients["B"],
+                    "D_coefficient": closure.coefficients.get("D_coefficient"),
+                    "fitted_on": closure.fitted_on,
+                    "prediction": closure.fitted_on != run.name,
+                    **{k: numbers[k] for k in ("l1_max", "l1_max_transient", "l1_max_core",
+                                               "l1_max_core_transient")}})
     return out
 
 
@@ -149,7 +157,7 @@ def run_pipeline(setup: ChuteSetup, window: tuple[float, float], out: str | Path
     chute = run_chute(setup, folder, progress=progress) if run else open_run(folder)
     frames = chute.frames()
     profiles = measure(frames, chute.setup, window, blocks=blocks)
-    entries, models = analyse(chute.setup, profiles)
+    entries, models = analyse(chute.setup, profiles, str(out))
     summary = {"engine": chute.engine, "setup": chute.setup.to_dict(),
                "grains": chute.setup.particles, "base_grains": chute.setup.base_count,
                "flow_time_s": chute.flow_time, "window_s": list(window),

@@ -33,14 +33,23 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 """Inputs of each preset; ``window`` is the averaging window [s of flow]."""
 
-RECORDED_CLOSURES = {
-    "validation run (B, D coefficient fitted)": dict(
-        B=0.016766960072444534, D_coefficient=0.03957925954248883,
-        fitted_on="validation/dem: 9,986 grains of 1, 2, 3 mm, 24 deg, no sidewalls, "
-                  "frozen 3 mm base"),
-}
-"""Closures fitted on recorded DEM runs (their ``summary.json``'s calibration), which a new
-run is compared with: each is judged on a run it was not fitted on."""
+RECORDED_CLOSURES = [
+    dict(closure="constant B", fitted_on="validation/dem",
+         B=0.016766960072444534, D_coefficient=0.032865196556384736),
+    dict(closure="constant B", fitted_on="validation/dem/paper",
+         B=0.09004219958049844, D_coefficient=0.06153695777550542),
+    dict(closure="constant B", fitted_on="validation/dem/paper/friction_0.2",
+         B=0.0610506337671034, D_coefficient=0.052264319644615365),
+    dict(closure="B(I) of the study",
+         fitted_on="validation/dem/study (steady runs a26_stiff, a24, a26, a28)",
+         I=[0.248, 0.262, 0.413, 0.656], B=[0.091, 0.091, 0.0634, 0.0385],
+         D_coefficient=0.0391),
+]
+"""Closures fitted on recorded DEM runs (``validation/dem/closures.json``, written by
+:mod:`fipy_seg.dem.crossfit`: eq. 2.3 with one B and D = C gammadot d0^2, per run, and B(I)
+through the bidisperse study), which a new run is compared with: each is judged on a run it
+was not fitted on. They are the two families that predicted best across the recorded runs
+(docs/dem.md); :func:`fipy_seg.dem.crossfit.closure_from_record` builds each."""
 
 
 def preset(name: str, **changes: Any) -> tuple[ChuteSetup, tuple[float, float]]:

@@ -116,18 +116,36 @@ class Profiles:
         """Volume-weighted mean diameter in every slab [m]."""
         return np.asarray(diameters) @ np.nan_to_num(self.c)
 
-    def inertial_number(self, diameters: NDArray, density: float, angle: float) -> NDArray:
-        """I(z) = gammadot dbar / sqrt(P / rho_s), the ratio of the time a grain takes to fall
-        into a gap under the pressure P to the shear time: P(z) = rho_s g cos(angle)
-        int_z^top phi dz' is the overburden [Pa], dbar the local mean diameter [m], rho_s
-        the grain density [kg/m^3], ``angle`` in degrees. Dense flows have I below about
-        0.1; the heaps the percolation law was fitted on, I of order 0.01-0.1."""
-        g = 9.81 * np.cos(np.radians(angle))
-        phi = np.where(self.z < self.top, np.nan_to_num(self.phi), 0.0)
-        above = np.cumsum((phi * self.dz)[::-1])[::-1]            # int_z^top phi dz'
-        pressure = density * g * np.maximum(above, 1e-12)
-        return np.abs(self.gammadot) * self.mean_diameter(diameters) / np.sqrt(pressure
-                                                                               / density)
+    def pressure(self, density: float, angle: float, gravity: float = 9.81) -> NDArray:
+        """Lithostatic pressure p(z) = rho_s g cos(angle) int_z^inf phi dz' [Pa] at the slab
+        centres: the weight, per unit bed area, of every grain above the centre (the
+        measured packing fraction integrated from the top of the bed, half of the slab's
+        own). ``density`` rho_s [kg/m^3], ``angle`` [degrees]. The grains above the free
+        surface ``top`` count: their weight is borne by the layer below them. Sidewall
+        friction, which carries part of the weight in a walled chute, is neglected."""
+        weight = density * gravity * np.cos(np.radians(angle)) * self.dz
+        phi = np.nan_to_num(self.phi)
+        return weight * (np.cumsum(phi[::-1])[::-1] - 0.5 * phi)
+
+    def inertial_number(self, diameters: NDArray, density: float, angle: float,
+                        mean_diameter: NDArray | float | None = None) -> NDArray:
+        """I(z) = |gammadot| dbar / sqrt(p / rho_s), the ratio of the time a grain takes to
+        fall into a gap under the pressure p (:meth:`pressure`) to the shear time; dbar the
+        local mean diameter [m] unless ``mean_diameter`` is given. Dense flows have I below
+        about 0.1; the heaps the percolation law was fitted on, I of order 0.01-0.1."""
+        dbar = self.mean_diameter(diameters) if mean_diameter is None else mean_diameter
+        p = np.maximum(self.pressure(density, angle), 1e-12)       # 0 only above the bed
+        return np.abs(self.gammadot) * dbar / np.sqrt(p / density)
+
+    def shear_coefficient(self, diameters: NDArray,
+                          mean_diameter: NDArray | float | None = None) -> NDArray:
+        """C(z) = D / (|gammadot| dbar^2), the prefactor of the diffusion closure
+        D = C gammadot dbar^2 slab by slab; dbar the local mean diameter [m] unless
+        ``mean_diameter`` is given (NaN where D is not measured or nothing shears)."""
+        dbar = self.mean_diameter(diameters) if mean_diameter is None else mean_diameter
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.gammadot != 0, self.D / (np.abs(self.gammadot) * dbar**2),
+                            np.nan)
 
     @classmethod
     def from_arrays(cls, data: Any, frames: int = 0) -> "Profiles":
