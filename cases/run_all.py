@@ -11,8 +11,8 @@ from fipy_seg.apps.cases import load_case, run_case
 
 HERE = Path(__file__).resolve().parent
 CASES = ["chute_fig3", "chute_fig4", "chute_fig5", "chute_fig6", "heap_tridisperse",
-         "heap_bidisperse_fan2014", "heap_lognormal", "heap_feed_switch", "cone_tridisperse",
-         "cone_polydisperse", "cone_table1"]
+         "heap_bidisperse_fan2014", "heap_lognormal", "heap_feed_switch", "heap_closures",
+         "cone_tridisperse", "cone_polydisperse", "cone_table1"]
 
 
 def main(argv=None) -> None:

@@ -2,6 +2,8 @@
 
 import csv
 
+import pytest
+
 from fipy_seg.apps import bench
 
 
@@ -9,7 +11,7 @@ def test_bench_tiny(tmp_path):
     lines = []
     path = tmp_path / "bench.csv"
     rows = bench.run(tiny=True, csv_path=path, echo=lines.append)
-    assert len(rows) == 6
+    assert len(rows) == 10
     text = "\n".join(lines)
     assert "wall s" in text and "exponent of wall time" in text and "fipy 4.0" in text
     with open(path) as fh:
@@ -35,3 +37,23 @@ def test_targets_are_reported_met_or_missed():
     assert lines == ["target heap steady, 50 bins: wall_s <= 0.25, measured 0.5: MISSED",
                      "target heap steady, 100 bins: wall_s <= 2, measured 3: MISSED",
                      "target chute steady, 50 classes: speedup >= 20, measured 25: met"]
+
+
+def test_closure_rows_time_the_state_dependent_closure_beside_the_constant_one():
+    rows = bench.closure_rows((50, 10), (20, 6), 1.0)
+    measured = [fn(*args, **kwargs) for fn, args, kwargs in rows]
+    bench.compare_closures(measured)
+    assert [r["solver"] for r in measured] == [
+        "heap steady 50x10, paper closure", "heap steady 50x10, B(I) of the study",
+        "heap transient 1 s 20x6, paper closure", "heap transient 1 s 20x6, B(I) of the study"]
+    for constant, variable in (measured[:2], measured[2:]):
+        # the same cells (uniform grids), both timed; the ratio of the two in speedup
+        assert constant["cells"] == variable["cells"] and "speedup" not in constant
+        assert constant["wall_s"] > 0 and variable["wall_s"] > 0
+        assert variable["speedup"] == constant["wall_s"] / variable["wall_s"]
+    # B(I) segregates less: the transient's deposit 0.43 from the steady one at 1 s against
+    # the paper closure's 0.65 (measured 0.432, 0.645)
+    assert measured[3]["error"] == pytest.approx(0.432, abs=0.01)
+    assert measured[2]["error"] == pytest.approx(0.645, abs=0.01)
+    table = bench.format_table(measured)
+    assert "B(I) of the study" in table and "paper closure" in table

@@ -31,6 +31,8 @@ EXPECT = {
                        "heap_bed.vtu"],
     "heap_feed_switch": ["heap_bed.png", "heap.npz", "heap_bed.vtu", "heap_lab.vtu"],
     "heap_interrupted_feed": ["heap_bed.png", "heap.npz", "heap_bed.vtu"],
+    "heap_closures": ["steady_closures.png", "feed_stop_closures.png", "steady_study.npz",
+                      "feed_stop_paper_bed.vtu"],
     "cone_drifting_feed": ["cone_bed.png", "cone.npz", "cone_bed3d.vtu"],
     "cone_table1": ["table1_deposit_sizes.png", "gamma/cone.npz", "lognormal/cone_deposit.csv",
                     "exponential/cone_deposit.csv"],
@@ -379,3 +381,27 @@ def test_help_lists_every_parameter_with_unit_default_and_range():
     for name, p in module.PARAMETERS.items():
         assert name in table and repr(p.default) in table
     assert "[m^2/s]" in table and "[kg/s]" in table and "in (0, 0.5]" in table
+
+
+def test_heap_closures_a_stopped_layer_stands_still_only_when_d_follows_the_shear(tmp_path):
+    record = run_case(load_case(CASES / "heap_closures.py"),
+                      ["--quick", "--out", str(tmp_path)], echo=False)
+    summary = record["summary"]
+    paper, study = summary["paper"], summary["study"]
+    # D = C gammadot dbar^2 vanishes with the shear when the feed stops: nothing moves
+    # (measured 0 exactly); the constant D remixes the standing layer (measured 0.573 over 4 s)
+    assert study["remix"] == 0.0
+    assert paper["remix"] == pytest.approx(0.573, abs=0.02)
+    # the weaker B(I) leaves a less segregated deposit (measured 0.390 and 0.145)
+    assert paper["deposit_segregation_index_mean"] == pytest.approx(0.390, abs=0.005)
+    assert study["deposit_segregation_index_mean"] == pytest.approx(0.145, abs=0.005)
+    for name in ("paper", "study"):
+        assert summary[name]["steady"]["deposit_segregation_index_mean"] == \
+            summary[name]["deposit_segregation_index_mean"]
+        np.testing.assert_allclose(summary[name]["steady"]["deposit_average"], [1 / 3] * 3,
+                                   atol=1e-6)
+        for stem in (f"steady_{name}", f"feed_stop_{name}"):
+            assert (tmp_path / f"{stem}.npz").is_file()
+            assert pv.read(tmp_path / f"{stem}_layer_x10.vtu").n_cells > 0
+    for figure in ("steady_closures.png", "feed_stop_closures.png"):
+        assert (tmp_path / figure).stat().st_size > 10_000

@@ -24,7 +24,11 @@ Rows, by group:
   deposit's largest difference from the steady solve of the second feed), and the
   50-class chute against the direct solver of the same cells (``speedup``: its wall time
   over the default solver's);
-* ``fipy``: the FiPy engine on a short heap and cone transient, beside the numpy engine.
+* ``fipy``: the FiPy engine on a short heap and cone transient, beside the numpy engine;
+* ``closure cost``: the figure-1 heap steady and a short transient with the DEM loop's
+  state-dependent closures (:data:`CLOSURE`, ``TabulatedB`` and ``ShearDiffusion``) next to
+  the same run with the paper's constant B and D (``speedup`` of the closure's row: the
+  constant run's wall time over its own; the target: within 2x, speedup >= 0.5).
 
 The fitted exponents are least-squares slopes of log time (or time per step) against log n
 and log cells. Timings are wall clock on this machine; compare ratios across machines. The
@@ -42,6 +46,7 @@ import platform
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +66,23 @@ SWITCH_BINS, SWITCH_END, SWITCH_AT = 20, 60.0, 30.0
 SWITCH_LABEL = (f"heap transient {SWITCH_END:g} s, {SWITCH_BINS} bins, "
                 f"switch at {SWITCH_AT:g} s")
 
+CLOSURE = "B(I) of the study"
+"""The recorded closure (:data:`fipy_seg.dem.presets.RECORDED_CLOSURES`) timed against the
+paper's constants: B(I) from the DEM study, D = C gammadot dbar^2."""
+PAPER_CLOSURE = "paper closure"
+CLOSURE_SIZES = ((200, 40), (100, 20), 2.0)
+"""The ``closure cost`` runs of a full benchmark (:func:`closure_rows`): the steady grid,
+the transient's grid and its seconds of flow."""
+
+
+def closure_runs(steady: tuple[int, int], transient: tuple[int, int], t_end: float
+                 ) -> tuple[str, str]:
+    """The labels of the ``closure cost`` runs (:func:`closure_rows`), before the closure's
+    name."""
+    return (f"heap steady {steady[0]}x{steady[1]}",
+            f"heap transient {t_end:g} s {transient[0]}x{transient[1]}")
+
+
 TARGETS = (
     ("heap transient 60 s, 200x40", "wall_s", "<=", 10.0),
     ("heap transient 60 s, 200x40", "error", "<=", 3e-3),
@@ -70,6 +92,7 @@ TARGETS = (
     ("heap steady, 100 bins", "wall_s", "<=", 2.0),
     (SWITCH_LABEL, "wall_s", "<=", 10.0),
     ("chute steady, 50 classes", "speedup", ">=", 20.0),
+    *((f"{run}, {CLOSURE}", "speedup", ">=", 0.5) for run in closure_runs(*CLOSURE_SIZES)),
 )
 """(row label, column, sense, bound) checked at the end of a full run."""
 
@@ -139,17 +162,36 @@ def chute_transient_row(label: str, n: int, kind: str, engine: str) -> dict:
                 error=float(np.abs(res.phi - ref.phi).sum(axis=0).max()))
 
 
+def _closures(args: dict[str, float], closure: str | None) -> dict[str, Any]:
+    """A layer's keywords ``args`` (with its constant ``D``) with the closures of the
+    recorded closure named ``closure`` in place of the constant B and D (None: as given)."""
+    if closure is None:
+        return args
+    from fipy_seg.dem.crossfit import closure_from_record
+    from fipy_seg.dem.presets import RECORDED_CLOSURES
+
+    record = next(r for r in RECORDED_CLOSURES if r["closure"] == closure)
+    fitted = closure_from_record(record, density=2500.0)
+    return {**{k: v for k, v in args.items() if k != "D"}, "segregation": fitted.segregation,
+            "diffusion": fitted.diffusion}
+
+
 def heap_row(group: str, n: int, nx: int, nz: int, method: str = "auto",
-             label: str = "", reference: bool = False, repeat: int = 1) -> dict:
+             label: str = "", reference: bool = False, repeat: int = 1,
+             closure: str | None = None, grading: str = "auto") -> dict:
+    """The steady heap on its ``grading``; ``closure``: with that recorded closure
+    (:func:`_closures`)."""
     from fipy_seg.geometries import heap
 
     d, f = (np.array(FIGURE1_MIXTURE["diameters"]), np.array(FIGURE1_MIXTURE["feed_fractions"])
             ) if n == 3 else _heap_classes(n)
-    res, wall = _timed(lambda: heap.solve_steady(d, f, **FIGURE1_HEAP, nx=nx, nz=nz,
-                                                 method=method), repeat)
+    args = _closures(FIGURE1_HEAP, closure)
+    res, wall = _timed(lambda: heap.solve_steady(d, f, **args, nx=nx, nz=nz, grading=grading,
+                                                 method=method),
+                       repeat)
     error = ""
     if reference:
-        ref = heap.solve_steady(d, f, **FIGURE1_HEAP, **split_grid(res, 4), method=method)
+        ref = heap.solve_steady(d, f, **args, **split_grid(res, 4), method=method)
         error = float(np.abs(res.deposit - restrict(ref, 4)).max())
     return dict(group=group, solver=label or f"heap steady ({res.parameters['column_solver']})",
                 n=n, cells=res.phi[0].size, setting=_setting(res), wall_s=wall, steps="",
@@ -163,18 +205,21 @@ def _setting(result, t_end: float | None = None) -> str:
 
 def layer_transient_row(group: str, geometry: str, n: int, nx: int, nz: int, t_end: float,
                         label: str = "", engine: str = "numpy",
-                        switch: float | None = None) -> dict:
+                        switch: float | None = None, closure: str | None = None,
+                        grading: str = "auto") -> dict:
     """A transient from the feed everywhere; ``switch``: at that time the feed switches to
     the fractions in reverse order (a breakpoint), and the error is measured against the
-    steady solve of that second feed."""
+    steady solve of that second feed; ``closure``: with that recorded closure
+    (:func:`_closures`); ``grading``: the grid's."""
     from fipy_seg.geometries import cone, heap
 
     d, f = (np.array(FIGURE1_MIXTURE["diameters"]), np.array(FIGURE1_MIXTURE["feed_fractions"])
             ) if n == 3 else _heap_classes(n)
     if geometry == "heap":
-        module, args, grid = heap, FIGURE1_HEAP, dict(nx=nx, nz=nz)
+        module, args, grid = heap, FIGURE1_HEAP, dict(nx=nx, nz=nz, grading=grading)
     else:
-        module, args, grid = cone, CONE, dict(nr=nx, nz=nz)
+        module, args, grid = cone, CONE, dict(nr=nx, nz=nz, grading=grading)
+    args = _closures(args, closure)
     feed, last, times = f, f, {}
     if switch is not None:
         last = f[::-1].copy()
@@ -189,6 +234,32 @@ def layer_transient_row(group: str, geometry: str, n: int, nx: int, nz: int, t_e
                 error=float(np.abs(res.deposit - steady.deposit).max()))
 
 
+def closure_rows(steady: tuple[int, int], transient: tuple[int, int], t_end: float
+                 ) -> list[tuple[Callable, tuple, dict]]:
+    """The ``closure cost`` rows: the heap steady on the ``steady`` grid (nx, nz, best of
+    three) and a transient of ``t_end`` seconds on the ``transient`` grid, each with the
+    paper's closure and then with :data:`CLOSURE`, labelled ``run, closure`` (the runs of
+    :data:`CLOSURE_SIZES` at the full size). Uniform grids: the default grading refines the
+    inlet by each closure's own sublayer, so that the two would not solve on the same cells."""
+    runs = ((heap_row, ("closure cost", 3, *steady), {"repeat": 3}),
+            (layer_transient_row, ("closure cost", "heap", 3, *transient, t_end), {}))
+    return [(fn, args, {**options, "label": f"{run}, {name}", "closure": closure,
+                        "grading": "uniform"})
+            for run, (fn, args, options) in zip(closure_runs(steady, transient, t_end), runs)
+            for name, closure in ((PAPER_CLOSURE, None), (CLOSURE, CLOSURE))]
+
+
+def compare_closures(rows: list[dict]) -> None:
+    """Give each :data:`CLOSURE` row of the ``closure cost`` group the wall time of its run
+    with the paper's closure over its own, as ``speedup``."""
+    walls = {r["solver"]: r["wall_s"] for r in rows if r["group"] == "closure cost"}
+    suffix = f", {CLOSURE}"
+    for r in rows:
+        if r["group"] == "closure cost" and r["solver"].endswith(suffix):
+            run = r["solver"].removesuffix(suffix)
+            r["speedup"] = walls[f"{run}, {PAPER_CLOSURE}"] / r["wall_s"]
+
+
 def plan(tiny: bool, fipy: bool) -> list[tuple[Callable, tuple, dict]]:
     """The benchmark rows, in order: (function, args, keywords)."""
     if tiny:
@@ -197,7 +268,8 @@ def plan(tiny: bool, fipy: bool) -> list[tuple[Callable, tuple, dict]]:
                 (chute_transient_row, ("chute periodic", 3, "periodic", "numpy"), {}),
                 (heap_row, ("heap grid", 3, 20, 6), {"reference": True}),
                 (heap_row, ("heap classes", 6, 20, 6, "krylov"), {}),
-                (layer_transient_row, ("heap transient", "heap", 3, 20, 6, 5.0), {})]
+                (layer_transient_row, ("heap transient", "heap", 3, 20, 6, 5.0), {}),
+                *closure_rows((50, 10), (20, 6), 1.0)]
     rows: list[tuple[Callable, tuple, dict]] = []
     for method in ("direct", "krylov"):
         rows += [(chute_row, ("chute classes", n, 200, method), {}) for n in (3, 10, 30, 100)]
@@ -230,6 +302,7 @@ def plan(tiny: bool, fipy: bool) -> list[tuple[Callable, tuple, dict]]:
              for n in (3, 10, 30)]
     rows += [(layer_transient_row, ("step cost cells", "heap", 3, nx, nz, 5.0), {})
              for nx, nz in ((50, 10), (100, 20), (200, 40))]
+    rows += closure_rows(*CLOSURE_SIZES)
     if fipy:
         rows += [(layer_transient_row, ("fipy", geometry, 3, 100, 20, 0.5), {"engine": engine})
                  for geometry in ("heap", "cone") for engine in ("fipy", "numpy")]
@@ -306,6 +379,7 @@ def run(tiny: bool = False, fipy: bool = True, csv_path: str | Path | None = Non
             row = fn(*args, **kwargs)
             rows.append(row)
             echo(format_table([row]).splitlines()[-1])
+    compare_closures(rows)
     echo("")
     echo(format_table(rows))
     for name, value in fitted_exponents(rows).items():

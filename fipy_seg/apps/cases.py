@@ -289,6 +289,11 @@ WARNING_MEANINGS: tuple[tuple[str, str, str], ...] = (
      "species outside the fitted range of the segregation coefficients: some pairs' size or "
      "density ratios lie beyond the data the coefficients were fitted to; the solution "
      "extrapolates that fit."),
+    ("PercolationWarning", "inertial number outside",
+     "the flow leaves the inertial numbers a state-dependent closure was measured or fitted "
+     "over (a tabulated B(I) holds its end values beyond its table; a published law is "
+     "extrapolated). The solution is computed correctly; where the flow is slower or "
+     "faster than the closure's data, its B there is an extrapolation."),
     ("BoundsWarning", "",
      "the result is numerically suspect: its concentrations leave [0, 1], or their sum "
      "leaves 1, by more than the solver tolerance. Refine the grid or tighten the "
