@@ -9,6 +9,7 @@ from fipy_seg import bin_distribution, distribution, s_matrix
 from fipy_seg.base import paper
 from fipy_seg.geometries.chute import solve_steady
 from fipy_seg.physics.kinematics import chute_profile
+from fipy_seg.schemes.chute_cells import BorderedSteps
 
 # docs/model.md (reference values): tridisperse a = 1, 2, 3, equal fractions, mass constraint,
 # Gamma = 10; an independent reference (two other solvers agree to 5 digits).
@@ -16,9 +17,11 @@ TRIDISPERSE_TABLE = np.array([[zeta, *phi] for zeta, phi in paper.TRIDISPERSE_TA
 
 
 def bidisperse_exact(zeta, m, P):
-    """Small-particle fraction, mass constraint, no-flux, uniform shear (docs/model.md)."""
-    a = -np.expm1(-m * P)
-    return a / (a + np.exp(P * (zeta - m)) * -np.expm1(-(1 - m) * P))
+    """Small-particle fraction, mass constraint, no-flux, uniform shear (docs/model.md):
+    a / (a + e^(P (zeta - m)) b), written as 1 / (1 + e^x) so that it does not overflow at
+    large P."""
+    a, b = -np.expm1(-m * P), -np.expm1(-(1 - m) * P)
+    return np.exp(-np.logaddexp(0.0, P * (zeta - m) + np.log(b / a)))
 
 
 @pytest.mark.parametrize("gamma, m", [(10.0, 0.5), (100.0, 0.3)])
@@ -192,6 +195,113 @@ def test_default_resolution_accuracy_bar_table1(name):
     ref = solve_steady(c, None, Gamma=200.0, constraint="flux", cells=8 * cells).phi
     ref = ref.reshape(50, cells, 8).mean(axis=2)
     assert np.abs(r.phi - ref).sum(axis=0).max() < 0.01
+
+
+FIGURE3_SIZES = distribution("lognormal", sigma=0.3)
+
+
+def figure3_bins(n):
+    """Figure 3's log-normal, sigma = 0.3 on 0.5-2 d0, in n bins."""
+    return bin_distribution(FIGURE3_SIZES, n, a_min=0.5, a_max=2.0)
+
+
+@pytest.mark.parametrize("bins, gamma, sum_tol", [
+    (20, 5000.0, 2e-15),                                          # measured 4.4e-16
+    pytest.param(20, 1e4, 2e-15, marks=pytest.mark.slow),         # measured 4.4e-16
+    pytest.param(50, 5000.0, 1e-14, marks=pytest.mark.slow),      # measured 3.6e-15 (Krylov)
+])
+def test_strong_segregation_converges_with_the_invariants(bins, gamma, sum_tol):
+    """Issue 19: these calls (layer Peclet numbers 940-1900, classes falling below 1e-300)
+    gave no answer in 120 s. Every grid of the sequence now solves Gamma in proportion to its
+    cells from the coarser grid's solution extrapolated in Gamma, one Newton solve per grid
+    (measured: 33, 37 and 31 Newton iterations on 6, 7 and 7 grids). The exact invariants of
+    the scheme: the mass constraint (measured 1.8e-16, 5.6e-17, 6.2e-17), sum 1, bounds; the
+    mean diameter rises towards the surface."""
+    c = figure3_bins(bins)
+    r = solve_steady(c, None, Gamma=gamma)
+    assert r.diagnostics["residual"] < 1e-10 and r.diagnostics["continuation_steps"] == 0
+    np.testing.assert_allclose(r.phi.mean(axis=1), c.fractions, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=sum_tol)
+    assert r.phi.min() >= 0 and r.phi.max() <= 1
+    assert np.all(np.diff(r.mean_diameter) > 0)
+
+
+def test_bidisperse_at_gamma_1e5_against_the_closed_form():
+    """Issue 19's bidisperse call (P = Gamma |S_12| = 18000: the two layers meet in an
+    interface 1/P = 5.5e-5 thick). The default grid has a cell Peclet number of 1 (18024
+    cells, 11 grids); against the closed form (independent) the error is largest in the
+    interface (measured 0.0117) and 3.5e-6 on average over the depth; the mass constraint
+    (measured 1.1e-16), sum 1 (2.2e-16) and the bounds (max 1 + 2.2e-16) hold to round-off."""
+    a, m, gamma = [1.0, 2.0], 0.5, 1e5
+    r = solve_steady(a, [m, 1 - m], Gamma=gamma)
+    assert r.z.size == 18024 and r.diagnostics["residual"] < 1e-10
+    err = np.abs(r.phi[0] - bidisperse_exact(r.z + 1, m, gamma * abs(s_matrix(a)[0, 1])))
+    assert err.max() < 0.015 and err.mean() < 5e-6
+    np.testing.assert_allclose(r.phi.mean(axis=1), [m, 1 - m], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=1e-15)
+    assert r.phi.min() >= 0 and r.phi.max() <= 1 + 1e-15
+
+
+@pytest.mark.slow
+def test_strong_segregation_converges_at_second_order():
+    """Refining the issue's grids. 20 classes at Gamma = 5000, against the same scheme on 2x
+    and 4x the default 944 cells (not independent): L1 distances 6.4e-4 and 1.6e-4, order
+    2.00, so the default grid's L1 error is about 8.5e-4 (Richardson), below the bar 0.01.
+    Bidisperse at Gamma = 1e5 against the closed form (independent): max errors 0.0117 and
+    0.0030 on 18024 and 36048 cells, order 1.97."""
+    c = figure3_bins(20)
+    phi = [solve_steady(c, None, Gamma=5000.0, cells=cells).phi for cells in (944, 1888, 3776)]
+    d12 = np.abs(phi[1].reshape(20, 944, 2).mean(axis=2) - phi[0]).sum(axis=0).max()
+    d24 = np.abs(phi[2].reshape(20, 1888, 2).mean(axis=2) - phi[1]).sum(axis=0).max()
+    assert 1.8 < np.log2(d12 / d24) < 2.2, (d12, d24)
+    assert d12 * 4 / 3 < 1e-3
+    a, m, gamma = [1.0, 2.0], 0.5, 1e5
+    errors = []
+    for cells in (18024, 36048):
+        r = solve_steady(a, [m, 1 - m], Gamma=gamma, cells=cells)
+        exact = bidisperse_exact(r.z + 1, m, gamma * abs(s_matrix(a)[0, 1]))
+        errors.append(np.abs(r.phi[0] - exact).max())
+    assert 1.8 < np.log2(errors[0] / errors[1]) < 2.2, errors
+
+
+def test_a_coarse_grid_at_strong_segregation_falls_back_to_continuation():
+    """10 classes at Gamma = 5000 on 100 cells (cell Peclet number 9, asked for): the 50-cell
+    solution does not converge on 100 cells, so the continuation drops it and climbs in Gamma
+    from the 25-cell one (measured: one state dropped, 15 extra Gamma steps). It ends on the
+    scheme's solution: residual below the tolerance, the mass constraint (measured 2.8e-17),
+    sum 1 (2.2e-16), bounds."""
+    c = figure3_bins(10)
+    r = solve_steady(c, None, Gamma=5000.0, cells=100)
+    assert r.diagnostics["residual"] < 1e-10 and r.diagnostics["grids"] == 3
+    np.testing.assert_allclose(r.phi.mean(axis=1), c.fractions, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=1e-15)
+    assert r.phi.min() >= 0 and r.phi.max() <= 1
+
+
+@pytest.mark.parametrize("coupled, atol", [(True, 2e-15),     # measured 7.8e-16
+                                            (False, 2e-16)])   # measured 5.6e-17
+def test_bordered_steps_solve_the_plain_newton_system(coupled, atol):
+    """The banded form with running masses solves the Newton step's system of face blocks and
+    dense constraint rows: against numpy's dense solve of that system (independent), for
+    dense n x n face blocks and for diagonal ones (the Krylov preconditioner)."""
+    rng = np.random.default_rng(7)
+    n, cells = 3, 9
+    faces = cells - 1
+    mass = rng.uniform(0.5, 1.5, cells) / cells
+    # like the fluxes' derivatives: diffusion, 1/h = cells, on the diagonal
+    own = np.eye(n) if coupled else np.ones(n)
+    lower = cells * own + rng.normal(size=(faces, *own.shape))
+    upper = -cells * own + rng.normal(size=(faces, *own.shape))
+    blocks = (lambda x: x) if coupled else (lambda x: np.apply_along_axis(np.diag, 1, x))
+    plain = np.zeros((n * cells, n * cells))
+    for f in range(faces):
+        plain[f * n:(f + 1) * n, f * n:(f + 1) * n] = blocks(lower)[f]
+        plain[f * n:(f + 1) * n, (f + 1) * n:(f + 2) * n] = blocks(upper)[f]
+    for i in range(n):
+        plain[faces * n + i, i::n] = mass
+    rhs = rng.normal(size=n * cells)
+    step = BorderedSteps(n, cells, mass, coupled).factor(lower, upper)(rhs)
+    np.testing.assert_allclose(step, np.linalg.solve(plain, rhs), rtol=0, atol=atol)
 
 
 def test_krylov_path_equals_direct_for_two_classes_and_converges_at_second_order():

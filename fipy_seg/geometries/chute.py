@@ -48,6 +48,7 @@ from fipy_seg.schemes.chute_cells import (
     ChuteCells,
     KrylovZeroFluxSystem,
     ZeroFluxSystem,
+    layer_peclet,
     solve_zero_flux,
 )
 from fipy_seg.stepping.settings import (
@@ -76,15 +77,16 @@ DEFAULT_CELLS = 100
 
 BYTES_PER_UNKNOWN = 64.0
 """Memory per cell and class, times the classes for the direct solver (its Jacobian holds
-dense n x n blocks and the band LU fills about 8 n entries per unknown)."""
+dense n x n blocks, and the banded LU of a Newton step about 4-5 n entries of 12 bytes per
+unknown: measured for 3-50 classes)."""
 
 
 def default_cells(s: np.ndarray, Gamma: float, profile: ChuteProfile) -> int:
     """Cells for a given problem: at least :data:`DEFAULT_CELLS`, and enough that the largest
-    pair Peclet number per cell, Gamma max|S_ij| max g / cells, is at most 1 (rounded up to a
-    multiple of 8 so the grid sequence of the steady solver has several levels)."""
-    g_max = float(np.max(profile.shear(np.linspace(-1.0, 0.0, 201))))
-    need = float(np.ceil(Gamma * np.abs(s).max() * g_max))
+    pair Peclet number per cell, Gamma max|S_ij| max g / cells
+    (:func:`~fipy_seg.schemes.chute_cells.layer_peclet` / cells), is at most 1 (rounded up to
+    a multiple of 8 so the grid sequence of the steady solver has several levels)."""
+    need = float(np.ceil(layer_peclet(s, Gamma, profile.shear)))
     return max(DEFAULT_CELLS, _multiple_of_8(need))
 
 

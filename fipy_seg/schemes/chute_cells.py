@@ -12,13 +12,21 @@ with J the pair-split, exponentially fitted percolation flux of :mod:`fipy_seg.s
 
 u = 1 for the mass constraint (eq. 3.9) and the velocity profile for the flux constraint
 (eq. 3.7). The n N equations are solved together by Newton's method
-(:func:`fipy_seg.linalg.newton.newton`) with the analytic sparse Jacobian (block bidiagonal with
-dense n x n blocks, plus n constraint rows), a step limited component-wise to keep phi > 0
-and backtracking on the residual, until every equation's residual relative to the size of
-its terms is below ``tol``. The starting guess comes from the same problem on a grid half as
-fine (grid sequencing); on the coarsest grid (at most ``COARSEST`` cells), from continuation
-in Gamma starting at the well-mixed state (one grid finer where that fails: the coarsest
-grid can be too coarse for the sharpest sublayers).
+(:func:`fipy_seg.linalg.newton.newton`) with the analytic Jacobian, a step limited
+component-wise to keep phi > 0 and backtracking on the residual, until every equation's
+residual relative to the size of its terms is below ``tol``. Each step's linear system carries
+the running masses as extra unknowns (:class:`BorderedSteps`), which makes it banded.
+
+Starting guesses come from grid sequencing: the same problem on grids about half as fine, down
+to ``COARSEST`` cells, prolonged linearly in log phi; on the coarsest grid, from continuation
+in Gamma starting at the well-mixed state (one grid finer where that fails: the coarsest grid
+can be too coarse for the sharpest sublayers). Up to a layer Peclet number P = Gamma
+max|S_ij| max g of ``STRONG_PECLET`` every grid solves the target Gamma. Above, the profile
+spans e^-P (hundreds of decades at P = 1000) and a coarse grid at the target Gamma cannot
+hold it: every grid solves Gamma in proportion to its cells (the finest grid's cell Peclet
+number), from the coarser grid's solution extrapolated linearly in log phi over Gamma. Where
+Newton's method fails from a starting guess, the grid continues in Gamma from the newest
+solution (:func:`_continuation`).
 Summing R over i gives sum_i phi constant in z, so sum_i phi = 1 holds to round-off.
 
 Discretisation error is O(h^2) (second order; measured in the tests).
@@ -28,6 +36,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -38,8 +47,8 @@ from fipy_seg.linalg.newton import ConvergenceError, gmres, newton
 from fipy_seg.linalg.sparse import SparsePattern, block_tridiagonal
 from fipy_seg.schemes.pairflux import PairFlux, SharedWeightLogFlux
 
-__all__ = ["ConvergenceError", "NewtonReport", "ZeroFluxSystem", "KrylovZeroFluxSystem",
-           "solve_zero_flux", "ChuteCells"]
+__all__ = ["ConvergenceError", "NewtonReport", "BorderedSteps", "ZeroFluxSystem",
+           "KrylovZeroFluxSystem", "layer_peclet", "solve_zero_flux", "ChuteCells"]
 
 
 @dataclass
@@ -53,7 +62,8 @@ class NewtonReport:
     residual : float
         Final max scaled residual (a relative error of each equation) on the finest grid.
     continuation_steps : int
-        Extra Gamma steps needed on the coarsest grid (0: direct solve worked).
+        Newton solves beyond one per grid: the extra Gamma steps of the continuations (0:
+        every grid solved directly from its starting guess).
     grids : int
         Grids in the sequence (1: no sequencing).
     """
@@ -65,7 +75,83 @@ class NewtonReport:
 
 
 COARSEST = 16
-"""Cells of the coarsest grid in the grid sequence."""
+"""Fewest cells of a grid in the grid sequence."""
+
+STRONG_PECLET = 200.0
+"""Layer Peclet number Gamma max|S_ij| max g above which the grids of the sequence solve Gamma
+in proportion to their cells (module docstring). Below it, the target Gamma on every grid
+(Table 1 at Gamma = 200 has 63-152, the broad log-normal at Gamma = 300 of the robustness
+tests 141). Figure 3's log-normal at Gamma = 5000 has 940: solving that Gamma on every grid
+took 16 continuation steps of about 22 Newton iterations each on the 118-cell grid (measured),
+and the solution did not converge on the next grid."""
+
+_FLOOR = float(np.finfo(float).smallest_subnormal)
+"""Concentrations are floored here before their logarithm is taken: a class that underflowed
+to 0 stays about 0. Not higher: at Gamma = 5000 classes fall below 1e-300, and a guess floored
+at 1e-300 took Newton one iteration per decade down to them (13 of the finest grid's 14)."""
+
+
+class BorderedSteps:
+    """The linear systems of the Newton steps on one grid, with the running masses as unknowns.
+
+    A step couples the two cells of every interior face (n rows per face) and closes with one
+    constraint row per class that sums over every cell. Those dense rows make the LU of the
+    plain Jacobian pivot across the whole column once the forward elimination grows (by up to
+    e^P over a layer of Peclet number P), which fills it quadratically in cells: 49 M entries
+    and 7.6 s for 20 classes on 944 cells at Gamma = 5000 (measured). With the running masses
+    m_i,k = sum_(k' <= k) h u_k' dphi_i,k' as unknowns next to dphi_i,k, one row per cell and
+    class (m_i,k - m_i,k-1 = h u_k dphi_i,k), the constraint row holds m_i,N alone and
+    every row couples neighbouring cells only: the system is banded (2n - 1 diagonals on either
+    side) and its LU in natural order keeps the band (1.7 M entries and 0.14 s there).
+
+    Parameters
+    ----------
+    n, cells : int
+        Classes and cells.
+    mass : ndarray (cells,)
+        h u_k, each cell's weight in the constraints.
+    coupled : bool
+        Dense n x n face blocks (the Jacobian) or their diagonals (each class with the others
+        frozen: the Krylov preconditioner).
+    """
+
+    def __init__(self, n: int, cells: int, mass: NDArray, coupled: bool) -> None:
+        self.n, self.cells, self.coupled = n, cells, coupled
+        faces = cells - 1
+        # unknowns cell by cell: dphi_i,k at 2 n k + i, m_i,k at 2 n k + n + i; the running
+        # mass rows share the indices of dphi, the face rows (and, in the last cell, the
+        # constraint rows) those of m
+        phi = np.arange(cells)[:, None] * 2 * n + np.arange(n)[None, :]
+        run = phi + n
+        if coupled:
+            rows = np.broadcast_to(run[:-1, :, None], (faces, n, n)).ravel()
+            below = np.broadcast_to(phi[:-1, None, :], (faces, n, n)).ravel()
+            above = np.broadcast_to(phi[1:, None, :], (faces, n, n)).ravel()
+        else:
+            rows, below, above = run[:-1].ravel(), phi[:-1].ravel(), phi[1:].ravel()
+        self.pattern = SparsePattern(
+            np.concatenate([rows, rows, phi.ravel(), phi.ravel(), phi[1:].ravel(), run[-1]]),
+            np.concatenate([below, above, phi.ravel(), run.ravel(), run[:-1].ravel(), run[-1]]),
+            2 * n * cells)
+        self._fixed = np.concatenate([np.repeat(-np.asarray(mass, float), n), np.ones(n * cells),
+                                      -np.ones(n * faces), np.ones(n)])
+
+    def factor(self, lower: NDArray, upper: NDArray) -> Callable[[NDArray], NDArray]:
+        """The LU of the system whose face blocks are ``lower`` and ``upper`` (the change of
+        the face fluxes with the cell below and above: (faces, n, n) if coupled, else (faces,
+        n)). Returns its solve: a right-hand side with the face rows face by face, then the n
+        constraint rows, to the change of phi cell by cell (the ordering of the residual and
+        of the unknowns of :meth:`ZeroFluxSystem.residual`)."""
+        lu = spla.splu(self.pattern.matrix(np.concatenate([lower.ravel(), upper.ravel(),
+                                                           self._fixed])),
+                       permc_spec="NATURAL")
+        n, cells = self.n, self.cells
+
+        def solve(rhs: NDArray) -> NDArray:
+            full = np.zeros((cells, 2, n))
+            full[:, 1] = rhs.reshape(cells, n)
+            return lu.solve(full.ravel()).reshape(cells, 2, n)[:, 0].ravel()
+        return solve
 
 
 class ZeroFluxSystem:
@@ -87,6 +173,9 @@ class ZeroFluxSystem:
         Exponentially fitted (second order) or upwinded (first order) pair fluxes.
     """
 
+    coupled = True
+    """Newton steps with the whole Jacobian (here) or each class's own operator."""
+
     def __init__(self, s: NDArray, fractions: NDArray, gamma: float,
                  shear: Callable[[NDArray], NDArray], weight: Callable[[NDArray], NDArray],
                  cells: int, fitted: bool = True) -> None:
@@ -97,24 +186,15 @@ class ZeroFluxSystem:
         faces_z = -1.0 + np.arange(1, cells) * self.h
         self.face_shear = gamma * np.asarray(shear(faces_z), dtype=float) * np.ones(cells - 1)
         self.flux = self._make_flux(s, fitted)
-        self._pattern()
 
     def _make_flux(self, s: NDArray, fitted: bool):
         return PairFlux(s, self.face_shear, np.full(self.cells - 1, self.h), 1.0, fitted=fitted)
 
-    def _pattern(self) -> None:
-        """Fix the sparsity pattern once."""
-        n, faces = self.n, self.cells - 1
-        # Unknowns ordered cell by cell (index k n + i); face rows likewise (f n + i);
-        # the n constraint rows come last.
-        base = np.arange(faces)[:, None] * n + np.arange(n)[None, :]
-        rows = np.broadcast_to(base[:, :, None], (faces, n, n)).ravel()
-        cols = np.broadcast_to(base[:, None, :], (faces, n, n)).ravel()
-        con_rows = faces * n + np.repeat(np.arange(n), self.cells)
-        con_cols = (np.arange(self.cells)[None, :] * n + np.arange(n)[:, None]).ravel()
-        self.pattern = SparsePattern(np.concatenate([rows, rows, con_rows]),
-                                     np.concatenate([cols, cols + n, con_cols]), n * self.cells)
-        self._con_vals = np.tile(self.h * self.weights, n)
+    @cached_property
+    def steps(self) -> BorderedSteps:
+        """The Newton steps' linear systems (built on first use: a transient never takes
+        one)."""
+        return BorderedSteps(self.n, self.cells, self.h * self.weights, self.coupled)
 
     # -- the face fluxes: the one assembly of the steady and the transient chute ---------
     def face_flux(self, phi: NDArray) -> NDArray:
@@ -156,16 +236,10 @@ class ZeroFluxSystem:
         r_con = self.h * (phi @ self.weights) - self.targets
         return np.concatenate([self.face_flux(phi).T.ravel(), r_con])
 
-    def jacobian(self, phi: NDArray) -> sp.csc_matrix:
-        d_lower, d_upper = self.face_jacobian(phi)
-        return self.pattern.matrix(np.concatenate([np.moveaxis(d_lower, 2, 0).ravel(),
-                                                   np.moveaxis(d_upper, 2, 0).ravel(),
-                                                   self._con_vals]))
-
     def linear_step(self, phi: NDArray, res: NDArray) -> NDArray:
-        """The Newton step: solve J step = -res (direct sparse LU)."""
-        # Natural ordering keeps the block-banded structure: far less fill than COLAMD.
-        return spla.splu(self.jacobian(phi), permc_spec="NATURAL").solve(-res)
+        """The Newton step: solve J step = -res (banded LU, :class:`BorderedSteps`)."""
+        d_lower, d_upper = self.face_jacobian(phi)
+        return self.steps.factor(np.moveaxis(d_lower, 2, 0), np.moveaxis(d_upper, 2, 0))(-res)
 
     def scale(self, phi: NDArray) -> NDArray:
         """Size of the terms of each equation (faces cell-major, then the constraints): the
@@ -193,13 +267,45 @@ class ZeroFluxSystem:
         return x.reshape(shape).T, it, err
 
 
-def _prolong(phi: NDArray, cells: int) -> NDArray:
-    """Interpolate a coarse solution to a finer grid, linearly in log phi."""
+def _log_prolong(phi: NDArray, cells: int) -> NDArray:
+    """log phi of a solution interpolated linearly to another grid."""
     coarse = phi.shape[1]
     zc = -1.0 + (np.arange(coarse) + 0.5) / coarse
     zf = -1.0 + (np.arange(cells) + 0.5) / cells
-    logp = np.log(np.maximum(phi, 1e-300))       # a class that underflowed to 0 stays ~0
-    return np.exp(np.array([np.interp(zf, zc, row) for row in logp]))
+    logp = np.log(np.maximum(phi, _FLOOR))
+    return np.array([np.interp(zf, zc, row) for row in logp])
+
+
+def _prolong(phi: NDArray, cells: int) -> NDArray:
+    """Interpolate a coarse solution to a finer grid, linearly in log phi."""
+    return np.exp(_log_prolong(phi, cells))
+
+
+_State = tuple[float, NDArray]
+"""A converged solution: (Gamma, phi (n, cells)) on some grid."""
+
+
+def _start(history: list[_State], gamma: float, cells: int, extrapolate: bool) -> NDArray:
+    """The starting guess at ``gamma`` on ``cells`` cells from the newest converged states:
+    the newest (prolonged), or with ``extrapolate`` its log phi extended linearly in Gamma
+    through the newest two and capped at phi = 1. log phi of a segregated profile is close to
+    linear in Gamma (for a separable law exactly, up to a constant per class), while Newton's
+    step limit lowers a concentration by one decade per iteration: guessed without the
+    extrapolation, a step from Gamma = 2500 to 5000 costs as many iterations as the decades
+    the smallest concentration falls (hundreds)."""
+    g1, phi1 = history[-1]
+    g0, phi0 = history[-2] if len(history) > 1 else history[-1]
+    if not extrapolate or gamma == g1 or g0 == g1:
+        return phi1 if phi1.shape[1] == cells else _prolong(phi1, cells)
+    log1, log0 = _log_prolong(phi1, cells), _log_prolong(phi0, cells)
+    return np.exp(np.clip(log1 + (gamma - g1) / (g1 - g0) * (log1 - log0), np.log(_FLOOR), 0.0))
+
+
+def layer_peclet(s: NDArray, gamma: float, shear: Callable[[NDArray], NDArray]) -> float:
+    """The layer's Peclet number Gamma max|S_ij| max g: the e-folds across the layer of the
+    pair that segregates most (the cells it needs for a cell Peclet number of 1)."""
+    g_max = float(np.max(shear(np.linspace(-1.0, 0.0, 201))))
+    return float(gamma * np.abs(s).max() * g_max)
 
 
 def solve_zero_flux(s: NDArray, fractions: NDArray, gamma: float,
@@ -214,19 +320,27 @@ def solve_zero_flux(s: NDArray, fractions: NDArray, gamma: float,
     law with a shared weight per face, O(n) per class).
     """
     levels = [cells]
-    while levels[-1] // 2 >= COARSEST and levels[-1] % 2 == 0:
-        levels.append(levels[-1] // 2)
+    # halves rounded up: the prolongation interpolates, so an odd grid has coarser ones too
+    while (half := -(-levels[-1] // 2)) >= COARSEST:
+        levels.append(half)
     levels.reverse()
+    strong = layer_peclet(s, gamma, shear) > STRONG_PECLET
 
     def system(g: float, cells_l: int) -> ZeroFluxSystem:
         if krylov_law is not None:
             return KrylovZeroFluxSystem(*krylov_law, fractions, g, shear, weight, cells_l)
         return ZeroFluxSystem(s, fractions, g, shear, weight, cells_l, fitted)
 
+    def level_gamma(cells_l: int) -> float:
+        return gamma * (cells_l / cells) if strong else gamma
+
     while True:
+        mixed = [(0.0, np.repeat(fractions[:, None], levels[0], axis=1))]
         try:
-            phi, total_iter, steps, res = _continuation(system, fractions, gamma, levels[0],
-                                                        tol, max_iter)
+            # plain steps from well mixed: extrapolating through the well-mixed state was no
+            # faster (measured on finest grids of 64-400 cells at Gamma = 5000 and 1e4)
+            history, total_iter, solves, res = _continuation(
+                system, levels[0], mixed, level_gamma(levels[0]), tol, max_iter, False)
             break
         except ConvergenceError:
             # the coarsest grid can be too coarse for the sharpest sublayers (cell Peclet
@@ -235,38 +349,50 @@ def solve_zero_flux(s: NDArray, fractions: NDArray, gamma: float,
                 raise
             levels = levels[1:]
     for cells_l in levels[1:]:
-        try:
-            phi, it, res = system(gamma, cells_l).newton(_prolong(phi, cells_l), tol, max_iter)
-        except ConvergenceError:
-            # A poor prolonged guess (steep, nearly empty classes): redo this grid from scratch.
-            phi, it, more, res = _continuation(system, fractions, gamma, cells_l, tol, max_iter)
-            steps += more
+        history, it, more, res = _continuation(system, cells_l, history, level_gamma(cells_l),
+                                               tol, max_iter, True)
         total_iter += it
-    return phi, NewtonReport(total_iter, res, steps, len(levels))
+        solves += more
+    return history[-1][1], NewtonReport(total_iter, res, max(solves - len(levels), 0),
+                                        len(levels))
 
 
-def _continuation(system: Callable[[float, int], ZeroFluxSystem], fractions: NDArray,
-                  gamma: float, cells: int, tol: float, max_iter: int
-                  ) -> tuple[NDArray, int, int, float]:
-    """Continuation in Gamma from the well-mixed state: try the target directly, on failure
-    halve the step from the last converged Gamma, doubling it again after each success.
-    Returns (phi, Newton iterations, extra Gamma steps, final max |residual|)."""
-    phi = np.repeat(fractions[:, None], cells, axis=1)
-    done, step, total, steps, res = 0.0, gamma, 0, 0, 0.0
-    while done < gamma:
-        g_try = min(gamma, done + step)
+def _continuation(system: Callable[[float, int], ZeroFluxSystem], cells: int,
+                  history: list[_State], gamma: float, tol: float, max_iter: int,
+                  extrapolate: bool) -> tuple[list[_State], int, int, float]:
+    """Continuation in Gamma to ``gamma`` on ``cells`` cells from the converged states
+    ``history`` (increasing Gamma, on this grid or coarser ones, the first well mixed).
+
+    Each try starts from :func:`_start`: first at the target, then, after a failure, half the
+    step from the newest state's Gamma, doubling it again after each success. Where even a
+    step of ``gamma``/1e4 fails from a state of a coarser grid, that state is dropped and the
+    continuation goes on from the one before it (a prolonged coarse solution can be too far
+    from this grid's; the well-mixed state is the last resort); from a state of this grid
+    ConvergenceError is raised. Returns (the history with this grid's states appended, Newton
+    iterations, Newton solves, final max scaled residual).
+    """
+    history = list(history)
+    total, solves, res = 0, 0, 0.0
+    step = gamma - history[-1][0]
+    while history[-1][0] < gamma or history[-1][1].shape[1] != cells:
+        g_try = min(gamma, history[-1][0] + step)
         try:
-            phi_try, it, res = system(g_try, cells).newton(phi, tol, max_iter)
+            phi, it, res = system(g_try, cells).newton(_start(history, g_try, cells, extrapolate),
+                                                       tol, max_iter)
         except ConvergenceError:
-            if step < gamma * 1e-4:
+            if step > gamma * 1e-4:
+                step *= 0.5
+            elif len(history) > 1 and history[-1][1].shape[1] != cells:
+                history.pop()
+                step = gamma - history[-1][0]
+            else:
                 raise
-            step *= 0.5
             continue
         total += it
-        steps += 1
-        phi, done = phi_try, g_try
+        solves += 1
+        history.append((g_try, phi))
         step *= 2.0
-    return phi, total, max(steps - 1, 0), res
+    return history, total, solves, res
 
 
 class KrylovZeroFluxSystem(ZeroFluxSystem):
@@ -275,12 +401,15 @@ class KrylovZeroFluxSystem(ZeroFluxSystem):
     The flux is :class:`fipy_seg.schemes.pairflux.SharedWeightLogFlux` (O(n N) per evaluation); each
     Newton step is solved by GMRES with Jacobian-vector products of the same cost, preconditioned
     by the exact Jacobian of every class with the other classes frozen (one bidiagonal system
-    with a constraint row per class, factorised together). Cost per Newton step is
-    O(n N) times the GMRES iterations, against O(n^3 N) for the dense-block LU.
+    with a constraint row per class, all factorised together in the banded form of
+    :class:`BorderedSteps`). Cost per Newton step is O(n N) times the GMRES iterations, against
+    O(n^3 N) for the dense-block LU.
 
     Parameters as for :class:`ZeroFluxSystem`, with ``diameters`` and ``B`` of the law
     S = B min(a_i, a_j) ln(a_i/a_j) in place of the S matrix.
     """
+
+    coupled = False
 
     def __init__(self, diameters: NDArray, B: float, fractions: NDArray, gamma: float,
                  shear: Callable[[NDArray], NDArray], weight: Callable[[NDArray], NDArray],
@@ -293,33 +422,19 @@ class KrylovZeroFluxSystem(ZeroFluxSystem):
         return SharedWeightLogFlux(self._diameters, self._B, self.face_shear,
                                    np.full(self.cells - 1, self.h), 1.0)
 
-    def _pattern(self) -> None:
-        """Pattern of the per-class (block-diagonal) preconditioner, in the global ordering."""
-        n, faces = self.n, self.cells - 1
-        base = (np.arange(faces)[:, None] * n + np.arange(n)[None, :]).ravel()
-        con_rows = faces * n + np.repeat(np.arange(n), self.cells)
-        con_cols = (np.arange(self.cells)[None, :] * n + np.arange(n)[:, None]).ravel()
-        self.pattern = SparsePattern(np.concatenate([base, base, con_rows]),
-                                     np.concatenate([base, base + n, con_cols]),
-                                     n * self.cells)
-        self._con_vals = np.tile(self.h * self.weights, n)
-
     def linear_step(self, phi: NDArray, res: NDArray) -> NDArray:
         n, cells, h = self.n, self.cells, self.h
         change, lower, upper = self.linearization(phi)
-        pre = self.pattern.matrix(np.concatenate([lower.T.ravel(), upper.T.ravel(),
-                                                  self._con_vals]))
-        lu = spla.splu(pre, permc_spec="COLAMD")
+        precondition = self.steps.factor(lower.T, upper.T)
 
         def matvec(v: NDArray) -> NDArray:
             dphi = v.reshape(cells, n).T
             return np.concatenate([change(dphi).T.ravel(),
                                    h * (dphi @ self.weights)])
 
-        step, its = gmres(matvec, lu.solve, -res, self.gmres_rtol)
+        step, its = gmres(matvec, precondition, -res, self.gmres_rtol)
         self.gmres_iterations += its
         return step
-
 
 
 class ChuteCells:
