@@ -1,7 +1,9 @@
 """DEM chutes of mixtures that differ in density as well as size (issue 22, item 4): the
 set-up's per-class densities reach the LIGGGHTS deck and the contact constants."""
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -53,3 +55,41 @@ def test_densities_round_trip_through_the_record():
 def test_bad_densities_are_refused_naming_the_class(densities, match):
     with pytest.raises(ValueError, match=match):
         _setup(densities=densities)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+DENSITY_RECORDS = sorted(p.parent for p in (ROOT / "validation" / "dem" / "density")
+                         .glob("*/summary.json"))
+EXPECTED = {"size": "large species rises", "line": "large species sinks",
+            "density": "large species sinks"}
+"""What each recorded regime's DEM showed (validation/dem/density/*/summary.json): on the
+no-segregation line of Duan et al. (2021) for R_d = 1.5, R_rho = 4 the chute's heavy large
+grains still sink (top half 0.31, bottom half 0.68), where the heap-fitted condition
+predicts no segregation at c_l = 0.5."""
+
+
+@pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=[p.name for p in DENSITY_RECORDS])
+def test_the_size_and_density_records_are_reproduced(folder):
+    """Each recorded size-and-density chute: its set-up deck is what the package writes for
+    its setup.json, and today's analysis of its profiles.npz gives its summary (to 1e-12):
+    the large species' top- and bottom-half shares, the no-segregation concentration and
+    the measured direction of segregation."""
+    from fipy_seg.dem.pipeline import analyse_species
+    from fipy_seg.dem.profiles import Profiles
+
+    setup = ChuteSetup.from_dict(json.loads((folder / "run" / "setup.json").read_text())
+                                 ["setup"])
+    assert setup.densities is not None and len(set(setup.densities)) == 2
+    assert setup_deck(setup, "restart/stage0.restart") == \
+        (folder / "run" / "decks" / "setup.in").read_text()
+    summary = json.loads((folder / "summary.json").read_text())
+    with np.load(folder / "profiles.npz") as data:
+        profiles = Profiles.from_arrays(data, frames=summary["frames_averaged"])
+    new, old = analyse_species(setup, profiles)["size_and_density"], summary["size_and_density"]
+    for key in ("large_top_half", "large_bottom_half", "large_fraction", "size_ratio",
+                "density_ratio"):
+        assert new[key] == pytest.approx(old[key], rel=1e-12)
+    assert new["no_segregation_concentration"] == old["no_segregation_concentration"]
+    assert new["measured"] == old["measured"] == EXPECTED[folder.name]
+    # the layer separates: 0.18 (size) to 0.37 (line) between the halves
+    assert abs(new["large_top_half"] - new["large_bottom_half"]) > 0.1

@@ -154,10 +154,17 @@ def _cmd_dem(args, rest) -> int:
         find_liggghts()                     # a clear error before any work
     summary = run_pipeline(setup, window, args.out, progress=args.progress,
                            run=not args.no_run)
-    cal, before, after = (summary["calibration"], summary["model_no_fitting"],
-                          summary["model_calibrated"])
     print(f"DEM chute ({args.preset}): {summary['grains']} grains, {summary['flow_time_s']:g} s "
           f"of flow, steady over the window: {summary['steadiness']['steady']}")
+    if "size_and_density" in summary:
+        sd = summary["size_and_density"]
+        print(f"  size ratio {sd['size_ratio']:.3g}, density ratio {sd['density_ratio']:.3g}: "
+              f"measured: {sd['measured']} (top half {sd['large_top_half']:.3f}, bottom "
+              f"half {sd['large_bottom_half']:.3f}); Duan et al. (2021): {sd['predicted']}; "
+              f"files in {args.out}")
+        return 0
+    cal, before, after = (summary["calibration"], summary["model_no_fitting"],
+                          summary["model_calibrated"])
     print(f"  fitted B = {cal['B']:.3g} +/- {cal['B_error']:.2g} (paper 0.26), "
           f"D = ({cal['D_coefficient']:.3g} +/- {cal['D_coefficient_error']:.2g}) "
           f"gammadot dbar^2")

@@ -54,20 +54,86 @@ def _json(value: Any) -> Any:
     raise TypeError(f"not JSON: {type(value).__name__}")
 
 
-def analyse(setup: ChuteSetup, profiles: Profiles, name: str = "this run"
-            ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The comparisons of a measured run named ``name`` (its folder: a recorded closure
-    fitted on it is not a prediction): (summary entries, model profiles for the figure).
-
-    ``RuntimeError`` if the layer did not flow over the window (a chute below its flow
-    threshold comes to rest: nothing shears, nothing segregates)."""
-    a = setup.classes.diameters
+def _surface_speed(setup: ChuteSetup, profiles: Profiles) -> float:
+    """The layer's surface speed [m/s]; ``RuntimeError`` if the layer did not flow over the
+    window (a chute below its flow threshold comes to rest: nothing shears, nothing
+    segregates)."""
     surface = float(np.interp(profiles.top, profiles.z, profiles.u))
     if not (np.isfinite(surface) and surface > STOPPED
             and np.isfinite(profiles.gammadot[profiles.inside]).any()):
         raise RuntimeError(f"the layer did not flow over the window (surface speed "
                            f"{surface:.2g} m/s): at {setup.angle:g} degrees this chute is "
                            f"below its flow threshold; raise the angle")
+    return surface
+
+
+def _measured(setup: ChuteSetup, profiles: Profiles, surface: float) -> dict[str, Any]:
+    """What the DEM measured, whatever the mixture: kinematics, D, relaxation time, the
+    layer, the steadiness over the window."""
+    inside = profiles.inside
+    d_mean = float(np.nanmean(profiles.D[inside]))
+    return {
+        "surface_velocity_m_s": surface,
+        "shear_rate_1_s": float(np.nanmean(profiles.gammadot[inside])),
+        "diffusivity_m2_s": d_mean,
+        "relaxation_time_s": profiles.delta ** 2 / (np.pi ** 2 * d_mean),
+        "layer": {"bottom_m": profiles.bottom, "top_m": profiles.top,
+                  "depth_m": profiles.delta},
+        "steadiness": profiles.steadiness}
+
+
+def _core_state(setup: ChuteSetup, profiles: Profiles) -> dict[str, float]:
+    """The packing fraction and the median inertial number of the sheared core."""
+    a = setup.classes.diameters
+    sel = compare.core(profiles, a)
+    inertial = profiles.inertial_number(a, setup.bulk_density, setup.angle)
+    return {"core_packing_fraction": float(np.mean(profiles.phi[sel])),
+            "inertial_number_core": float(np.median(inertial[sel]))}
+
+
+def analyse_species(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:
+    """What a bidisperse size-and-density run shows, against the no-segregation condition of
+    Duan et al. (2021) (:func:`~fipy_seg.physics.species.no_segregation_concentration`):
+    the large species' share of the top and bottom halves of the layer (DEM) and the
+    direction the condition predicts at the layer's composition. The chute solver takes
+    size-only laws, so no model profile is compared."""
+    from fipy_seg.physics.species import no_segregation_concentration
+
+    if setup.n != 2:
+        raise ValueError(f"the size-and-density analysis is for two species, got {setup.n}")
+    a, rho = setup.classes.diameters, setup.class_densities
+    large = int(np.argmax(a)) if a[0] != a[1] else int(np.argmax(rho))
+    small = 1 - large
+    c = np.nan_to_num(profiles.c[:, profiles.inside])
+    zeta = profiles.zeta[profiles.inside]
+    top, bottom = c[large, zeta > -0.5].mean(), c[large, zeta <= -0.5].mean()
+    share = float(c[large].mean() / c.sum(axis=0).mean())
+    c_eq = float(no_segregation_concentration(a[large] / a[small], rho[large] / rho[small]))
+    if np.isnan(c_eq):
+        predicted = "large species rises at every concentration"
+    else:
+        predicted = ("large species rises" if share > c_eq else "large species sinks") + \
+            f" (c_l = {share:.3g} against c_l,eq = {c_eq:.3g})"
+    return {**_measured(setup, profiles, _surface_speed(setup, profiles)),
+            "kinematics": _core_state(setup, profiles),
+            "size_and_density": {
+                "densities_kg_m3": rho.tolist(), "size_ratio": float(a[large] / a[small]),
+                "density_ratio": float(rho[large] / rho[small]),
+                "large_fraction": share, "no_segregation_concentration": None
+                if np.isnan(c_eq) else c_eq, "predicted": predicted,
+                "large_top_half": float(top), "large_bottom_half": float(bottom),
+                "measured": "large species rises" if top > bottom else "large species sinks",
+                "model": "not compared: the chute solver takes size-only laws"}}
+
+
+def analyse(setup: ChuteSetup, profiles: Profiles, name: str = "this run"
+            ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The comparisons of a measured run named ``name`` (its folder: a recorded closure
+    fitted on it is not a prediction): (summary entries, model profiles for the figure).
+
+    ``RuntimeError`` if the layer did not flow over the window."""
+    a = setup.classes.diameters
+    surface = _surface_speed(setup, profiles)
     cal = compare.calibrate(profiles, a)
     plain, plain_info = compare.model_profile(profiles, a)
     closure = cal.D_coefficient * profiles.gammadot * profiles.mean_diameter(a) ** 2
@@ -79,27 +145,14 @@ def analyse(setup: ChuteSetup, profiles: Profiles, name: str = "this run"
                   compare.on_dem_slabs(fitted, profiles),
               "no fitting, from well mixed over the window":
                   compare.model_transient(profiles, a)}
-    sel = compare.core(profiles, a)
-    inertial = profiles.inertial_number(a, setup.density, setup.angle)
     run = Run.from_setup(name, setup, profiles)
-    inside = profiles.inside
     summary = {
-        "surface_velocity_m_s": surface,
-        "shear_rate_1_s": float(np.nanmean(profiles.gammadot[inside])),
-        "diffusivity_m2_s": float(np.nanmean(profiles.D[inside])),
-        "relaxation_time_s": profiles.delta ** 2 / (np.pi ** 2 * float(
-            np.nanmean(profiles.D[inside]))),
+        **_measured(setup, profiles, surface),
         "closures": closures_table(run),
         "depth_by_depth": depth_profile(run).to_json(),
-        "layer": {"bottom_m": profiles.bottom, "top_m": profiles.top,
-                  "depth_m": profiles.delta},
-        "kinematics": {"surface_speed_m_s": float(np.interp(profiles.top, profiles.z,
-                                                            profiles.u)),
+        "kinematics": {"surface_speed_m_s": surface,
                        "mean_shear_rate_1_s": plain_info["shear_rate"],
-                       "mean_D_m2_s": plain_info["D"],
-                       "core_packing_fraction": float(np.mean(profiles.phi[sel])),
-                       "inertial_number_core": float(np.median(inertial[sel]))},
-        "steadiness": profiles.steadiness,
+                       "mean_D_m2_s": plain_info["D"], **_core_state(setup, profiles)},
         "calibration": {"B": cal.B, "B_error": cal.B_error, "D_coefficient": cal.D_coefficient,
                         "D_coefficient_error": cal.D_coefficient_error,
                         "S_table_m": None if cal.table is None else cal.table.tolist(),
@@ -157,7 +210,9 @@ def run_pipeline(setup: ChuteSetup, window: tuple[float, float], out: str | Path
     chute = run_chute(setup, folder, progress=progress) if run else open_run(folder)
     frames = chute.frames()
     profiles = measure(frames, chute.setup, window, blocks=blocks)
-    entries, models = analyse(chute.setup, profiles, str(out))
+    mixed = chute.setup.densities is not None and len(set(chute.setup.densities)) > 1
+    entries, models = ((analyse_species(chute.setup, profiles), {}) if mixed
+                       else analyse(chute.setup, profiles, str(out)))
     summary = {"engine": chute.engine, "setup": chute.setup.to_dict(),
                "grains": chute.setup.particles, "base_grains": chute.setup.base_count,
                "flow_time_s": chute.flow_time, "window_s": list(window),
