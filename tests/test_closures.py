@@ -518,23 +518,31 @@ def test_closures_bundle_and_normalisers():
 
 
 def test_factored_forms_are_the_s_matrix():
-    """law(a_i, a_j) times b is each closure's own s_matrix at every point of a heap column
-    (reference: s_matrix; measured 0 for ConstantB, SizeLaw and TabulatedB, which share its
-    arithmetic, and 8.8e-17 relative for TrewhelaPressure, computed another way: its S at
-    p = 0 times C rho* g dbar / (C rho* g dbar + p)). The state-independent laws have b = None
-    (1); Trewhela's b is 1 at the free surface and falls with the pressure (hand: p = 0)."""
+    """law(a_i, a_j) times b at every point of a heap column against S written out by hand:
+    B min(a_i, a_j) ln(a_i/a_j) for ConstantB (B = 0.26) and for TabulatedB with B(I)
+    interpolated log-log in the table and held at its ends (np.interp), the table itself for
+    SizeLaw (measured 0 to 1.4e-16 relative), and for TrewhelaPressure its own s_matrix,
+    computed another way: its S at p = 0 times C rho* g dbar / (C rho* g dbar + p) (8.8e-17).
+    The state-independent laws have b = None (1); Trewhela's b is 1 at the free surface and
+    falls with the pressure (hand: p = 0)."""
     _, _, st = heap_column()
     a, c = np.array([1e-3, 2e-3, 3e-3]), np.array([0.2, 0.3, 0.5])
     field = np.broadcast_to(c[:, None], (3,) + st.shape)
-    laws = [ConstantB(), SizeLaw(TabulatedLaw(a, s_matrix(a, LogRatioLaw(0.2)))),
-            TabulatedB(*DEM_TABLE), TrewhelaPressure(density=RHO)]
-    for law, tol in zip(laws, (0.0, 0.0, 0.0, 1e-15)):
+    pair = np.minimum(a[:, None], a[None, :]) * np.log(a[:, None] / a[None, :])
+    table = 0.2 * pair
+    inertial, values = (np.asarray(v, float) for v in DEM_TABLE)
+    b_hand = np.exp(np.interp(np.log(st.inertial_number), np.log(inertial), np.log(values)))
+    trewhela = TrewhelaPressure(density=RHO)
+    cases = [(ConstantB(), 0.26 * pair[:, :, None]),
+             (SizeLaw(TabulatedLaw(a, table)), table[:, :, None]),
+             (TabulatedB(*DEM_TABLE), pair[:, :, None] * b_hand),
+             (trewhela, trewhela.s_matrix(st, a, field, warn=False))]
+    for law, ref in cases:
         size, b = law.factored(st, a, c, warn=False)
         s = s_matrix(a, size)[:, :, None] * (1.0 if b is None else b)
-        ref = law.s_matrix(st, a, field, warn=False)
-        assert np.abs(s - ref).max() <= tol * np.abs(ref).max(), type(law).__name__
+        assert np.abs(s - ref).max() <= 1e-15 * np.abs(ref).max(), type(law).__name__
         assert (b is None) == (not isinstance(law, (TabulatedB, TrewhelaPressure)))
-    b = laws[3].factored(st, a, c)[1]
+    b = trewhela.factored(st, a, c)[1]
     assert b[-1] == 1.0 and np.all(np.diff(b) > 0)          # z increases towards the surface
 
 

@@ -62,6 +62,8 @@ DENSITY_RECORDS = sorted(p.parent for p in (ROOT / "validation" / "dem" / "densi
                          .glob("*/summary.json"))
 EXPECTED = {"size": "large species rises", "line": "large species sinks",
             "density": "large species sinks"}
+PREDICTED = {"size": "large species rises", "line": "no segregation (on the line)",
+             "density": "large species sinks"}
 """What each recorded regime's DEM showed (validation/dem/density/*/summary.json): on the
 no-segregation line of Duan et al. (2021) for R_d = 1.5, R_rho = 4 the chute's heavy large
 grains still sink (top half 0.31, bottom half 0.68), where the heap-fitted condition
@@ -91,5 +93,7 @@ def test_the_size_and_density_records_are_reproduced(folder):
         assert new[key] == pytest.approx(old[key], rel=1e-12)
     assert new["no_segregation_concentration"] == old["no_segregation_concentration"]
     assert new["measured"] == old["measured"] == EXPECTED[folder.name]
+    assert new["predicted"] == old["predicted"]
+    assert new["predicted"].startswith(PREDICTED[folder.name])
     # the layer separates: 0.18 (size) to 0.37 (line) between the halves
     assert abs(new["large_top_half"] - new["large_bottom_half"]) > 0.1

@@ -165,7 +165,7 @@ class Run:
         description = (f"{setup.particles} grains, {mixture}, {setup.angle:g} deg, "
                        f"{setup.depth * 1e3:g} mm deep, friction {setup.friction:g}{walls}, "
                        f"{setup.base} base, averaged {t0:g}-{t1:g} s")
-        return cls(name, profiles, setup.classes.diameters, setup.density, setup.angle,
+        return cls(name, profiles, setup.classes.diameters, setup.bulk_density, setup.angle,
                    description)
 
     @classmethod

@@ -45,6 +45,12 @@ from fipy_seg.dem.profiles import Profiles, measure
 STOPPED = 0.01
 """Surface speed [m/s] below which a chute counts as at rest."""
 
+ON_THE_LINE = 0.02
+"""Distance of the large species' share from the no-segregation concentration below which
+a size-and-density run counts as on the line (no direction predicted): the size of the
+differences between a recorded run's measured share of the layer and the share it was set
+up with (0.514, 0.496, 0.497 for 0.5 in validation/dem/density)."""
+
 
 def _json(value: Any) -> Any:
     if isinstance(value, np.ndarray):
@@ -112,8 +118,9 @@ def analyse_species(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:
     if np.isnan(c_eq):
         predicted = "large species rises at every concentration"
     else:
-        predicted = ("large species rises" if share > c_eq else "large species sinks") + \
-            f" (c_l = {share:.3g} against c_l,eq = {c_eq:.3g})"
+        direction = ("no segregation (on the line)" if abs(share - c_eq) < ON_THE_LINE
+                     else "large species rises" if share > c_eq else "large species sinks")
+        predicted = f"{direction} (c_l = {share:.3g} against c_l,eq = {c_eq:.3g})"
     return {**_measured(setup, profiles, _surface_speed(setup, profiles)),
             "kinematics": _core_state(setup, profiles),
             "size_and_density": {
