@@ -537,7 +537,8 @@ def format_table(rows: Sequence[dict[str, Any]], runs: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
-def _json(value: Any) -> Any:
+def json_value(value: Any) -> Any:
+    """A numpy array or scalar as a JSON value (``json.dumps(..., default=json_value)``)."""
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, (np.floating, np.integer)):
@@ -573,11 +574,11 @@ def crossfit(folders: Sequence[str | Path], study: str | Path | None = None,
     }
     if out is not None:
         with atomic_path(out) as tmp:
-            Path(tmp).write_text(json.dumps(record, indent=1, default=_json))
+            Path(tmp).write_text(json.dumps(record, indent=1, default=json_value))
     if figure is not None:
         from fipy_seg.dem.figures import closures_figure      # matplotlib only to draw
 
-        closures_figure(json.loads(json.dumps(record, default=_json)), figure)  # as written
+        closures_figure(json.loads(json.dumps(record, default=json_value)), figure)  # as written
     return record
 
 

@@ -36,6 +36,7 @@ from fipy_seg.dem.crossfit import (
     closure_from_record,
     depth_profile,
     fit_constant,
+    json_value,
     paper_closure,
 )
 from fipy_seg.dem.deck import ChuteSetup
@@ -50,14 +51,6 @@ ON_THE_LINE = 0.02
 a size-and-density run counts as on the line (no direction predicted): the size of the
 differences between a recorded run's measured share of the layer and the share it was set
 up with (0.514, 0.496, 0.497 for 0.5 in validation/dem/density)."""
-
-
-def _json(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    raise TypeError(f"not JSON: {type(value).__name__}")
 
 
 def _surface_speed(setup: ChuteSetup, profiles: Profiles) -> float:
@@ -227,7 +220,7 @@ def run_pipeline(setup: ChuteSetup, window: tuple[float, float], out: str | Path
     with atomic_path(out / "profiles.npz") as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **profiles.arrays(), diameters=chute.setup.classes.diameters)
     with atomic_path(out / "summary.json") as tmp:
-        Path(tmp).write_text(json.dumps(summary, indent=1, default=_json))
+        Path(tmp).write_text(json.dumps(summary, indent=1, default=json_value))
     compare_figure(profiles, chute.setup.classes, models, out / "compare.png",
                    title=f"DEM periodic chute, {chute.setup.particles} grains, "
                          f"{chute.setup.angle:g} deg, averaged {window[0]:g}-{window[1]:g} s")
