@@ -44,3 +44,23 @@ def test_direct_column_solver_refused_for_many_classes_before_work():
                            a_min=0.5, a_max=2.0)
     assert HeapProblem(few.diameters * 2e-3, few.fractions, **FIGURE1_HEAP,
                        method="direct").column_solver == "direct"
+
+
+def test_direct_solver_for_many_classes_of_another_law_warns_before_work():
+    """A law without the O(n) Krylov path keeps the direct solver at any size, but above
+    DIRECT_UP_TO classes the problem says at construction what that will cost."""
+    from fipy_seg.base.paper import FIGURE1_HEAP
+    from fipy_seg.geometries.fed_layer import DIRECT_UP_TO
+    from fipy_seg.geometries.heap import HeapProblem
+    from fipy_seg.physics.percolation import LogRatioLaw, TabulatedLaw, s_matrix
+
+    classes = bin_distribution(distribution("lognormal", sigma=0.3), DIRECT_UP_TO + 1,
+                               a_min=0.5, a_max=2.0)
+    a = classes.diameters * 2e-3
+    table = TabulatedLaw(a, s_matrix(a, LogRatioLaw(0.26)))
+    with pytest.warns(RuntimeWarning, match="31 classes with a law other than"):
+        problem = HeapProblem(a, classes.fractions, **FIGURE1_HEAP, law=table)
+    assert problem.column_solver == "direct"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        HeapProblem(a, classes.fractions, **FIGURE1_HEAP)          # log law: Krylov, quiet

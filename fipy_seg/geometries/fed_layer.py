@@ -27,6 +27,7 @@ from __future__ import annotations
 from functools import lru_cache
 from collections.abc import Iterable
 from typing import Any, ClassVar
+import warnings
 
 import numpy as np
 from numpy.typing import NDArray
@@ -240,7 +241,7 @@ Larger mixtures are refused before any work."""
 def choose_method(method: str, n: int, law: PercolationLaw) -> str:
     """The column solver: "direct", or "krylov" for the log-ratio law (``"auto"``: from
     :data:`KRYLOV_FROM` classes up; ``"direct"`` refused above :data:`DIRECT_UP_TO` classes
-    where ``"krylov"`` applies)."""
+    where ``"krylov"`` applies, and a RuntimeWarning where it is the only solver)."""
     check.choice("method", method, METHODS)
     eligible = isinstance(law, LogRatioLaw)
     if method == "krylov" and not eligible:
@@ -251,9 +252,12 @@ def choose_method(method: str, n: int, law: PercolationLaw) -> str:
                          "method='krylov' (the same equations at O(n) per cell) or 'auto'")
     if method == "auto":
         method = "krylov" if (eligible and n >= KRYLOV_FROM) else "direct"
+    if method == "direct" and not eligible and n > DIRECT_UP_TO:
+        warnings.warn(f"{n} classes with a law other than S = B min ln: the direct column "
+                      f"solver (the only one for this law) costs ~ n^3 per cell, minutes "
+                      f"for a transient above {DIRECT_UP_TO} classes; fewer classes or the "
+                      "log-ratio law run faster", RuntimeWarning, stacklevel=3)
     return method
-
-
 
 
 def _no_segregation(a_i: NDArray, a_j: NDArray) -> NDArray:
