@@ -663,3 +663,25 @@ def test_the_paper_chute_records_are_reproduced(folder):
         old["l1_max"], rel=1e-6)
     _as_in_the_cross_table(entries["closures"], name)
     assert summary["grains"] == setup.particles and len(summary["window_s"]) == 2
+
+
+def test_a_closure_knows_the_runs_it_was_fitted_on_whatever_their_spelling(monkeypatch):
+    """A closure judged on a run it was fitted on predicts nothing: named by an absolute
+    path, by a relative one, or listed among a study's runs, the run is recognised (the
+    comparison was of the folder strings, so an absolute --out made a self-fit a
+    prediction); another run is not."""
+    from fipy_seg.dem.crossfit import Run, closure_from_record, fit_constant, study_closure
+    from fipy_seg.dem.presets import RECORDED_CLOSURES
+
+    monkeypatch.chdir(ROOT)
+    absolute, relative = Run.load(RECORD), Run.load("validation/dem")
+    other = Run.load(RECORD / "paper")
+    fitted = fit_constant(relative)
+    assert fitted.fitted_to(absolute) and fitted.fitted_to(relative)
+    assert not fitted.fitted_to(other)
+    recorded = closure_from_record(RECORDED_CLOSURES[0], absolute.density)
+    assert RECORDED_CLOSURES[0]["fitted_on"] == "validation/dem"
+    assert recorded.fitted_to(absolute) and not recorded.fitted_to(other)
+    study = study_closure(RECORD / "study" / "study.csv")
+    assert len(study.runs) >= 2 and all(Path(r).parent == RECORD / "study" for r in study.runs)
+    assert not study.fitted_to(absolute)

@@ -290,6 +290,8 @@ class ModelClosure:
         The run (or study) its coefficients were fitted on; "none" for the paper's.
     coefficients : dict
         The fitted numbers, for tables.
+    runs : tuple of str
+        The folders of the runs its coefficients were fitted on (none for the paper's).
     """
 
     name: str
@@ -297,6 +299,14 @@ class ModelClosure:
     diffusion: ShearDiffusion | None
     fitted_on: str
     coefficients: dict[str, Any]
+    runs: tuple[str, ...] = ()
+
+    def fitted_to(self, run: Run) -> bool:
+        """Whether ``run`` is one it was fitted on (folders compared as resolved paths, so
+        a relative and an absolute name of one run agree): judged on it, it predicts
+        nothing."""
+        here = Path(run.name).resolve()
+        return any(Path(r).resolve() == here for r in self.runs)
 
     def evaluate(self, run: Run) -> dict[str, Any]:
         """The model with this closure against ``run``: ``l1_max`` (steady),
@@ -349,7 +359,7 @@ def fit_constant(run: Run) -> ModelClosure:
                               [compare.core(run.profiles, run.diameters)])[0])
     diffusion = _diffusion(run)
     return ModelClosure("constant B", ConstantB(B), diffusion, run.name,
-                        {"B": B, "D_coefficient": diffusion.C})
+                        {"B": B, "D_coefficient": diffusion.C}, runs=(run.name,))
 
 
 def fit_tabulated(run: Run) -> ModelClosure:
@@ -367,7 +377,7 @@ def fit_tabulated(run: Run) -> ModelClosure:
     return ModelClosure("B(I) table", TabulatedB(table_i, table_b, interpolation="linear"),
                         diffusion, run.name,
                         {"I": table_i.tolist(), "B": table_b.tolist(),
-                         "D_coefficient": diffusion.C})
+                         "D_coefficient": diffusion.C}, runs=(run.name,))
 
 
 def fit_trewhela(run: Run) -> ModelClosure:
@@ -389,7 +399,7 @@ def fit_trewhela(run: Run) -> ModelClosure:
     return ModelClosure("Trewhela p (E = 0)", TrewhelaPressure(run.density, B=B, C=C, E=0.0),
                         diffusion, run.name,
                         {"B": B, "C": C, "E": 0.0, "density": run.density,
-                         "D_coefficient": diffusion.C})
+                         "D_coefficient": diffusion.C}, runs=(run.name,))
 
 
 def study_closure(path: str | Path) -> ModelClosure:
@@ -405,7 +415,8 @@ def study_closure(path: str | Path) -> ModelClosure:
     return ModelClosure("B(I) of the study", TabulatedB(table_i, table_b,
                                                         interpolation="linear"),
                         ShearDiffusion(C), f"{Path(path).parent} (steady runs {runs})",
-                        {"I": table_i, "B": table_b, "D_coefficient": C})
+                        {"I": table_i, "B": table_b, "D_coefficient": C},
+                        runs=tuple(str(Path(path).parent / r["run"]) for r in rows))
 
 
 def closure_from_record(record: dict[str, Any], density: float) -> ModelClosure:
@@ -423,9 +434,11 @@ def closure_from_record(record: dict[str, Any], density: float) -> ModelClosure:
                                E=0.0)
     else:
         raise ValueError(f"no fitted closure family {family!r}")
-    coefficients = {k: v for k, v in record.items() if k not in ("closure", "fitted_on")}
+    coefficients = {k: v for k, v in record.items()
+                    if k not in ("closure", "fitted_on", "runs")}
     return ModelClosure(family, law, ShearDiffusion(record["D_coefficient"]),
-                        record["fitted_on"], coefficients)
+                        record["fitted_on"], coefficients,
+                        runs=tuple(record.get("runs", [record["fitted_on"]])))
 
 
 FAMILIES: dict[str, Callable[[Run], ModelClosure]] = {
@@ -493,7 +506,7 @@ def cross_table(runs: Sequence[Run], closures: Sequence[ModelClosure]
             for run in runs:
                 rows.append({"closure": closure.name, "fitted_on": closure.fitted_on,
                              "evaluated_on": run.name,
-                             "prediction": closure.fitted_on != run.name,
+                             "prediction": not closure.fitted_to(run),
                              **closure.evaluate(run)})
     return rows
 

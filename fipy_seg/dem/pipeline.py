@@ -183,8 +183,8 @@ def closures_table(run: Run) -> list[dict[str, Any]]:
     from fipy_seg.dem.presets import RECORDED_CLOSURES
 
     closures = [paper_closure()]
-    closures += [closure_from_record(r, run.density) for r in RECORDED_CLOSURES
-                 if r["fitted_on"] != run.name]          # a recorded run's own: the fit below
+    recorded = (closure_from_record(r, run.density) for r in RECORDED_CLOSURES)
+    closures += [c for c in recorded if not c.fitted_to(run)]  # a run's own: the fit below
     closures.append(fit_constant(run))
     out = []
     for closure in closures:
@@ -192,7 +192,7 @@ def closures_table(run: Run) -> list[dict[str, Any]]:
         out.append({"closure": closure.name, "B": closure.coefficients["B"],
                     "D_coefficient": closure.coefficients.get("D_coefficient"),
                     "fitted_on": closure.fitted_on,
-                    "prediction": closure.fitted_on != run.name,
+                    "prediction": not closure.fitted_to(run),
                     **{k: numbers[k] for k in ("l1_max", "l1_max_transient", "l1_max_core",
                                                "l1_max_core_transient")}})
     return out
