@@ -97,3 +97,29 @@ def test_the_size_and_density_records_are_reproduced(folder):
     assert new["predicted"].startswith(PREDICTED[folder.name])
     # the layer separates: 0.18 (size) to 0.37 (line) between the halves
     assert abs(new["large_top_half"] - new["large_bottom_half"]) > 0.1
+
+
+@pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=[p.name for p in DENSITY_RECORDS])
+def test_the_lithostatic_pressure_weighs_each_class_at_its_own_density(folder):
+    """p(z) with one density per class: at the base it carries the weight of every grain,
+    sum_i N_i m_i g cos(theta) / (Lx Ly), from the set-up's counts and masses (independent
+    of the profiles; measured 2e-16..6.6e-5 apart, the half slab at the base); inside the
+    layer it differs from the bulk-density estimate where the heavy grains have sunk (0.62
+    at mid-depth in the density-dominated run); with equal densities it is the scalar
+    path to round-off (1e-15)."""
+    from fipy_seg.dem.profiles import Profiles
+
+    setup = ChuteSetup.from_dict(json.loads((folder / "run" / "setup.json").read_text())
+                                 ["setup"])
+    with np.load(folder / "profiles.npz") as data:
+        profiles = Profiles.from_arrays(data)
+    p = profiles.pressure(setup.class_densities, setup.angle)
+    mass = float(np.array(setup.counts) @ setup.masses[1:1 + setup.n])
+    weight = mass * 9.81 * math.cos(math.radians(setup.angle)) / (setup.box[0] * setup.box[1])
+    assert p.max() == pytest.approx(weight, rel=3e-4)
+    same = profiles.pressure(np.full(setup.n, 2500.0), setup.angle)
+    np.testing.assert_allclose(same, profiles.pressure(2500.0, setup.angle), rtol=1e-15)
+    mid = np.argmin(np.abs(profiles.zeta + 0.5))
+    ratio = p[mid] / profiles.pressure(setup.bulk_density, setup.angle)[mid]
+    assert ratio == pytest.approx({"size": 1.039, "line": 0.806, "density": 0.618}
+                                  [folder.name], abs=0.002)

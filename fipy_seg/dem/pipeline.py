@@ -85,7 +85,7 @@ def _core_state(setup: ChuteSetup, profiles: Profiles) -> dict[str, float]:
     """The packing fraction and the median inertial number of the sheared core."""
     a = setup.classes.diameters
     sel = compare.core(profiles, a)
-    inertial = profiles.inertial_number(a, setup.bulk_density, setup.angle)
+    inertial = profiles.inertial_number(a, setup.class_densities, setup.angle)
     return {"core_packing_fraction": float(np.mean(profiles.phi[sel])),
             "inertial_number_core": float(np.median(inertial[sel]))}
 

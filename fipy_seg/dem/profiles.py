@@ -116,26 +116,43 @@ class Profiles:
         """Volume-weighted mean diameter in every slab [m]."""
         return np.asarray(diameters) @ np.nan_to_num(self.c)
 
-    def pressure(self, density: float, angle: float, gravity: float = 9.81) -> NDArray:
-        """Lithostatic pressure p(z) = rho_s g cos(angle) int_z^inf phi dz' [Pa] at the slab
+    def grain_density(self, density: float | NDArray) -> NDArray:
+        """rho_s(z) [kg/m^3] in every slab: ``density`` itself, or for one density per
+        class (n,) the local mean sum_i rho_i c_i (the mixture's mean density where a slab
+        holds no grains)."""
+        rho = np.asarray(density, dtype=float)
+        if rho.ndim == 0:
+            return np.full(self.z.shape, float(rho))
+        c = np.nan_to_num(self.c)
+        total = c.sum(axis=0)
+        mean = float(rho @ c.sum(axis=1) / total.sum())
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(total > 0, (rho @ c) / total, mean)
+
+    def pressure(self, density: float | NDArray, angle: float,
+                 gravity: float = 9.81) -> NDArray:
+        """Lithostatic pressure p(z) = g cos(angle) int_z^inf rho_s phi dz' [Pa] at the slab
         centres: the weight, per unit bed area, of every grain above the centre (the
         measured packing fraction integrated from the top of the bed, half of the slab's
-        own). ``density`` rho_s [kg/m^3], ``angle`` [degrees]. The grains above the free
-        surface ``top`` count: their weight is borne by the layer below them. Sidewall
-        friction, which carries part of the weight in a walled chute, is neglected."""
-        weight = density * gravity * np.cos(np.radians(angle)) * self.dz
-        phi = np.nan_to_num(self.phi)
-        return weight * (np.cumsum(phi[::-1])[::-1] - 0.5 * phi)
+        own). ``density``: rho_s [kg/m^3], or one per class (:meth:`grain_density`: a
+        mixture that differs in density weighs what its local composition weighs);
+        ``angle`` [degrees]. The grains above the free surface ``top`` count: their weight
+        is borne by the layer below them. Sidewall friction, which carries part of the
+        weight in a walled chute, is neglected."""
+        weight = self.grain_density(density) * np.nan_to_num(self.phi)
+        weight *= gravity * np.cos(np.radians(angle)) * self.dz
+        return np.cumsum(weight[::-1])[::-1] - 0.5 * weight
 
-    def inertial_number(self, diameters: NDArray, density: float, angle: float,
+    def inertial_number(self, diameters: NDArray, density: float | NDArray, angle: float,
                         mean_diameter: NDArray | float | None = None) -> NDArray:
         """I(z) = |gammadot| dbar / sqrt(p / rho_s), the ratio of the time a grain takes to
         fall into a gap under the pressure p (:meth:`pressure`) to the shear time; dbar the
-        local mean diameter [m] unless ``mean_diameter`` is given. Dense flows have I below
+        local mean diameter [m] unless ``mean_diameter`` is given; ``density`` as for
+        :meth:`pressure`. Dense flows have I below
         about 0.1; the heaps the percolation law was fitted on, I of order 0.01-0.1."""
         dbar = self.mean_diameter(diameters) if mean_diameter is None else mean_diameter
         p = np.maximum(self.pressure(density, angle), 1e-12)       # 0 only above the bed
-        return np.abs(self.gammadot) * dbar / np.sqrt(p / density)
+        return np.abs(self.gammadot) * dbar / np.sqrt(p / self.grain_density(density))
 
     def shear_coefficient(self, diameters: NDArray,
                           mean_diameter: NDArray | float | None = None) -> NDArray:
