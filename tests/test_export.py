@@ -118,8 +118,9 @@ def test_every_file_has_z_vertical(tmp_path, heap_result, chute_series):
     # the lab view's top falls from the inlet to the wall at the angle of repose
     top = views["heap_lab.vtu"].bounds[5]
     assert top == pytest.approx(delta + heap_result.steady_bed().thickness.sum(0).max())
-    writer = SeriesWriter(tmp_path / "run", heap_result.grid.meshio(), heap_result.cell_data)
-    assert _flat_in_y(pv.read(writer.write(0.0, heap_result.phi)))
+    writer = SeriesWriter(tmp_path / "run")
+    assert _flat_in_y(pv.read(writer.write_frame(0.0, heap_result.grid.meshio(),
+                                                  heap_result.cell_data(heap_result.phi))))
 
 
 def _areas(mesh) -> tuple[float, float]:

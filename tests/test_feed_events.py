@@ -181,12 +181,11 @@ def test_a_resumed_series_keeps_its_frames_and_lists_every_time(tmp_path, monkey
 def test_a_series_continues_only_an_index_it_can_read(tmp_path):
     """``resume=True`` without an index starts an empty series; an index that is not a PVD
     collection is refused, naming it, rather than silently replaced."""
-    mesh = HeapProblem(A, F, **FIGURE1_HEAP, nx=4, nz=4).geometry.grid().meshio()
-    fresh = SeriesWriter(tmp_path / "new", mesh, lambda phi: {}, resume=True)
+    fresh = SeriesWriter(tmp_path / "new", resume=True)
     assert fresh.entries == []
     (tmp_path / "bad.pvd").write_text("not xml")
     with pytest.raises(ValueError, match="cannot continue the series .*bad.pvd"):
-        SeriesWriter(tmp_path / "bad", mesh, lambda phi: {}, resume=True)
+        SeriesWriter(tmp_path / "bad", resume=True)
 
 
 def test_a_resumed_heap_run_appends_to_its_series(tmp_path, monkeypatch):

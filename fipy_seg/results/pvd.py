@@ -8,7 +8,7 @@ written turned a quarter turn about the x axis (:func:`upright`), points (x, 0, 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from os import PathLike
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -81,22 +81,18 @@ class SeriesWriter:
     """A VTU per frame beside ``path`` (``<stem>_0000.vtu`` ...) and the PVD index ``path``,
     rewritten after every frame, so a series can be opened while the run goes on.
 
-    Frames on one mesh: ``data(phi)`` gives the cell arrays of a frame (see
-    :meth:`~fipy_seg.results.result.Result.cell_data`) and :meth:`write` writes it on
-    ``mesh``. Frames whose mesh changes (a heap that grows) leave ``mesh`` and ``data`` out
-    and go through :meth:`write_frame`. With
-    ``resume=True`` an existing index at ``path`` is continued rather than replaced (a run
-    resumed from a checkpoint): its frames stay listed, and each new frame first drops the
-    listed frames at or after its own time (those the interrupted run wrote after its last
-    checkpoint, which the resumed run writes again), so the index lists every time once, in
-    order. Without an index at ``path`` (or with ``resume=False``) the series starts empty.
+    Each frame is a mesh and its cell arrays (:meth:`write_frame`; the mesh may change from
+    frame to frame, as a growing heap's does; the arrays those of
+    :meth:`~fipy_seg.results.result.Result.cell_data`). With ``resume=True`` an existing
+    index at ``path`` is continued rather than replaced (a run resumed from a checkpoint):
+    its frames stay listed, and each new frame first drops the listed frames at or after its
+    own time (those the interrupted run wrote after its last checkpoint, which the resumed
+    run writes again), so the index lists every time once, in order. Without an index at
+    ``path`` (or with ``resume=False``) the series starts empty.
     """
 
-    def __init__(self, path: str | PathLike, mesh: meshio.Mesh | None = None,
-                 data: Callable[[NDArray], Mapping[str, NDArray]] | None = None,
-                 resume: bool = False) -> None:
+    def __init__(self, path: str | PathLike, resume: bool = False) -> None:
         self.path = with_suffix(path, ".pvd")
-        self.mesh, self.data = mesh, data
         self.entries: list[tuple[float, Path]] = []
         self.resume = resume
         if resume and self.path.exists():
@@ -107,14 +103,6 @@ class SeriesWriter:
                 raise ValueError(f"cannot continue the series {self.path}: its index does "
                                  f"not read as a PVD collection ({exc}); remove it or write "
                                  f"the series elsewhere") from exc
-
-    def write(self, time: float, phi: NDArray) -> Path:
-        """Write the frame ``phi`` at ``time`` (the run's time unit) on the writer's mesh and
-        rewrite the index; returns the VTU written."""
-        if self.mesh is None or self.data is None:
-            raise ValueError("this series has no mesh of its own: write its frames with "
-                             "write_frame(time, mesh, data)")
-        return self.write_frame(time, self.mesh, self.data(phi))
 
     def write_frame(self, time: float, mesh: meshio.Mesh, data: Mapping[str, NDArray]
                     ) -> Path:
