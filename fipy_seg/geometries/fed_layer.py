@@ -43,7 +43,7 @@ from fipy_seg.physics.closures import (
     SegregationClosure,
     as_segregation,
 )
-from fipy_seg.physics.mixture import prepare_mixture
+from fipy_seg.physics.mixture import mixture_classes
 from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw, check_monotonic, s_matrix
 from fipy_seg.results.grid import Grid
 from fipy_seg.results.pvd import SeriesWriter
@@ -260,13 +260,6 @@ def choose_method(method: str, n: int, law: PercolationLaw) -> str:
     return method
 
 
-def _no_segregation(a_i: NDArray, a_j: NDArray) -> NDArray:
-    """S = 0, for :func:`~fipy_seg.physics.mixture.prepare_mixture` to validate the classes
-    without a law of its own (no range or monotonicity warning to give): a problem's S comes
-    from its segregation closure."""
-    return np.zeros(np.broadcast_shapes(np.shape(a_i), np.shape(a_j)))
-
-
 def layer_closures(D: Any = None, diffusion: DiffusionClosure | float | None = None,
                    B: Any = None, law: PercolationLaw | None = None,
                    segregation: SegregationClosure | None = None) -> Closures:
@@ -353,10 +346,10 @@ class LayerProblem(Immutable):
                fitted: Any, along: Any, method: Any, inputs: dict[str, Any], *,
                density: Any, solid_fraction: Any, angle: Any) -> None:
         first = feed_fractions(0.0) if callable(feed_fractions) else feed_fractions
-        # validates the classes only: the segregation closure gives S below
-        self.classes, _, _ = prepare_mixture(
-            diameters, first, law=_no_segregation,
-            fractions_name="feed_fractions(0)" if callable(feed_fractions) else "feed_fractions")
+        # the segregation closure gives S below
+        self.classes = mixture_classes(
+            diameters, first,
+            "feed_fractions(0)" if callable(feed_fractions) else "feed_fractions")
         self.closures = closures
         if not callable(getattr(closures.segregation, "factored", None)):
             raise TypeError(f"segregation {type(closures.segregation).__name__} has no "

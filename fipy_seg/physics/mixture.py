@@ -27,6 +27,24 @@ from fipy_seg.physics.percolation import (
 from fipy_seg.physics.sizes import SizeClasses
 
 
+def mixture_classes(diameters: Any, fractions: Any, fractions_name: str = "fractions"
+                    ) -> SizeClasses:
+    """Validated classes: diameters (>= 2, finite, > 0, distinct) with their volume
+    fractions (>= 0, summing to 1 within 1e-6; renormalised), or a SizeClasses (then
+    ``fractions`` must be None); ``fractions_name`` names the fractions in errors."""
+    if isinstance(diameters, SizeClasses):
+        if fractions is not None:
+            raise ValueError(f"{fractions_name} must be None when diameters is a SizeClasses")
+        edges = diameters.edges
+        fractions = diameters.fractions
+        diameters = diameters.diameters
+    else:
+        edges = None
+    a = check.diameters("diameters", diameters)
+    f = check.fractions(fractions_name, fractions, n=a.size)
+    return SizeClasses(a, f, None if edges is None else np.asarray(edges, float))
+
+
 def prepare_mixture(diameters: Any, fractions: Any, B: Any = 0.26,
                     law: PercolationLaw | None = None, fractions_name: str = "fractions",
                     unit: str = "") -> tuple[SizeClasses, NDArray, PercolationLaw]:
@@ -46,16 +64,8 @@ def prepare_mixture(diameters: Any, fractions: Any, B: Any = 0.26,
     fractions_name, unit : str
         How errors name the fractions, and the unit of the diameters.
     """
-    if isinstance(diameters, SizeClasses):
-        if fractions is not None:
-            raise ValueError(f"{fractions_name} must be None when diameters is a SizeClasses")
-        edges = diameters.edges
-        fractions = diameters.fractions
-        diameters = diameters.diameters
-    else:
-        edges = None
-    a = check.diameters("diameters", diameters)
-    f = check.fractions(fractions_name, fractions, n=a.size)
+    classes = mixture_classes(diameters, fractions, fractions_name)
+    a = classes.diameters
     if law is None:
         law = LogRatioLaw(check.nonnegative("B", B))
     elif not callable(law):
@@ -64,4 +74,4 @@ def prepare_mixture(diameters: Any, fractions: Any, B: Any = 0.26,
         check_fit_range(a)
     s = s_matrix(a, law)
     check_monotonic(a, s)
-    return SizeClasses(a, f, None if edges is None else np.asarray(edges, float)), s, law
+    return classes, s, law
