@@ -45,7 +45,7 @@ from fipy_seg.dem.profiles import Profiles
 from fipy_seg.geometries.chute import ChuteProblem, steady, transient
 from fipy_seg.physics.closures import LocalState, SegregationClosure
 from fipy_seg.physics.kinematics import ChuteProfile
-from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw, TabulatedLaw
+from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw, TabulatedLaw, s_matrix
 from fipy_seg.results.result import ChuteResult
 
 MIN_CONCENTRATION = 0.05
@@ -67,8 +67,8 @@ def percolation_estimate(p: Profiles) -> NDArray:
 
 
 def _pair_matrix(diameters: NDArray) -> NDArray:
-    a = np.asarray(diameters, float)
-    return np.minimum(a[:, None], a[None, :]) * np.log(a[:, None] / a[None, :])
+    """m_ij = min(a_i, a_j) ln(a_i/a_j): eq. 2.3's S with B = 1."""
+    return s_matrix(diameters, LogRatioLaw(1.0))
 
 
 def percolation_fit(p: Profiles, pairs: NDArray, sel: NDArray) -> tuple[float, float]:
