@@ -17,7 +17,7 @@ import pytest
 from fipy_seg import discrete
 from fipy_seg.dem import compare
 from fipy_seg.dem.deck import ChuteSetup, chunk_deck, contact_tables, primes_above, setup_deck
-from fipy_seg.dem.engine import EngineNotFound, find_liggghts
+from fipy_seg.dem.engine import EngineNotFound, find_liggghts, same_inputs
 from fipy_seg.dem.frames import Frames, read_dump
 from fipy_seg.dem.presets import preset
 from fipy_seg.dem.profiles import Profiles, measure, sphere_volume_below
@@ -476,6 +476,18 @@ def test_tiny_preset_end_to_end(tmp_path):
     # a changed input in the same folder is refused
     bad = subprocess.run(cmd + ["--set", "angle=25.0"], capture_output=True, text=True)
     assert bad.returncode == 2 and "other inputs" in bad.stderr
+
+
+def test_a_run_recorded_before_an_input_existed_resumes_only_at_its_default():
+    """setup.json written before ``densities`` was an input (the key absent) names the same
+    run as a setup with no densities, and not one with other densities or another angle."""
+    setup, _ = preset("paper")
+    old = setup.to_dict()
+    old.pop("densities")
+    assert same_inputs(old, setup)
+    assert not same_inputs(old, preset("paper", angle=25.0)[0])
+    dense = preset("paper", densities=(2500.0,) * 9 + (5000.0,))[0]
+    assert not same_inputs(old, dense) and same_inputs(dense.to_dict(), dense)
 
 
 def test_presets_are_valid_and_changes_apply():

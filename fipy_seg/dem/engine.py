@@ -113,6 +113,17 @@ def open_run(folder: str | PathLike) -> ChuteRun:
     return ChuteRun(folder, ChuteSetup.from_dict(meta["setup"]), meta["engine"])
 
 
+def same_inputs(recorded: dict, setup: ChuteSetup) -> bool:
+    """Whether a run folder's recorded ``setup.json`` inputs are ``setup``'s.
+
+    The record is read back through :class:`ChuteSetup`, so that a run recorded before an
+    input existed still resumes when that input keeps its default.
+    """
+    def plain(data: dict) -> dict:
+        return json.loads(json.dumps(data))
+    return plain(ChuteSetup.from_dict(recorded).to_dict()) == plain(setup.to_dict())
+
+
 def run_chute(setup: ChuteSetup, folder: str | PathLike, progress: bool | None = None,
               resume: bool = True, executable: str | PathLike | None = None) -> ChuteRun:
     """Run (or resume) a periodic-chute DEM in ``folder``; returns the finished run.
@@ -134,8 +145,7 @@ def run_chute(setup: ChuteSetup, folder: str | PathLike, progress: bool | None =
     folder = Path(folder)
     meta_path = folder / "setup.json"
     if meta_path.exists() and resume:
-        saved = json.loads(meta_path.read_text())["setup"]
-        if saved != json.loads(json.dumps(setup.to_dict())):
+        if not same_inputs(json.loads(meta_path.read_text())["setup"], setup):
             raise ValueError(f"{folder} holds a run with other inputs; choose another folder "
                              "or pass resume=False to start over")
     elif folder.exists() and not resume:
