@@ -170,14 +170,15 @@ def fractions(name: str, value: Any, n: int | None = None,
     return f / total
 
 
-def diameters(name: str, value: Any) -> NDArray:
-    """Size-class diameters: at least 2 finite, positive, distinct values."""
+def diameters(name: str, value: Any, distinct: bool = True) -> NDArray:
+    """Size-class diameters: at least 2 finite, positive values, distinct unless
+    ``distinct`` is False (species that differ in density may share a size)."""
     a = real_array(name, value, ndim=1)
     if a.size < 2:
         raise ValueError(f"{name} must list at least 2 size classes, got {a.size}")
     if np.any(a <= 0):
         raise ValueError(f"{name} must be > 0, got {a.tolist()}")
-    if np.unique(a).size != a.size:
+    if distinct and np.unique(a).size != a.size:
         raise ValueError(f"{name} must be distinct (merge equal sizes into one class), got "
                          f"{a.tolist()}")
     return a

@@ -39,9 +39,10 @@ from numpy.typing import ArrayLike
 from fipy_seg.base import checks as check
 from fipy_seg.base.immutable import Immutable
 from fipy_seg.physics.kinematics import ChuteProfile, chute_profile, gamma_number
-from fipy_seg.physics.mixture import prepare_mixture
+from fipy_seg.physics.mixture import prepare_mixture, prepare_species
 from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw
 from fipy_seg.physics.sizes import SizeClasses
+from fipy_seg.physics.species import SizeDensityLaw, SpeciesMixture
 from fipy_seg.results.grid import Grid, uniform_edges
 from fipy_seg.results.result import ChuteResult, mixture_diagnostics
 from fipy_seg.schemes.chute_cells import (
@@ -81,9 +82,10 @@ dense n x n blocks, and the banded LU of a Newton step about 4-5 n entries of 12
 unknown: measured for 3-50 classes)."""
 
 
-def default_cells(s: np.ndarray, Gamma: float, profile: ChuteProfile) -> int:
+def default_cells(s: np.ndarray | SizeDensityLaw, Gamma: float, profile: ChuteProfile) -> int:
     """Cells for a given problem: at least :data:`DEFAULT_CELLS`, and enough that the largest
-    pair Peclet number per cell, Gamma max|S_ij| max g / cells
+    pair Peclet number per cell, Gamma max|S_ij| max g / cells (for S(c), the largest over
+    0 <= c <= 1)
     (:func:`~fipy_seg.schemes.chute_cells.layer_peclet` / cells), is at most 1 (rounded up to
     a multiple of 8 so the grid sequence of the steady solver has several levels)."""
     need = float(np.ceil(layer_peclet(s, Gamma, profile.shear)))
@@ -120,9 +122,14 @@ class ChuteProblem(Immutable):
 
     Parameters
     ----------
-    diameters : array_like (n,) or SizeClasses
+    diameters : array_like (n,), SizeClasses or SpeciesMixture
         Dimensionless diameters a_i/d0 (n >= 2), or binned classes from
-        :func:`fipy_seg.physics.sizes.bin_distribution` (then ``fractions`` is None).
+        :func:`fipy_seg.physics.sizes.bin_distribution` (then ``fractions`` is None), or
+        species that differ in size and density
+        (:class:`~fipy_seg.physics.species.SpeciesMixture`, diameters in units of d0, then
+        ``fractions`` and ``B`` are None): each species is a class, S_ij(c) comes from
+        its :class:`~fipy_seg.physics.species.SizeDensityLaw` (``law``), and only the numpy
+        engine solves it.
     fractions : array_like (n,)
         Overall volume fractions f_i (sum 1; renormalised with a warning within 1e-6).
     Gamma : float
@@ -137,10 +144,12 @@ class ChuteProblem(Immutable):
         distribution of Table 1 at Gamma <= 200, n <= 50 (tested).
     profile : {"linear", "bagnold"} or ChuteProfile
         Velocity profile: sets the shear factor and the flux-constraint weight.
-    B : float
-        Prefactor of the default law S = B min(a_i, a_j) ln(a_i/a_j) (eq. 2.3).
-    law : callable, optional
-        Any antisymmetric S(a_i, a_j) (dimensionless, in units of d0); overrides ``B``.
+    B : float or None
+        Prefactor of the default law S = B min(a_i, a_j) ln(a_i/a_j) (eq. 2.3); None is
+        0.26.
+    law : callable or SizeDensityLaw, optional
+        Any antisymmetric S(a_i, a_j) (dimensionless, in units of d0); overrides ``B``. For a
+        SpeciesMixture, a SizeDensityLaw on its species (default: Duan et al. 2021).
     fitted : bool
         Exponentially fitted pair fluxes (second order) or pair upwinding (first order).
     method : {"auto", "direct", "krylov"}
@@ -161,10 +170,17 @@ class ChuteProblem(Immutable):
 
     def __init__(self, diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None,
                  *, Gamma: float = 10.0, constraint: str = "mass", cells: int | None = None,
-                 profile: str | ChuteProfile = "linear", B: float = 0.26,
-                 law: PercolationLaw | None = None, fitted: bool = True,
+                 profile: str | ChuteProfile = "linear", B: float | None = None,
+                 law: PercolationLaw | SizeDensityLaw | None = None, fitted: bool = True,
                  method: str = "auto") -> None:
-        self.classes, self.s, self.law = prepare_mixture(diameters, fractions, B, law)
+        if isinstance(diameters, SpeciesMixture):
+            self.species: SpeciesMixture | None = diameters
+            self.classes, self.law = prepare_species(diameters, fractions, B, law)
+            # S(c): the schemes take the law where they take a constant S matrix
+            self.s: np.ndarray | SizeDensityLaw = self.law
+        else:
+            self.species = None
+            self.classes, self.s, self.law = prepare_mixture(diameters, fractions, B, law)
         self.Gamma = check.nonnegative("Gamma", Gamma)
         if cells is not None:
             cells = check.integer("cells", cells, MIN_CELLS)
@@ -195,9 +211,11 @@ class ChuteProblem(Immutable):
     def fingerprint(self) -> str:
         """A hash of the record and the mixture (checkpoints of another problem are
         refused)."""
+        densities = None if self.species is None else self.species.densities.tolist()
         return fingerprint({"kind": "chute", **self.record,
                             "diameters": self.classes.diameters.tolist(),
-                            "fractions": self.classes.fractions.tolist()})
+                            "fractions": self.classes.fractions.tolist(),
+                            **({} if densities is None else {"densities": densities})})
 
     @property
     def z(self) -> np.ndarray:
@@ -230,8 +248,11 @@ class ChuteProblem(Immutable):
         constraint_error = phi @ weight / weight.sum() - self.classes.fractions
         diagnostics.update(mixture_diagnostics(phi),
                            constraint_error=float(np.abs(constraint_error).max()))
+        if self.species is None:
+            return ChuteResult(grid=grid, phi=phi, classes=self.classes,
+                               parameters=parameters, diagnostics=diagnostics, s=self.s)
         return ChuteResult(grid=grid, phi=phi, classes=self.classes, parameters=parameters,
-                           diagnostics=diagnostics, s=self.s)
+                           diagnostics=diagnostics, species_law=self.law)
 
 
 def chute_grid(cells: int, Gamma: float, profile: ChuteProfile) -> Grid:
@@ -270,6 +291,9 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
     unit, name = ("u_s delta^2/D", "x_end") if marching else ("delta^2/D", "t_end")
     t_end, steady_tol = check_run_length(t_end, steady_tol, unit, name)
     check.choice("engine", engine, ENGINES)
+    if engine == "fipy" and problem.species is not None:
+        raise ValueError("engine='fipy' takes size classes only; a SpeciesMixture (S "
+                         "depending on the concentrations) is solved by engine='numpy'")
     settings = march_settings(settings, engine=engine, **options)
     p, n = problem, problem.classes.n
     weight = p.weight()

@@ -40,6 +40,7 @@ from fipy_seg.physics.kinematics import (
     cone_velocity,
 )
 from fipy_seg.physics.percolation import PercolationLaw
+from fipy_seg.physics.species import SizeDensityLaw, SpeciesMixture
 from fipy_seg.results.result import ConeResult
 from fipy_seg.results.vtu import ANGLE_OF_REPOSE
 from fipy_seg.stepping.settings import MarchSettings, split_run_options
@@ -134,7 +135,7 @@ class ConeProblem(LayerProblem):
     def __init__(self, diameters: ArrayLike, feed_fractions: ArrayLike | Callable | None = None,
                  *, R: float, r_feed: float, delta: float, Q: float, D: float | None = None,
                  diffusion: DiffusionClosure | float | None = None, k: float = 2.3,
-                 B: float | None = None, law: PercolationLaw | None = None,
+                 B: float | None = None, law: PercolationLaw | SizeDensityLaw | None = None,
                  segregation: SegregationClosure | None = None,
                  density: float = GRAIN_DENSITY, solid_fraction: float = SOLID_FRACTION,
                  angle: float = ANGLE_OF_REPOSE,
@@ -143,9 +144,10 @@ class ConeProblem(LayerProblem):
                  heights: ArrayLike | None = None, fitted: bool = True, along: str = "linear",
                  method: str = "auto") -> None:
         geom = ConeGeometry(R, r_feed, delta, Q, k, nr, nz, widths, heights)
+        species = diameters if isinstance(diameters, SpeciesMixture) else None
         self._setup(geom, diameters, feed_fractions,
-                    layer_closures(D, diffusion, B, law, segregation), rate, grading, widths,
-                    heights, fitted, along, method,
+                    layer_closures(D, diffusion, B, law, segregation, species), rate, grading,
+                    widths, heights, fitted, along, method,
                     dict(R=geom.R, r_feed=geom.r_feed, delta=geom.delta, Q=geom.Q, k=geom.k),
                     density=density, solid_fraction=solid_fraction, angle=angle)
 

@@ -41,15 +41,19 @@ from fipy_seg.physics.closures import (
     DiffusionClosure,
     LocalState,
     SegregationClosure,
+    SpeciesLaw,
     as_segregation,
 )
-from fipy_seg.physics.mixture import mixture_classes
+from fipy_seg.physics.mixture import mixture_classes, prepare_species
 from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw, check_monotonic, s_matrix
+from fipy_seg.physics.sizes import SizeClasses
+from fipy_seg.physics.species import SizeDensityLaw, SpeciesMixture
 from fipy_seg.results.grid import Grid
 from fipy_seg.results.pvd import SeriesWriter
 from fipy_seg.results.result import Bed, LayerResult, mixture_diagnostics
 from fipy_seg.schemes.flowing_layer import FaceClosures, LayerFluxes, LayerScheme, MarchReport
 from fipy_seg.schemes.grading import refined_sizes
+from fipy_seg.schemes.pairflux import s_bound
 from fipy_seg.stepping.settings import MarchSettings, check_run_length, march_settings
 from fipy_seg.stepping.trackers import Tracker
 from fipy_seg.stepping.trbdf2 import StageCounts, fingerprint, integrate
@@ -261,9 +265,14 @@ def choose_method(method: str, n: int, law: PercolationLaw) -> str:
 
 
 def layer_closures(D: Any = None, diffusion: DiffusionClosure | float | None = None,
-                   B: Any = None, law: PercolationLaw | None = None,
-                   segregation: SegregationClosure | None = None) -> Closures:
+                   B: Any = None, law: PercolationLaw | SizeDensityLaw | None = None,
+                   segregation: SegregationClosure | None = None,
+                   species: SpeciesMixture | None = None) -> Closures:
     """A fed layer's closures from its keywords, one meaning each.
+
+    For a mixture of ``species`` (size and density) the segregation closure is
+    :class:`~fipy_seg.physics.closures.SpeciesLaw` of ``law``, a SizeDensityLaw on those
+    species (by default Duan et al. 2021); ``B`` and ``segregation`` are refused.
 
     Diffusion: ``D`` [m^2/s], a constant (:class:`~fipy_seg.physics.closures.
     ConstantDiffusion`), or ``diffusion``, a closure (or a number, the same constant);
@@ -280,7 +289,12 @@ def layer_closures(D: Any = None, diffusion: DiffusionClosure | float | None = N
         diffusion = ConstantDiffusion(D)
     elif D is not None:
         raise ValueError("give D= (a constant diffusivity) or diffusion= (a closure), not both")
-    if segregation is not None:
+    if species is not None:
+        if segregation is not None:
+            raise ValueError("segregation= takes a closure of the size-only law; a "
+                             "SpeciesMixture's segregation is its SizeDensityLaw (law=)")
+        segregation = SpeciesLaw(prepare_species(species, None, B, law)[1])
+    elif segregation is not None:
         if B is not None or law is not None:
             raise ValueError("give segregation= (a closure) or B= / law= (eq. 2.3's prefactor, "
                              "a size-only law), not both")
@@ -346,10 +360,19 @@ class LayerProblem(Immutable):
                fitted: Any, along: Any, method: Any, inputs: dict[str, Any], *,
                density: Any, solid_fraction: Any, angle: Any) -> None:
         first = feed_fractions(0.0) if callable(feed_fractions) else feed_fractions
-        # the segregation closure gives S below
-        self.classes = mixture_classes(
-            diameters, first,
-            "feed_fractions(0)" if callable(feed_fractions) else "feed_fractions")
+        if isinstance(diameters, SpeciesMixture):
+            # one class per species (diameters may repeat); its law is the closure's
+            self.species: SpeciesMixture | None = diameters
+            if first is not None:
+                first = check.fractions("feed_fractions(0)", first, n=diameters.n)
+            self.classes = SizeClasses(diameters.diameters.copy(),
+                                       diameters.fractions.copy() if first is None else first)
+        else:
+            self.species = None
+            # the segregation closure gives S below
+            self.classes = mixture_classes(
+                diameters, first,
+                "feed_fractions(0)" if callable(feed_fractions) else "feed_fractions")
         self.closures = closures
         if not callable(getattr(closures.segregation, "factored", None)):
             raise TypeError(f"segregation {type(closures.segregation).__name__} has no "
@@ -366,10 +389,14 @@ class LayerProblem(Immutable):
         self.method = check.choice("method", method, METHODS)
         # the inlet face of the grid as given (uniform unless the user's), for the grading
         self.law, inlet = self._closures(self._state(geometry.z_edges, geometry.inlet_shear()))
-        self.s = s_matrix(self.classes.diameters, self.law)
-        check_monotonic(self.classes.diameters, self.s)
+        if isinstance(self.law, SizeDensityLaw):
+            # S(c): the schemes take the law where they take a constant S matrix
+            self.s: NDArray | SizeDensityLaw = self.law
+        else:
+            self.s = s_matrix(self.classes.diameters, self.law)
+            check_monotonic(self.classes.diameters, self.s)
         self.column_solver = choose_method(method, self.classes.n, self.law)
-        s_max = float(np.abs(self.s).max())
+        s_max = float(s_bound(self.s).max())
         self.first_cell = grade(geometry, grading,
                                 s_max if inlet.factor is None else s_max * inlet.factor,
                                 inlet.diffusivity, widths is None, heights is None)
@@ -521,7 +548,9 @@ class LayerProblem(Immutable):
         return self.result_type(grid=grid, phi=phi, classes=self.classes,
                                 parameters=parameters,
                                 diagnostics={**diagnostics, **mixture_diagnostics(phi)},
-                                s=self.s, deposition_rate=g.deposition_rate(),
+                                **({"s": self.s} if self.species is None
+                                   else {"species_law": self.law}),
+                                deposition_rate=g.deposition_rate(),
                                 segregation_factor=None if cells.factor is None
                                 else cells.factor.T.ravel(),
                                 diffusivity=cells.diffusivity.T.ravel(), **extra)
@@ -626,6 +655,9 @@ def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = N
     of the nominal feed (rate 1)."""
     t_end, steady_tol = check_run_length(t_end, steady_tol, "s")
     check.choice("engine", engine, ENGINES)
+    if engine == "fipy" and problem.species is not None:
+        raise ValueError("engine='fipy' takes size classes only; a SpeciesMixture (S "
+                         "depending on the concentrations) is solved by engine='numpy'")
     settings = march_settings(settings, engine=engine, **options)
     g, n = problem.geometry, problem.classes.n
     y0 = problem.initial_state(initial)

@@ -46,6 +46,7 @@ from fipy_seg.physics.kinematics import (
     heap_velocity,
 )
 from fipy_seg.physics.percolation import PercolationLaw
+from fipy_seg.physics.species import SizeDensityLaw, SpeciesMixture
 from fipy_seg.results.result import HeapResult
 from fipy_seg.results.vtu import ANGLE_OF_REPOSE
 from fipy_seg.stepping.settings import MarchSettings, split_run_options
@@ -105,8 +106,12 @@ class HeapProblem(LayerProblem):
 
     Parameters
     ----------
-    diameters : array_like (n,) or SizeClasses
-        Class diameters [m] (or binned classes, then ``feed_fractions`` is None).
+    diameters : array_like (n,), SizeClasses or SpeciesMixture
+        Class diameters [m] (or binned classes, then ``feed_fractions`` is None), or species
+        that differ in size and density (:class:`~fipy_seg.physics.species.SpeciesMixture`,
+        diameters [m]; ``feed_fractions`` None for its fractions, or a function of time):
+        each species is a class, S_ij(c) its :class:`~fipy_seg.physics.species.SizeDensityLaw`
+        (``law``; ``B`` and ``segregation`` do not apply), solved by the numpy engine.
     feed_fractions : array_like (n,) or callable
         Volume fractions of the feed (sum 1), or a function of time t [s] returning them.
     L, delta : float
@@ -125,8 +130,9 @@ class HeapProblem(LayerProblem):
     B : float, optional
         Prefactor of S = B min(a_i, a_j) ln(a_i/a_j) (0.26 when none of ``B``, ``law`` and
         ``segregation`` is given); ``law`` overrides it (S in metres).
-    law : callable, optional
-        Any antisymmetric S(a_i, a_j) [m], the same on every face.
+    law : callable or SizeDensityLaw, optional
+        Any antisymmetric S(a_i, a_j) [m], the same on every face; for a SpeciesMixture a
+        SizeDensityLaw on its species (default: Duan et al. 2021).
     segregation : SegregationClosure, optional
         A segregation closure instead of ``B`` or ``law``: S = b law(a_i, a_j) with the
         factor b from the local state of each face (e.g. ``TabulatedB``, B(I); docs/model.md
@@ -168,7 +174,7 @@ class HeapProblem(LayerProblem):
     def __init__(self, diameters: ArrayLike, feed_fractions: ArrayLike | Callable | None = None,
                  *, L: float, delta: float, q: float, D: float | None = None,
                  diffusion: DiffusionClosure | float | None = None, k: float = 2.3,
-                 B: float | None = None, law: PercolationLaw | None = None,
+                 B: float | None = None, law: PercolationLaw | SizeDensityLaw | None = None,
                  segregation: SegregationClosure | None = None,
                  density: float = GRAIN_DENSITY, solid_fraction: float = SOLID_FRACTION,
                  angle: float = ANGLE_OF_REPOSE,
@@ -177,9 +183,10 @@ class HeapProblem(LayerProblem):
                  heights: ArrayLike | None = None, fitted: bool = True, along: str = "linear",
                  method: str = "auto") -> None:
         geom = HeapGeometry(L, delta, q, k, nx, nz, widths, heights)
+        species = diameters if isinstance(diameters, SpeciesMixture) else None
         self._setup(geom, diameters, feed_fractions,
-                    layer_closures(D, diffusion, B, law, segregation), rate, grading, widths,
-                    heights, fitted, along, method,
+                    layer_closures(D, diffusion, B, law, segregation, species), rate, grading,
+                    widths, heights, fitted, along, method,
                     dict(L=geom.L, delta=geom.delta, q=geom.q, k=geom.k), density=density,
                     solid_fraction=solid_fraction, angle=angle)
 

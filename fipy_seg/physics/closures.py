@@ -47,6 +47,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from fipy_seg.base import checks as check
 from fipy_seg.base.immutable import Immutable
+from fipy_seg.physics.species import SizeDensityLaw
 from fipy_seg.physics.percolation import (
     FIT_RANGE,
     LogRatioLaw,
@@ -262,8 +263,10 @@ class LocalState:
 # Shared checks
 
 
-def _diameters(diameters: ArrayLike) -> NDArray:
-    return check.diameters("diameters", diameters)
+def _diameters(diameters: ArrayLike, distinct: bool = True) -> NDArray:
+    # the diffusion closures allow repeats: species of one size and two densities are two
+    # classes; a size-only law needs distinct sizes
+    return check.diameters("diameters", diameters, distinct)
 
 
 def _concentrations(c: Any, n: int, state: LocalState | None, who: str
@@ -393,14 +396,14 @@ class ConstantDiffusion:
 
     def value(self, state: LocalState | None, c: ArrayLike, diameters: ArrayLike) -> NDArray:
         """D at every point [m^2/s], shape of the points (the state's broadcast with c's)."""
-        a = _diameters(diameters)
+        a = _diameters(diameters, distinct=False)
         _, shape = _concentrations(c, a.size, state, "ConstantDiffusion")
         return np.full(shape, self.D)
 
     def derivative(self, state: LocalState | None, c: ArrayLike,
                    diameters: ArrayLike) -> NDArray:
         """dD/dc_k = 0, shape (n,) + the points' shape."""
-        a = _diameters(diameters)
+        a = _diameters(diameters, distinct=False)
         _, shape = _concentrations(c, a.size, state, "ConstantDiffusion")
         return np.zeros((a.size,) + shape)
 
@@ -433,7 +436,7 @@ class ShearDiffusion:
                ) -> tuple[NDArray, NDArray, NDArray]:
         if state is None:
             raise ValueError("ShearDiffusion needs the local state (its shear rate)")
-        a = _diameters(diameters)
+        a = _diameters(diameters, distinct=False)
         c, shape = _concentrations(c, a.size, state, "ShearDiffusion")
         dbar = np.broadcast_to(np.tensordot(a, c, axes=1), shape)
         return a, np.broadcast_to(state.shear_rate, shape), dbar
@@ -559,6 +562,52 @@ class SizeLaw:
                  c: ArrayLike | None = None, *, warn: bool = True) -> NDArray:
         """S, shape (n, n) + the state's shape ((n, n) when ``state`` is None)."""
         return _everywhere(self.law, diameters, state)
+
+
+@dataclass(frozen=True)
+class SpeciesLaw:
+    """S_ij(c) of species that differ in size and density
+    (:class:`~fipy_seg.physics.species.SizeDensityLaw`, Duan et al. 2021 by default), the same
+    law at every point: S depends on the local concentrations, not on the flow's state. The
+    law warned of pairs outside its fitted range when it was built, so :meth:`check` does
+    not repeat it.
+
+    Parameters
+    ----------
+    law : SizeDensityLaw
+        The species' law (its diameters in the unit of the geometry's).
+    """
+
+    law: SizeDensityLaw
+    concentration_dependent: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.law, SizeDensityLaw):
+            raise TypeError(f"law must be a SizeDensityLaw, got {type(self.law).__name__}")
+
+    @property
+    def fit_range(self) -> FitRange:
+        return FitRange(size_ratio=self.law.coefficients.size_range)
+
+    def check(self, state: LocalState | None, diameters: ArrayLike) -> None:
+        """Nothing more to check (the law warned when it was built)."""
+
+    def factored(self, state: LocalState | None, diameters: ArrayLike,
+                 c: ArrayLike | None = None, *, warn: bool = True
+                 ) -> tuple[SizeDensityLaw, None]:
+        """(``law``, None): S(c) is the law's at every point (factor 1); the schemes
+        evaluate it at the local concentrations."""
+        return self.law, None
+
+    def s_matrix(self, state: LocalState | None, diameters: ArrayLike,
+                 c: ArrayLike | None = None, *, warn: bool = True) -> NDArray:
+        """S(c) at concentrations ``c`` (n, *state.shape), shape (n, n) + the state's shape
+        (the mixture's own fractions when ``c`` is None would be a guess: ``c`` is
+        required)."""
+        if c is None:
+            raise ValueError("SpeciesLaw.s_matrix needs the concentrations c: S depends on "
+                             "them")
+        return self.law.s_matrix(c)
 
 
 class _FittedRanges:

@@ -484,6 +484,21 @@ class SizeDensityLaw(Immutable):
                 f"(species, species, size ratio, density ratio): "
                 f"{_listed(listed, p.size)}", PercolationWarning, stacklevel=3)
 
+    def __repr__(self) -> str:
+        return f"SizeDensityLaw({self.coefficients!r})"
+
+    @property
+    def s_parts(self) -> tuple[NDArray, NDArray]:
+        """(s0, s1), each (n, n) antisymmetric [m]: S_ij(c) = s0_ij + s1_ij c_small(ij)
+        with small = :attr:`small`."""
+        return self._s0, self._s1
+
+    @property
+    def s_bound(self) -> NDArray:
+        """max |S_ij(c)| over 0 <= c <= 1 [m], (n, n): S is linear in c, so the larger of
+        |s0| and |s0 + s1| (what sets a face's largest Peclet number)."""
+        return np.maximum(np.abs(self._s0), np.abs(self._s0 + self._s1))
+
     def _expand(self, m: NDArray, extra: int) -> NDArray:
         return m.reshape(m.shape + (1,) * extra)
 

@@ -21,11 +21,16 @@ from numpy.typing import NDArray
 from fipy_seg.base.versions import versions as _versions
 from fipy_seg.physics.percolation import percolation_velocities
 from fipy_seg.physics.sizes import SizeClasses
+from fipy_seg.physics.species import SizeDensityLaw
 from fipy_seg.results.grid import Grid
 
 BOUND_TOLERANCE = 1e-9
 """The solvers keep 0 <= c <= 1 and sum c = 1 exactly for the discrete equations; a computed
 field meets them to the Newton tolerance (measured at most 3e-11). Beyond this a result warns."""
+
+SPECIES_DIAMETER_TOLERANCE = 1e-12
+"""Relative agreement of a result's ``species_law`` diameters with its classes' (the same
+numbers, up to the round-off of a unit conversion)."""
 
 
 class BoundsWarning(UserWarning):
@@ -61,10 +66,19 @@ def segregation_index(phi: NDArray, reference: NDArray) -> NDArray:
     return 0.5 * np.abs(phi - f).sum(axis=0)
 
 
-def class_name(diameter: float, unit: str) -> str:
+def class_name(diameter: float, unit: str, density: float | None = None) -> str:
     """The name of a size class in every output (CSV columns, NPZ, VTU arrays): ``1.5mm`` for
-    diameters in metres, ``a0.75`` for diameters in units of d0 (the chute)."""
-    return f"{diameter * 1e3:.6g}mm" if unit == "m" else f"a{diameter:.6g}"
+    diameters in metres, ``a0.75`` for diameters in units of d0 (the chute). A species of a
+    mixture that differs in density also carries its density [kg/m^3], since diameters may
+    repeat there: ``1.5mm_rho2500``, ``a0.75_rho2500``."""
+    size = f"{diameter * 1e3:.6g}mm" if unit == "m" else f"a{diameter:.6g}"
+    return size if density is None else f"{size}_rho{density:.6g}"
+
+
+def _mass_fractions(densities: NDArray, c: NDArray) -> NDArray:
+    """Local mass fractions rho_i c_i / sum_k rho_k c_k of volume fractions ``c`` (n, cells)."""
+    m = densities[:, None] * c
+    return m / m.sum(axis=0)
 
 
 @dataclass(frozen=True)
@@ -189,6 +203,11 @@ class Result:
         The S matrix used (same length unit as the diameters); for a heap or cone the
         matrix of the segregation closure's size-only law, S = b s in each cell
         (:attr:`LayerResult.segregation_factor`).
+    species_law : SizeDensityLaw or None
+        The size-and-density law of a mixture of species
+        (:mod:`fipy_seg.physics.species`); then ``s`` is None and each class is a species
+        with a diameter and a density (diameters may repeat), the law's diameters those of
+        ``classes`` in the same order.
     """
 
     kind: ClassVar[str] = ""
@@ -202,6 +221,7 @@ class Result:
     history_axis: NDArray | None = None
     history_name: str = ""
     s: NDArray | None = None
+    species_law: SizeDensityLaw | None = None
 
     def __post_init__(self) -> None:
         if self.grid.kind != self.kind:
@@ -210,11 +230,50 @@ class Result:
         expect = (self.classes.n,) + self.grid.shape
         if np.shape(self.phi) != expect:
             raise ValueError(f"phi must have shape {expect}, got {np.shape(self.phi)}")
+        if self.species_law is not None:
+            self._check_species_law()
+
+    def _check_species_law(self) -> None:
+        law = self.species_law
+        if not isinstance(law, SizeDensityLaw):
+            raise TypeError(f"species_law must be a SizeDensityLaw, got {type(law).__name__}")
+        a = self.classes.diameters
+        if law.diameters.shape != a.shape or not np.allclose(
+                law.diameters, a, rtol=SPECIES_DIAMETER_TOLERANCE, atol=0.0):
+            raise ValueError(f"species_law's diameters {law.diameters.tolist()} must be the "
+                             f"classes' diameters {np.asarray(a).tolist()}, in the same order")
+        if self.s is not None:
+            raise ValueError("s must be None for a result with a species_law (the law gives "
+                             "S from the local concentrations)")
+
+    @property
+    def densities(self) -> NDArray | None:
+        """Material density of each species [kg/m^3], (n,); None for a size-only result."""
+        return None if self.species_law is None else self.species_law.densities
 
     @property
     def class_names(self) -> list[str]:
-        """One name per class, the same in CSV columns, NPZ files and VTU arrays."""
-        return [class_name(a, self.grid.unit) for a in self.classes.diameters]
+        """One name per class, the same in CSV columns, NPZ files and VTU arrays; a species
+        name carries its density too (:func:`class_name`)."""
+        unit = self.grid.unit
+        if self.species_law is None:
+            return [class_name(a, unit) for a in self.classes.diameters]
+        return [class_name(a, unit, rho) for a, rho in zip(self.classes.diameters,
+                                                            self.species_law.densities)]
+
+    @property
+    def mass_fractions(self) -> NDArray:
+        """Local mass fraction of each species, rho_i c_i / sum_k rho_k c_k, in every cell
+        (n, cells) in the grid's order.
+
+        Raises
+        ------
+        ValueError
+            For a size-only result (no :attr:`species_law`).
+        """
+        if self.species_law is None:
+            raise ValueError("a size-only result has no densities, so no mass fractions")
+        return _mass_fractions(self.species_law.densities, self.phi.reshape(self.classes.n, -1))
 
     @property
     def mean_diameter(self) -> NDArray:
@@ -254,6 +313,10 @@ class Result:
         (``velocity_m_s``; chute ``velocity_over_us``) as 3-vectors in the x-y plane of the
         mesh (y across the layer), and each class's percolation velocity across the layer,
         positive upwards (``w_p_1mm_m_s``; chute ``w_p_a0.5_D_over_delta``), a scalar.
+
+        A mixture of species (:attr:`species_law`) adds each species' local mass fraction
+        rho_i c_i / sum_k rho_k c_k (``m_<class>``: ``m_a1.5_rho2500``) and the
+        volume-weighted material density sum_i rho_i c_i (``rho_mean_kg_m3``).
         """
         phi = self.phi if phi is None else np.asarray(phi)
         flat = phi.reshape(self.classes.n, -1)
@@ -269,6 +332,11 @@ class Result:
         wp = self.percolation_velocity(phi)
         for i, name in enumerate(self.class_names):
             data[f"w_p_{name}{wp_unit}"] = wp[i]
+        if self.species_law is not None:
+            rho = self.species_law.densities
+            m = _mass_fractions(rho, flat)
+            data.update({f"m_{name}": m[i] for i, name in enumerate(self.class_names)})
+            data["rho_mean_kg_m3"] = rho @ flat
         return data
 
     @property
@@ -279,11 +347,14 @@ class Result:
 
     def percolation_velocity(self, phi: NDArray | None = None) -> NDArray:
         """w_p,i = gammadot b sum_j s_ij c_j (eq. 2.4 with S = b s) in every cell, shape
-        (n, cells): gammadot b the :attr:`percolation_shear`, s the matrix :attr:`s`."""
+        (n, cells): gammadot b the :attr:`percolation_shear`, s the matrix :attr:`s`; for a
+        mixture of species gammadot sum_j S_ij(c) c_j with the :attr:`species_law`'s S."""
         phi = self.phi if phi is None else np.asarray(phi)
+        flat = phi.reshape(self.classes.n, -1)
+        if self.species_law is not None:
+            return self.species_law.velocities(flat, self.percolation_shear)
         s = np.zeros((self.classes.n,) * 2) if self.s is None else self.s
-        return percolation_velocities(s, phi.reshape(self.classes.n, -1),
-                                      self.percolation_shear)
+        return percolation_velocities(s, flat, self.percolation_shear)
 
 
 @dataclass(kw_only=True)

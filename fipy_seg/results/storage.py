@@ -3,7 +3,9 @@
 A saved result is an NPZ holding the fields, the grid (:class:`~fipy_seg.results.grid.Grid`), the
 size classes, the S matrix, any history and bed, a heap's or cone's closures at the cell
 centres (segregation factor b, D), and ``meta_json`` (format, kind, parameters,
-diagnostics, versions), plus the same JSON beside it for reading. :func:`load_result` checks
+diagnostics, versions), plus the same JSON beside it for reading. A mixture of species
+(:attr:`~fipy_seg.results.result.Result.species_law`) adds each species' density and, in
+``meta_json``, the coefficients of its size-and-density law. :func:`load_result` checks
 every array against the format before it builds anything (shapes against the grid and the
 number of classes, finiteness, ranges, sums, ordering, an antisymmetric S) and names the
 file, the field and what was expected in one :class:`ResultFileError` (a ``ValueError``);
@@ -13,6 +15,7 @@ parameters.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 import zlib
@@ -25,6 +28,7 @@ import numpy as np
 from fipy_seg.base import checks as check
 from fipy_seg.base.atomic import atomic_path, with_suffix
 from fipy_seg.physics.sizes import SizeClasses
+from fipy_seg.physics.species import Duan2021, LogRatioSuperposition, SizeDensityLaw
 from fipy_seg.results.grid import KINDS, Grid, uniform_edges
 from fipy_seg.results.result import (BOUND_TOLERANCE, RESULT_TYPES, Bed, ChuteResult,
                                      LayerResult, Result)
@@ -38,23 +42,40 @@ def _write_table(path: str | PathLike, header: list[str], columns: list[np.ndarr
     return path
 
 
+def _mass_columns(result: Result, deposit: bool = False) -> tuple[list[str], list[np.ndarray]]:
+    """The columns ``m_<class>`` of a mixture of species: each species' local mass fraction in
+    every cell, or (``deposit``) in the base row of a layer; none for a size-only result."""
+    if result.species_law is None:
+        return [], []
+    m = result.mass_fractions
+    if deposit:
+        # the deposit is the base row of cells (phi[:, 0, :]), and mass fractions are per cell
+        m = m.reshape(result.phi.shape)[:, 0, :]
+    return [f"m_{n}" for n in result.class_names], list(m)
+
+
 def write_chute_csv(result: ChuteResult, path: str | PathLike) -> Path:
-    """One row per cell: z/delta, the mean diameter a/d0, then c of each class."""
+    """One row per cell: z/delta, the mean diameter a/d0, then c of each class (and, for a
+    mixture of species, the local mass fraction ``m_<class>`` of each)."""
+    m_header, m_columns = _mass_columns(result)
     header = ["z_over_delta", "d_mean_over_d0"] + [f"c_{n}" for n in result.class_names]
-    return _write_table(path, header, [result.z, result.mean_diameter, *result.phi])
+    return _write_table(path, header + m_header,
+                        [result.z, result.mean_diameter, *result.phi, *m_columns])
 
 
 def write_deposit_csv(result: LayerResult, path: str | PathLike) -> Path:
     """Deposit profile: one row per column, x/L (or r/R), the position [m], the deposit's
     size statistics (d10, d50, d90, Sauter d32 and mean diameter [mm], segregation index
     against the feed: :class:`~fipy_seg.results.result.SizeStatistics`), then c of each class at
-    the base."""
+    the base (and, for a mixture of species, the mass fraction ``m_<class>`` of each)."""
     label = result.grid.along_label.replace(" / ", "_over_")
     stats = result.deposit_statistics.arrays()
+    m_header, m_columns = _mass_columns(result, deposit=True)
     header = [label, f"{result.grid.axes[0]}_m", *stats] + [f"c_{n}" for n in
                                                             result.class_names]
-    return _write_table(path, header, [result.along_over_length, result.grid.along,
-                                       *stats.values(), *result.deposit])
+    return _write_table(path, header + m_header,
+                        [result.along_over_length, result.grid.along, *stats.values(),
+                         *result.deposit, *m_columns])
 
 
 # -- saved results -------------------------------------------------------------------------
@@ -63,18 +84,53 @@ _OPTIONAL = ("history", "history_axis", "s")
 _BED = ("along", "time", "height", "thickness", "phi")
 
 FORMAT = 2
-"""The layout :func:`save_result` writes (``meta_json["format"]``)."""
+"""The layout :func:`save_result` writes (``meta_json["format"]``) for a size-only result."""
+
+SPECIES_FORMAT = 3
+"""The layout :func:`save_result` writes for a mixture of species: a reader of format 2 only
+refuses it instead of loading it without its densities."""
 
 FORMATS = {1: "the first release's: no grid, no format key; the grid is rebuilt from the "
               "parameters",
-           2: "the grid, the deposition rate and any bed saved with the fields"}
+           2: "the grid, the deposition rate and any bed saved with the fields",
+           3: "format 2 for a mixture of species: each species' density (``densities``) and "
+              "the coefficients of its size-and-density law (``species_coefficients``)"}
 """The layouts :func:`load_result` reads, by ``format`` number."""
+
+SPECIES_COEFFICIENTS: dict[str, type] = {cls.__name__: cls for cls in
+                                         (Duan2021, LogRatioSuperposition)}
+"""The pair coefficients of a :class:`~fipy_seg.physics.species.SizeDensityLaw` a saved result
+can hold, by class name: dataclasses rebuilt from their fields (``meta_json
+["species_coefficients"]``)."""
+
+
+def _species_meta(law: SizeDensityLaw) -> dict[str, Any]:
+    """``meta_json["species_coefficients"]`` of a law: its coefficients' class name and
+    fields; a ``ValueError`` for coefficients no file can rebuild."""
+    coefficients = law.coefficients
+    name = type(coefficients).__name__
+    # the exact class: a subclass or a look-alike of the same name may compute otherwise
+    if SPECIES_COEFFICIENTS.get(name) is not type(coefficients):
+        raise ValueError(f"cannot save a result whose species_law has coefficients of type "
+                         f"{type(coefficients).__module__}.{type(coefficients).__qualname__}: a "
+                         f"saved result rebuilds only {sorted(SPECIES_COEFFICIENTS)} from "
+                         f"their fields")
+    return {"name": name, "fields": dataclasses.asdict(coefficients)}
 
 
 def save_result(result: Result, path: str | PathLike) -> Path:
     """Save a result as NPZ plus a readable JSON sidecar; returns the NPZ path (``.npz`` is
-    appended when missing)."""
+    appended when missing).
+
+    Raises
+    ------
+    ValueError
+        Before writing anything, for a mixture of species whose law's coefficients are not
+        one of :data:`SPECIES_COEFFICIENTS`.
+    """
     path = with_suffix(path, ".npz")
+    law = result.species_law
+    species = None if law is None else _species_meta(law)
     arrays: dict[str, Any] = {"phi": result.phi, **result.grid.to_arrays(),
                               "diameters": result.classes.diameters,
                               "fractions": result.classes.fractions,
@@ -83,9 +139,12 @@ def save_result(result: Result, path: str | PathLike) -> Path:
                    if getattr(result, name) is not None})
     if result.classes.edges is not None:
         arrays["edges"] = result.classes.edges
-    meta = {"kind": result.kind, "format": FORMAT, "parameters": result.parameters,
-            "diagnostics": result.diagnostics, "versions": result.versions,
-            "history_name": result.history_name}
+    meta = {"kind": result.kind, "format": FORMAT if law is None else SPECIES_FORMAT,
+            "parameters": result.parameters, "diagnostics": result.diagnostics,
+            "versions": result.versions, "history_name": result.history_name}
+    if law is not None:
+        arrays["densities"] = law.densities
+        meta["species_coefficients"] = species
     if isinstance(result, LayerResult):
         meta["deposition_rate"] = result.deposition_rate
         arrays.update({name: getattr(result, name) for name in result.CELL_CLOSURES
@@ -325,7 +384,10 @@ def load_result(path: str | PathLike) -> Result:
     edges increasing, bed thickness and a layer's per-cell segregation factor and D >= 0),
     sums over the classes (tolerances :data:`CONCENTRATION_TOLERANCE` and
     :data:`SAVED_FRACTION_TOLERANCE`), times in order and an antisymmetric S
-    (:data:`ANTISYMMETRY_TOLERANCE`). Nothing is unpickled.
+    (:data:`ANTISYMMETRY_TOLERANCE`). A mixture of species (format 3) holds densities
+    > 0, one per species, distinct (diameter, density) pairs in place of distinct
+    diameters, no S, and coefficients of a class of :data:`SPECIES_COEFFICIENTS`. Nothing is
+    unpickled.
 
     Parameters
     ----------
@@ -364,14 +426,20 @@ def load_result(path: str | PathLike) -> Result:
 def _build(r: _Reader) -> Result:
     meta, fmt = _metadata(r)
     kind = meta["kind"]
-    classes = _classes(r)
+    species = fmt == SPECIES_FORMAT
+    classes = _classes(r, species)
     n = classes.n
     grid = _grid(r, kind, fmt, meta)
     tol = _concentration_tolerance(meta["diagnostics"])
     phi = r.array("phi", (n, *grid.shape), what=f"{n} classes on the grid's {grid.shape} cells")
     r.mixture("phi", phi, tol)
     optional: dict[str, Any] = {}
-    if r.has("s"):
+    if species:
+        optional["species_law"] = _species_law(r, meta, classes)
+        if r.has("s"):
+            r.fail("s", "a mixture of species holds no S matrix (its law gives S from the "
+                        "local concentrations)")
+    elif r.has("s"):
         optional["s"] = _s_matrix(r, n)
     if r.has("history") or r.has("history_axis"):
         optional.update(_history(r, phi.shape, tol))
@@ -428,14 +496,21 @@ def _metadata(r: _Reader) -> tuple[dict[str, Any], int]:
     return meta, fmt
 
 
-def _classes(r: _Reader) -> SizeClasses:
-    """Diameters (as :func:`~fipy_seg.base.checks.diameters` requires: >= 2, > 0, distinct),
-    fractions in [0, 1] summing to 1, and bin edges (n + 1, increasing) if any."""
+def _classes(r: _Reader, species: bool) -> SizeClasses:
+    """Diameters (as :func:`~fipy_seg.base.checks.diameters` requires: >= 2, > 0, distinct;
+    for a mixture of ``species`` they may repeat, :func:`_species_law` checking the
+    (diameter, density) pairs), fractions in [0, 1] summing to 1, and bin edges (n + 1,
+    increasing) if any."""
     a = r.array("diameters", ndim=1, what="one diameter per size class")
-    try:
-        check.diameters("diameters", a)
-    except (TypeError, ValueError) as err:
-        r.fail("diameters", str(err))
+    if species:
+        if a.size < 2 or np.any(a <= 0):
+            r.fail("diameters", f"diameters must list at least 2 species, each > 0, got "
+                                f"{a.tolist()}")
+    else:
+        try:
+            check.diameters("diameters", a)
+        except (TypeError, ValueError) as err:
+            r.fail("diameters", str(err))
     n = a.size
     f = r.array("fractions", (n,), what="one volume fraction per class")
     r.mixture("fractions", f, SAVED_FRACTION_TOLERANCE)
@@ -449,6 +524,42 @@ def _classes(r: _Reader) -> SizeClasses:
         r.fail("class_names", f"class_names must have shape ({n},) (one name per class), "
                               f"got {r.data['class_names'].shape}")
     return SizeClasses(a, f, edges)
+
+
+def _species_law(r: _Reader, meta: dict[str, Any], classes: SizeClasses) -> SizeDensityLaw:
+    """The size-and-density law of a mixture of species: one density > 0 per species, the
+    (diameter, density) pairs distinct, and coefficients of a class of
+    :data:`SPECIES_COEFFICIENTS` rebuilt from exactly its fields."""
+    n = classes.n
+    rho = r.array("densities", (n,), what="the material density of each species [kg/m^3]")
+    if rho.min() <= 0:
+        r.fail("densities", f"densities must be > 0 [kg/m^3], got {rho.min():.6g} for species "
+                            f"{int(rho.argmin())}")
+    pairs = list(zip(classes.diameters.tolist(), rho.tolist()))
+    if len(set(pairs)) < n:
+        twice = next(p for k, p in enumerate(pairs) if p in pairs[:k])
+        r.fail("densities", f"densities must make the species' (diameter, density) pairs "
+                            f"distinct, got {twice} twice")
+    field = 'meta_json["species_coefficients"]'
+    saved = meta.get("species_coefficients")
+    if not isinstance(saved, dict) or not isinstance(saved.get("name"), str) \
+            or not isinstance(saved.get("fields"), dict):
+        r.fail(field, f'{field} must be a JSON object {{"name": <class name>, "fields": '
+                      f"{{...}}}} (the coefficients of the species' law), got {saved!r:.80}")
+    cls = SPECIES_COEFFICIENTS.get(saved["name"])
+    if cls is None:
+        r.fail(field, f"{field}: unknown coefficients {saved['name']!r:.60}; expected one of "
+                      f"{sorted(SPECIES_COEFFICIENTS)}")
+    expect = {f.name for f in dataclasses.fields(cls)}
+    if set(saved["fields"]) != expect:
+        # a missing field would silently take its default
+        r.fail(field, f'{field}["fields"] of {saved["name"]} must hold exactly '
+                      f"{sorted(expect)}, got {sorted(saved['fields'])}")
+    try:
+        coefficients = cls(**saved["fields"])
+        return SizeDensityLaw(classes.diameters, rho, coefficients, warn=False)
+    except (TypeError, ValueError) as err:
+        r.fail(field, f"{field} gives no law for these species: {err}")
 
 
 def _edges(r: _Reader, name: str, axis: str) -> np.ndarray:

@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 
 from fipy_seg.linalg.newton import ConvergenceError, gmres, newton
 from fipy_seg.linalg.sparse import SparsePattern, block_tridiagonal
-from fipy_seg.schemes.pairflux import PairFlux, SharedWeightLogFlux
+from fipy_seg.schemes.pairflux import ConcentrationLaw, SharedWeightLogFlux, pair_flux, s_bound
 
 __all__ = ["ConvergenceError", "NewtonReport", "BorderedSteps", "ZeroFluxSystem",
            "KrylovZeroFluxSystem", "layer_peclet", "solve_zero_flux", "ChuteCells"]
@@ -159,8 +159,9 @@ class ZeroFluxSystem:
 
     Parameters
     ----------
-    s : ndarray (n, n)
-        Dimensionless S matrix (S/d0).
+    s : ndarray (n, n) or ConcentrationLaw
+        Dimensionless S matrix (S/d0), or S(c) linear in the concentrations (a
+        :class:`~fipy_seg.physics.species.SizeDensityLaw` on diameters a/d0).
     fractions : ndarray (n,)
         Overall fractions f_i.
     gamma : float
@@ -176,7 +177,7 @@ class ZeroFluxSystem:
     coupled = True
     """Newton steps with the whole Jacobian (here) or each class's own operator."""
 
-    def __init__(self, s: NDArray, fractions: NDArray, gamma: float,
+    def __init__(self, s: NDArray | ConcentrationLaw, fractions: NDArray, gamma: float,
                  shear: Callable[[NDArray], NDArray], weight: Callable[[NDArray], NDArray],
                  cells: int, fitted: bool = True) -> None:
         self.n, self.cells, self.h = fractions.size, cells, 1.0 / cells
@@ -187,8 +188,9 @@ class ZeroFluxSystem:
         self.face_shear = gamma * np.asarray(shear(faces_z), dtype=float) * np.ones(cells - 1)
         self.flux = self._make_flux(s, fitted)
 
-    def _make_flux(self, s: NDArray, fitted: bool):
-        return PairFlux(s, self.face_shear, np.full(self.cells - 1, self.h), 1.0, fitted=fitted)
+    def _make_flux(self, s: NDArray | ConcentrationLaw, fitted: bool):
+        return pair_flux(s, self.face_shear, np.full(self.cells - 1, self.h), 1.0,
+                         fitted=fitted)
 
     @cached_property
     def steps(self) -> BorderedSteps:
@@ -301,14 +303,15 @@ def _start(history: list[_State], gamma: float, cells: int, extrapolate: bool) -
     return np.exp(np.clip(log1 + (gamma - g1) / (g1 - g0) * (log1 - log0), np.log(_FLOOR), 0.0))
 
 
-def layer_peclet(s: NDArray, gamma: float, shear: Callable[[NDArray], NDArray]) -> float:
+def layer_peclet(s: NDArray | ConcentrationLaw, gamma: float,
+                 shear: Callable[[NDArray], NDArray]) -> float:
     """The layer's Peclet number Gamma max|S_ij| max g: the e-folds across the layer of the
     pair that segregates most (the cells it needs for a cell Peclet number of 1)."""
     g_max = float(np.max(shear(np.linspace(-1.0, 0.0, 201))))
-    return float(gamma * np.abs(s).max() * g_max)
+    return float(gamma * s_bound(s).max() * g_max)
 
 
-def solve_zero_flux(s: NDArray, fractions: NDArray, gamma: float,
+def solve_zero_flux(s: NDArray | ConcentrationLaw, fractions: NDArray, gamma: float,
                     shear: Callable[[NDArray], NDArray], weight: Callable[[NDArray], NDArray],
                     cells: int, fitted: bool = True, tol: float = 1e-10,
                     max_iter: int = 30, krylov_law: tuple[NDArray, float] | None = None

@@ -72,7 +72,14 @@ from scipy.linalg import lapack
 
 from fipy_seg.linalg.newton import ConvergenceError, gmres, newton
 from fipy_seg.linalg.tridiagonal import Tridiagonals
-from fipy_seg.schemes.pairflux import PairFlux, SharedWeightLogFlux, shared_weight
+from fipy_seg.schemes.pairflux import (
+    ConcentrationPairFlux,
+    PairFlux,
+    SharedWeightLogFlux,
+    pair_flux,
+    s_bound,
+    shared_weight,
+)
 
 METHODS = ("direct", "krylov")
 
@@ -413,8 +420,10 @@ class LayerScheme:
     Parameters
     ----------
     fluxes : LayerFluxes
-    s : ndarray (n, n)
-        S matrix [m] (the size-only law of the segregation closure: S_f = b_f s).
+    s : ndarray (n, n) or ConcentrationLaw
+        S matrix [m] (the size-only law of the segregation closure: S_f = b_f s), or S(c)
+        linear in the concentrations (a species mixture's
+        :class:`~fipy_seg.physics.species.SizeDensityLaw`; factor None).
     diffusivity : float or ndarray (nz - 1, nx)
         D [m^2/s] >= 0, one value or one per interior z face (where it is 0, the face's
         weight is upwind: :func:`~fipy_seg.schemes.pairflux.shared_weight`).
@@ -445,8 +454,9 @@ class LayerScheme:
             raise ValueError("method='krylov' needs the log-ratio law (diameters, B)")
         self.method, self.rtol, self.max_iter = method, rtol, max_iter
         self.nx, self.nz = nx, nz = fluxes.shape
-        self.s, self.D = np.asarray(s, float), _face_array("diffusivity", diffusivity, nz, nx)
-        self.n = self.s.shape[0]
+        self.s = np.asarray(s, float) if isinstance(s, np.ndarray) else s
+        self.D = _face_array("diffusivity", diffusivity, nz, nx)
+        self.n = len(s_bound(self.s))
         f = fluxes
         self.fluxes = f
         self.qin, self.qout = f.qx[:-1].T, f.qx[1:].T                       # (nz, nx)
@@ -460,7 +470,7 @@ class LayerScheme:
         area = np.asarray(f.area_z, float)                                  # (nx,)
         v = f.qz[:, 1:-1].T / area                                          # (nz-1, nx)
         dz = np.asarray(f.dz, float).reshape(-1, 1)                        # (nz-1, 1)
-        s_max = float(np.abs(self.s).max())
+        s_max = float(s_bound(self.s).max())
         # what multiplies S on each face: gammadot_f b_f
         shear = f.shear.T if factor is None else f.shear.T * _face_array("factor", factor,
                                                                          nz, nx)
@@ -473,7 +483,7 @@ class LayerScheme:
         if method == "krylov":
             self.flux = SharedWeightLogFlux(*law, shear, dz, self.D, weight=w)
         else:
-            self.flux = PairFlux(self.s, shear, dz, self.D, weight=w)
+            self.flux = pair_flux(self.s, shear, dz, self.D, weight=w)
         diff = area * (np.abs(v) + 2 * self.D / dz + s_max * shear)         # (nz-1, nx)
         scale = self.qin + self.qout * (1 + g)
         scale[0] += self.base
@@ -484,7 +494,7 @@ class LayerScheme:
 
     # -- residual ----------------------------------------------------------------------
     def _products(self, c: NDArray, previous: NDArray, cols: slice,
-                  flux: PairFlux | SharedWeightLogFlux) -> _Products:
+                  flux: PairFlux | ConcentrationPairFlux | SharedWeightLogFlux) -> _Products:
         """The outflow faces of columns ``cols`` (cells c (n, nz, m), upstream cells
         ``previous``) and the linearised flux across them (``flux``: the percolation flux
         of those columns)."""
@@ -492,7 +502,7 @@ class LayerScheme:
                          flux.linearize(c[:, :-1], c[:, 1:]))
 
     def _residual(self, products: _Products, inflow: NDArray, cols: slice,
-                  flux: PairFlux | SharedWeightLogFlux, sigma: float = 0.0,
+                  flux: PairFlux | ConcentrationPairFlux | SharedWeightLogFlux, sigma: float = 0.0,
                   rhs: NDArray | None = None) -> NDArray:
         """R + sigma V c - rhs of the columns ``cols`` from their ``products`` (cells c (n,
         nz, m)) and inflow face values ``inflow`` (n, nz, m); ``flux`` is the percolation

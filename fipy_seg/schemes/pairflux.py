@@ -28,6 +28,7 @@ Plain numpy: this module never imports FiPy.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -183,6 +184,168 @@ class PairFlux:
         out.n = self.n
         out.k1, out.k2, out.k3 = (k[(slice(None), slice(None)) + index]
                                   for k in (self.k1, self.k2, self.k3))
+        return out
+
+
+class ConcentrationLaw(Protocol):
+    """An S matrix linear in the concentrations (:class:`fipy_seg.physics.species.SizeDensityLaw`):
+    S_ij(c) = s0_ij + s1_ij c_small(ij), each part antisymmetric."""
+
+    small: NDArray
+
+    @property
+    def s_parts(self) -> tuple[NDArray, NDArray]: ...
+
+    @property
+    def s_bound(self) -> NDArray: ...
+
+
+def s_bound(s: NDArray | ConcentrationLaw) -> NDArray:
+    """max |S_ij| (n, n) of a constant S matrix, or over 0 <= c <= 1 of a concentration law."""
+    return np.abs(s) if isinstance(s, np.ndarray) else np.asarray(s.s_bound, float)
+
+
+def pair_flux(s: NDArray | ConcentrationLaw, shear: NDArray, spacing: NDArray,
+              diffusivity: float | NDArray, fitted: bool = True,
+              weight: NDArray | None = None) -> "PairFlux | ConcentrationPairFlux":
+    """The pair flux of a constant S matrix (:class:`PairFlux`) or of an S linear in the
+    concentrations (:class:`ConcentrationPairFlux`); arguments as for :class:`PairFlux`."""
+    if isinstance(s, np.ndarray):
+        return PairFlux(s, shear, spacing, diffusivity, fitted=fitted, weight=weight)
+    return ConcentrationPairFlux(s, shear, spacing, diffusivity, fitted=fitted, weight=weight)
+
+
+class ConcentrationPairFlux:
+    """:class:`PairFlux` for an S matrix that depends on the concentrations on the face.
+
+    S_ij is evaluated at the face's mean concentration of the pair's smaller species,
+    S_ij,f = s0_ij + s1_ij (c_L + c_U)_small / 2, so G_ji = -G_ij still holds exactly. Where
+    S_ij changes sign (the pair's segregation reverses with the concentration, Duan et al.
+    2021) the rising member changes too: with m = gammadot_f S_ij,f split into its positive
+    and negative parts,
+
+        G_ij = m+ P_ij(w) + m- P_ij(1 - w),
+        P_ij(alpha) = [alpha c_i,L + (1 - alpha) c_i,U] [(1 - alpha) c_j,L + alpha c_j,U],
+
+    continuous in c (both parts vanish where m = 0), and bounded like :class:`PairFlux`: the
+    weight w of each pair comes from its largest Peclet number over 0 <= c <= 1,
+    gammadot_f max|S_ij| h_f / D (or is the face's shared weight), so the downwind
+    coefficient stays below D/h whatever the concentrations. :meth:`jacobian` and
+    :meth:`linearize` are exact, including dS/dc; away from m = 0 the flux is smooth.
+
+    Parameters
+    ----------
+    law : ConcentrationLaw
+        (s0, s1) and the pairs' smaller species.
+    shear, spacing, diffusivity, fitted, weight
+        As for :class:`PairFlux`.
+    """
+
+    def __init__(self, law: ConcentrationLaw, shear: NDArray, spacing: NDArray,
+                 diffusivity: float | NDArray, fitted: bool = True,
+                 weight: NDArray | None = None) -> None:
+        s0, s1 = (np.asarray(x, float) for x in law.s_parts)
+        shear = np.asarray(shear, dtype=float)
+        trailing = (1,) * shear.ndim
+        self.n = s0.shape[0]
+        self.small = np.asarray(law.small)
+        self.m0 = s0.reshape(s0.shape + trailing) * shear
+        self.m1 = s1.reshape(s1.shape + trailing) * shear
+        bound = s_bound(law).reshape(s0.shape + trailing) * np.abs(shear)
+        if weight is not None:
+            w = np.broadcast_to(np.asarray(weight, float), self.m0.shape)
+        elif fitted:
+            w = fitted_weight(bound * (np.asarray(spacing, float)
+                                       / np.asarray(diffusivity, float)))
+        else:
+            w = np.ones_like(self.m0)
+        self.w = w
+        # which pairs' concentration is each pair's smaller species: [i, j] -> small[i, j]
+        self._own = self.small == np.arange(self.n)[:, None]           # small is i itself
+
+    def _state(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """(m, alpha, (k1, k2, k3)) on the faces for concentrations (lower, upper)."""
+        mean_small = 0.5 * (lower + upper)[self.small]                  # (n, n, F)
+        m = self.m0 + self.m1 * mean_small
+        alpha = np.where(m > 0, self.w, 1.0 - self.w)
+        return m, alpha, (m * alpha * (1.0 - alpha), m * alpha**2, m * (1.0 - alpha) ** 2)
+
+    @staticmethod
+    def _coefficients(k: tuple[NDArray, NDArray, NDArray], lower: NDArray, upper: NDArray
+                      ) -> tuple[NDArray, NDArray]:
+        k1, k2, k3 = k
+        a_lower = (np.einsum("ij...,j...->i...", k1, lower)
+                   + np.einsum("ij...,j...->i...", k2, upper))
+        a_upper = (np.einsum("ij...,j...->i...", k3, lower)
+                   + np.einsum("ij...,j...->i...", k1, upper))
+        return a_lower, a_upper
+
+    def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
+        """(A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i, S at (lower,
+        upper) (for a Picard step or a preconditioner: A depends on c_i through S)."""
+        return self._coefficients(self._state(lower, upper)[2], lower, upper)
+
+    def flux(self, lower: NDArray, upper: NDArray) -> NDArray:
+        """Percolation flux J_i through each face, shape (n, F), positive upwards."""
+        a_lower, a_upper = self.coefficients(lower, upper)
+        return lower * a_lower + upper * a_upper
+
+    def _slope_terms(self, m: NDArray, alpha: NDArray, lower: NDArray, upper: NDArray
+                     ) -> NDArray:
+        """E_ij = dG_ij / dc_small(ij) on either side of the face, (n, n, F): half of
+        gammadot s1_ij times the pair's product P_ij(alpha)."""
+        one = 1.0 - alpha
+        rising = alpha * lower[:, None] + one * upper[:, None]           # member i
+        other = one * lower[None, :] + alpha * upper[None, :]            # member j
+        return 0.5 * self.m1 * rising * other
+
+    def jacobian(self, lower: NDArray, upper: NDArray,
+                 coefficients: tuple[NDArray, NDArray] | None = None
+                 ) -> tuple[NDArray, NDArray]:
+        """Exact dJ_i/d lower_j and dJ_i/d upper_j, each shape (n, n, F) (``coefficients``
+        is accepted for :class:`PairFlux`'s signature; they are recomputed with S)."""
+        m, alpha, k = self._state(lower, upper)
+        a_lower, a_upper = self._coefficients(k, lower, upper)
+        k1, k2, k3 = k
+        d_lower = lower[:, None] * k1 + upper[:, None] * k3
+        d_upper = lower[:, None] * k2 + upper[:, None] * k1
+        idx = np.arange(self.n)
+        d_lower[idx, idx] += a_lower
+        d_upper[idx, idx] += a_upper
+        e = self._slope_terms(m, alpha, lower, upper)
+        own = np.where(self._own.reshape(self._own.shape + (1,) * (e.ndim - 2)), e, 0.0)
+        other = e - own
+        for d in (d_lower, d_upper):
+            d[idx, idx] += own.sum(axis=1)
+            d += other
+        return d_lower, d_upper
+
+    def jvp(self, lower: NDArray, upper: NDArray, d_lower: NDArray, d_upper: NDArray
+            ) -> NDArray:
+        """Directional derivative of the flux for changes d_lower, d_upper."""
+        return self.linearize(lower, upper)[0](d_lower, d_upper)
+
+    def linearize(self, lower: NDArray, upper: NDArray
+                  ) -> tuple[Callable[[NDArray, NDArray], NDArray], NDArray, NDArray]:
+        """The exact Jacobian-vector product at (lower, upper) as a function of (d_lower,
+        d_upper), and the coefficients (A_L, A_U) of :meth:`coefficients`."""
+        m, alpha, k = self._state(lower, upper)
+        a_lower, a_upper = self._coefficients(k, lower, upper)
+        e = self._slope_terms(m, alpha, lower, upper)
+
+        def jvp(d_lower: NDArray, d_upper: NDArray) -> NDArray:
+            b_lower, b_upper = self._coefficients(k, d_lower, d_upper)
+            slope = np.einsum("ij...,ij...->i...", e, (d_lower + d_upper)[self.small])
+            return (d_lower * a_lower + d_upper * a_upper + lower * b_lower + upper * b_upper
+                    + slope)
+        return jvp, a_lower, a_upper
+
+    def take(self, index) -> "ConcentrationPairFlux":
+        """The flux on a subset of the faces: ``index`` applies to the face axes."""
+        out = object.__new__(ConcentrationPairFlux)
+        out.__dict__.update(self.__dict__)
+        pick = (slice(None), slice(None)) + index
+        out.m0, out.m1, out.w = self.m0[pick], self.m1[pick], self.w[pick]
         return out
 
 
