@@ -11,7 +11,7 @@ def test_bench_tiny(tmp_path):
     lines = []
     path = tmp_path / "bench.csv"
     rows = bench.run(tiny=True, csv_path=path, echo=lines.append)
-    assert len(rows) == 10
+    assert len(rows) == 14
     text = "\n".join(lines)
     assert "wall s" in text and "exponent of wall time" in text and "fipy 4.0" in text
     with open(path) as fh:
@@ -23,6 +23,10 @@ def test_bench_tiny(tmp_path):
     assert all(r["error"] < 1e-4 for r in rows if r["solver"].startswith("chute steady"))
     heap_row = next(r for r in rows if r["group"] == "heap grid")
     assert 1e-3 < heap_row["error"] < 0.5          # 20 x 6 cells: coarse
+    # the species rows solve four species beside four size classes, timed against them
+    species = [r for r in rows if r["group"] == "species cost"]
+    assert [r["n"] for r in species] == [4] * 4
+    assert [("speedup" in r) for r in species] == [False, True, False, True]
 
 
 def test_exponent_fit():
@@ -42,7 +46,7 @@ def test_targets_are_reported_met_or_missed():
 def test_closure_rows_time_the_state_dependent_closure_beside_the_constant_one():
     rows = bench.closure_rows((50, 10), (20, 6), 1.0)
     measured = [fn(*args, **kwargs) for fn, args, kwargs in rows]
-    bench.compare_closures(measured)
+    bench.compare_pairs(measured)
     assert [r["solver"] for r in measured] == [
         "heap steady 50x10, paper closure", "heap steady 50x10, B(I) of the study",
         "heap transient 1 s 20x6, paper closure", "heap transient 1 s 20x6, B(I) of the study"]

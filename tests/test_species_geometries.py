@@ -199,12 +199,25 @@ def test_chute_refuses_what_does_not_apply_to_species(kwargs, message):
             ChuteProblem(chute_pair(0.5), **kwargs)
 
 
-def test_fipy_engine_refuses_species_before_any_work():
-    with pytest.raises(ValueError, match="engine='fipy' takes size classes only"):
-        transient(ChuteProblem(chute_pair(0.5), Gamma=5.0, cells=16), t_end=0.1,
-                  engine="fipy")
-    with pytest.raises(ValueError, match="engine='fipy' takes size classes only"):
-        solve_layer_transient(HeapProblem(pair(0.5), **HEAP), 0.1, engine="fipy")
+@pytest.mark.fipy
+def test_fipy_engine_solves_the_numpy_engines_equations_for_species():
+    """The same discretisation on FiPy's terms (the Newton linearisation of a flux with a
+    cubic part: J(c*) - dJ(c*) c* as the explicit source)."""
+    p = ChuteProblem(chute_pair(0.7), Gamma=10.0, cells=64)
+    ours = transient(p, t_end=0.5, engine="fipy", progress=False)
+    np.testing.assert_allclose(ours.phi, transient(p, t_end=0.5, progress=False).phi,
+                               atol=5e-11)                                # 4.8e-12
+    assert ours.diagnostics["mass_error"] < 1e-12                         # 1.4e-14
+
+
+@pytest.mark.fipy
+@pytest.mark.slow
+def test_fipy_engine_heap_of_species_matches_numpy():
+    mix = SpeciesMixture([1e-3, 1.5e-3, 1.5e-3], [2500.0, 2500.0, 6000.0], [0.4, 0.3, 0.3])
+    p = HeapProblem(mix, L=0.4, delta=0.012, q=8e-4, D=2e-6, nx=30, nz=12)
+    ours = solve_layer_transient(p, 2.0, engine="fipy", progress=False)
+    np.testing.assert_allclose(ours.phi, solve_layer_transient(p, 2.0, progress=False).phi,
+                               atol=1e-9)                                 # 8.1e-11
 
 
 def test_heap_refuses_a_segregation_closure_for_species():

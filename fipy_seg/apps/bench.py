@@ -29,6 +29,10 @@ Rows, by group:
   state-dependent closures (:data:`CLOSURE`, ``TabulatedB`` and ``ShearDiffusion``) next to
   the same run with the paper's constant B and D (``speedup`` of the closure's row: the
   constant run's wall time over its own; the target: within 2x, speedup >= 0.5).
+* ``species cost``: the same two runs for four species of four densities (Duan et al.'s
+  S(c), :data:`SPECIES_DENSITIES`) beside four size classes of the same diameters
+  (``speedup``: the size classes' wall time over the species'; the target: within 1.2x,
+  speedup >= 1/1.2).
 
 The fitted exponents are least-squares slopes of log time (or time per step) against log n
 and log cells. Timings are wall clock on this machine; compare ratios across machines. The
@@ -75,6 +79,17 @@ CLOSURE_SIZES = ((200, 40), (100, 20), 2.0)
 the transient's grid and its seconds of flow."""
 
 
+SPECIES = "species of 4 densities"
+SIZE_ONLY = "size classes"
+SPECIES_DIAMETERS = (1.0e-3, 1.25e-3, 1.5e-3, 1.75e-3)
+"""The ``species cost`` mixture's diameters [m] (equal volume fractions)."""
+SPECIES_DENSITIES = (2500.0, 3000.0, 3500.0, 4000.0)
+"""Their densities [kg/m^3]: heavier with size, so every pair lies inside Duan et al.'s
+fitted ranges (size ratio <= 1.75, density ratio <= 1.6)."""
+SPECIES_SIZES = ((200, 40), (100, 20), 5.0)
+"""The ``species cost`` runs of a full benchmark, as :data:`CLOSURE_SIZES`."""
+
+
 def closure_runs(steady: tuple[int, int], transient: tuple[int, int], t_end: float
                  ) -> tuple[str, str]:
     """The labels of the ``closure cost`` runs (:func:`closure_rows`), before the closure's
@@ -93,6 +108,8 @@ TARGETS = (
     (SWITCH_LABEL, "wall_s", "<=", 10.0),
     ("chute steady, 50 classes", "speedup", ">=", 20.0),
     *((f"{run}, {CLOSURE}", "speedup", ">=", 0.5) for run in closure_runs(*CLOSURE_SIZES)),
+    *((f"{run}, {SPECIES}", "speedup", ">=", 1 / 1.2)
+      for run in closure_runs(*SPECIES_SIZES)),
 )
 """(row label, column, sense, bound) checked at the end of a full run."""
 
@@ -104,6 +121,21 @@ def _chute_classes(n: int):
 def _heap_classes(n: int):
     c = bin_distribution(distribution("lognormal", sigma=0.3, median=2e-3), n, 1e-3, 4e-3)
     return c.diameters, c.fractions
+
+
+def _layer_mixture(n: int, densities: Sequence[float] | None) -> tuple[Any, Any]:
+    """(diameters, fractions) of a layer row: the figure-1 mixture for 3 classes, else
+    log-normal bins; with ``densities``, the :data:`SPECIES_DIAMETERS` as a SpeciesMixture of
+    them (fractions None), or as size classes for ``densities=()``."""
+    from fipy_seg.physics.species import SpeciesMixture
+
+    if densities is not None:
+        d, f = np.array(SPECIES_DIAMETERS), np.full(len(SPECIES_DIAMETERS),
+                                                    1 / len(SPECIES_DIAMETERS))
+        return (d, f) if len(densities) == 0 else (SpeciesMixture(d, densities, f), None)
+    if n == 3:
+        return np.array(FIGURE1_MIXTURE["diameters"]), np.array(FIGURE1_MIXTURE["feed_fractions"])
+    return _heap_classes(n)
 
 
 def _timed(fn: Callable[[], object], repeat: int = 1) -> tuple[object, float]:
@@ -178,13 +210,13 @@ def _closures(args: dict[str, float], closure: str | None) -> dict[str, Any]:
 
 def heap_row(group: str, n: int, nx: int, nz: int, method: str = "auto",
              label: str = "", reference: bool = False, repeat: int = 1,
-             closure: str | None = None, grading: str = "auto") -> dict:
+             closure: str | None = None, grading: str = "auto",
+             densities: Sequence[float] | None = None) -> dict:
     """The steady heap on its ``grading``; ``closure``: with that recorded closure
-    (:func:`_closures`)."""
+    (:func:`_closures`); ``densities``: the mixture of :func:`_layer_mixture`."""
     from fipy_seg.geometries import heap
 
-    d, f = (np.array(FIGURE1_MIXTURE["diameters"]), np.array(FIGURE1_MIXTURE["feed_fractions"])
-            ) if n == 3 else _heap_classes(n)
+    d, f = _layer_mixture(n, densities)
     args = _closures(FIGURE1_HEAP, closure)
     res, wall = _timed(lambda: heap.solve_steady(d, f, **args, nx=nx, nz=nz, grading=grading,
                                                  method=method),
@@ -194,8 +226,8 @@ def heap_row(group: str, n: int, nx: int, nz: int, method: str = "auto",
         ref = heap.solve_steady(d, f, **args, **split_grid(res, 4), method=method)
         error = float(np.abs(res.deposit - restrict(ref, 4)).max())
     return dict(group=group, solver=label or f"heap steady ({res.parameters['column_solver']})",
-                n=n, cells=res.phi[0].size, setting=_setting(res), wall_s=wall, steps="",
-                iterations=res.diagnostics["newton_iterations"], error=error)
+                n=res.classes.n, cells=res.phi[0].size, setting=_setting(res), wall_s=wall,
+                steps="", iterations=res.diagnostics["newton_iterations"], error=error)
 
 
 def _setting(result, t_end: float | None = None) -> str:
@@ -206,15 +238,16 @@ def _setting(result, t_end: float | None = None) -> str:
 def layer_transient_row(group: str, geometry: str, n: int, nx: int, nz: int, t_end: float,
                         label: str = "", engine: str = "numpy",
                         switch: float | None = None, closure: str | None = None,
-                        grading: str = "auto") -> dict:
+                        grading: str = "auto", densities: Sequence[float] | None = None
+                        ) -> dict:
     """A transient from the feed everywhere; ``switch``: at that time the feed switches to
     the fractions in reverse order (a breakpoint), and the error is measured against the
     steady solve of that second feed; ``closure``: with that recorded closure
-    (:func:`_closures`); ``grading``: the grid's."""
+    (:func:`_closures`); ``grading``: the grid's; ``densities``: the mixture of
+    :func:`_layer_mixture`."""
     from fipy_seg.geometries import cone, heap
 
-    d, f = (np.array(FIGURE1_MIXTURE["diameters"]), np.array(FIGURE1_MIXTURE["feed_fractions"])
-            ) if n == 3 else _heap_classes(n)
+    d, f = _layer_mixture(n, densities)
     if geometry == "heap":
         module, args, grid = heap, FIGURE1_HEAP, dict(nx=nx, nz=nz, grading=grading)
     else:
@@ -228,36 +261,51 @@ def layer_transient_row(group: str, geometry: str, n: int, nx: int, nz: int, t_e
                                                       engine=engine, progress=False, **times))
     steady = module.solve_steady(d, last, **args, **grid)
     dd = res.diagnostics
-    return dict(group=group, solver=label or f"{geometry} transient ({engine})", n=n,
+    return dict(group=group, solver=label or f"{geometry} transient ({engine})", n=res.classes.n,
                 cells=res.phi[0].size, setting=_setting(res, t_end), wall_s=wall,
                 steps=dd["steps"], iterations=dd.get("stage_solves", dd.get("sweeps", 0)),
                 error=float(np.abs(res.deposit - steady.deposit).max()))
 
 
-def closure_rows(steady: tuple[int, int], transient: tuple[int, int], t_end: float
-                 ) -> list[tuple[Callable, tuple, dict]]:
-    """The ``closure cost`` rows: the heap steady on the ``steady`` grid (nx, nz, best of
-    three) and a transient of ``t_end`` seconds on the ``transient`` grid, each with the
-    paper's closure and then with :data:`CLOSURE`, labelled ``run, closure`` (the runs of
-    :data:`CLOSURE_SIZES` at the full size). Uniform grids: the default grading refines the
-    inlet by each closure's own sublayer, so that the two would not solve on the same cells."""
-    runs = ((heap_row, ("closure cost", 3, *steady), {"repeat": 3}),
-            (layer_transient_row, ("closure cost", "heap", 3, *transient, t_end), {}))
-    return [(fn, args, {**options, "label": f"{run}, {name}", "closure": closure,
+PAIRS = {"closure cost": ((PAPER_CLOSURE, {"closure": None}), (CLOSURE, {"closure": CLOSURE})),
+         "species cost": ((SIZE_ONLY, {"densities": ()}),
+                          (SPECIES, {"densities": SPECIES_DENSITIES}))}
+"""Groups of runs timed twice, (name, keywords) of the reference and of the variant timed
+against it."""
+
+
+def paired_rows(group: str, steady: tuple[int, int], transient: tuple[int, int],
+                t_end: float) -> list[tuple[Callable, tuple, dict]]:
+    """The rows of a group of :data:`PAIRS`: the heap steady on the ``steady`` grid (nx,
+    nz, best of three) and a transient of ``t_end`` seconds on the ``transient`` grid, each
+    with the reference's keywords and then the variant's, labelled ``run, name``. Uniform
+    grids: the default grading refines the inlet by each closure's own sublayer, so that
+    the two would not solve on the same cells."""
+    runs = ((heap_row, (group, 3, *steady), {"repeat": 3}),
+            (layer_transient_row, (group, "heap", 3, *transient, t_end), {}))
+    return [(fn, args, {**options, **keywords, "label": f"{run}, {name}",
                         "grading": "uniform"})
             for run, (fn, args, options) in zip(closure_runs(steady, transient, t_end), runs)
-            for name, closure in ((PAPER_CLOSURE, None), (CLOSURE, CLOSURE))]
+            for name, keywords in PAIRS[group]]
 
 
-def compare_closures(rows: list[dict]) -> None:
-    """Give each :data:`CLOSURE` row of the ``closure cost`` group the wall time of its run
-    with the paper's closure over its own, as ``speedup``."""
-    walls = {r["solver"]: r["wall_s"] for r in rows if r["group"] == "closure cost"}
-    suffix = f", {CLOSURE}"
-    for r in rows:
-        if r["group"] == "closure cost" and r["solver"].endswith(suffix):
-            run = r["solver"].removesuffix(suffix)
-            r["speedup"] = walls[f"{run}, {PAPER_CLOSURE}"] / r["wall_s"]
+def closure_rows(steady: tuple[int, int], transient: tuple[int, int], t_end: float
+                 ) -> list[tuple[Callable, tuple, dict]]:
+    """The ``closure cost`` rows (:func:`paired_rows`): the paper's closure, then
+    :data:`CLOSURE` (the runs of :data:`CLOSURE_SIZES` at the full size)."""
+    return paired_rows("closure cost", steady, transient, t_end)
+
+
+def compare_pairs(rows: list[dict]) -> None:
+    """Give each variant row of a group of :data:`PAIRS` the wall time of its run with the
+    reference over its own, as ``speedup``."""
+    for group, ((reference, _), (variant, _)) in PAIRS.items():
+        walls = {r["solver"]: r["wall_s"] for r in rows if r["group"] == group}
+        suffix = f", {variant}"
+        for r in rows:
+            if r["group"] == group and r["solver"].endswith(suffix):
+                run = r["solver"].removesuffix(suffix)
+                r["speedup"] = walls[f"{run}, {reference}"] / r["wall_s"]
 
 
 def plan(tiny: bool, fipy: bool) -> list[tuple[Callable, tuple, dict]]:
@@ -269,7 +317,8 @@ def plan(tiny: bool, fipy: bool) -> list[tuple[Callable, tuple, dict]]:
                 (heap_row, ("heap grid", 3, 20, 6), {"reference": True}),
                 (heap_row, ("heap classes", 6, 20, 6, "krylov"), {}),
                 (layer_transient_row, ("heap transient", "heap", 3, 20, 6, 5.0), {}),
-                *closure_rows((50, 10), (20, 6), 1.0)]
+                *closure_rows((50, 10), (20, 6), 1.0),
+                *paired_rows("species cost", (50, 10), (20, 6), 1.0)]
     rows: list[tuple[Callable, tuple, dict]] = []
     for method in ("direct", "krylov"):
         rows += [(chute_row, ("chute classes", n, 200, method), {}) for n in (3, 10, 30, 100)]
@@ -303,6 +352,7 @@ def plan(tiny: bool, fipy: bool) -> list[tuple[Callable, tuple, dict]]:
     rows += [(layer_transient_row, ("step cost cells", "heap", 3, nx, nz, 5.0), {})
              for nx, nz in ((50, 10), (100, 20), (200, 40))]
     rows += closure_rows(*CLOSURE_SIZES)
+    rows += paired_rows("species cost", *SPECIES_SIZES)
     if fipy:
         rows += [(layer_transient_row, ("fipy", geometry, 3, 100, 20, 0.5), {"engine": engine})
                  for geometry in ("heap", "cone") for engine in ("fipy", "numpy")]
@@ -379,7 +429,7 @@ def run(tiny: bool = False, fipy: bool = True, csv_path: str | Path | None = Non
             row = fn(*args, **kwargs)
             rows.append(row)
             echo(format_table([row]).splitlines()[-1])
-    compare_closures(rows)
+    compare_pairs(rows)
     echo("")
     echo(format_table(rows))
     for name, value in fitted_exponents(rows).items():

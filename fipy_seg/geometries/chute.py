@@ -291,9 +291,6 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
     unit, name = ("u_s delta^2/D", "x_end") if marching else ("delta^2/D", "t_end")
     t_end, steady_tol = check_run_length(t_end, steady_tol, unit, name)
     check.choice("engine", engine, ENGINES)
-    if engine == "fipy" and problem.species is not None:
-        raise ValueError("engine='fipy' takes size classes only; a SpeciesMixture (S "
-                         "depending on the concentrations) is solved by engine='numpy'")
     settings = march_settings(settings, engine=engine, **options)
     p, n = problem, problem.classes.n
     weight = p.weight()

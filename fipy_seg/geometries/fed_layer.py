@@ -655,9 +655,6 @@ def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = N
     of the nominal feed (rate 1)."""
     t_end, steady_tol = check_run_length(t_end, steady_tol, "s")
     check.choice("engine", engine, ENGINES)
-    if engine == "fipy" and problem.species is not None:
-        raise ValueError("engine='fipy' takes size classes only; a SpeciesMixture (S "
-                         "depending on the concentrations) is solved by engine='numpy'")
     settings = march_settings(settings, engine=engine, **options)
     g, n = problem.geometry, problem.classes.n
     y0 = problem.initial_state(initial)

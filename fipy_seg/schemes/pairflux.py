@@ -28,7 +28,7 @@ Plain numpy: this module never imports FiPy.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -212,7 +212,9 @@ def pair_flux(s: NDArray | ConcentrationLaw, shear: NDArray, spacing: NDArray,
     concentrations (:class:`ConcentrationPairFlux`); arguments as for :class:`PairFlux`."""
     if isinstance(s, np.ndarray):
         return PairFlux(s, shear, spacing, diffusivity, fitted=fitted, weight=weight)
-    return ConcentrationPairFlux(s, shear, spacing, diffusivity, fitted=fitted, weight=weight)
+    if weight is not None:
+        return SharedWeightConcentrationFlux(s, shear, weight)
+    return ConcentrationPairFlux(s, shear, spacing, diffusivity, fitted=fitted)
 
 
 class ConcentrationPairFlux:
@@ -259,16 +261,35 @@ class ConcentrationPairFlux:
                                        / np.asarray(diffusivity, float)))
         else:
             w = np.ones_like(self.m0)
-        self.w = w
+        self._weights(w)
         # which pairs' concentration is each pair's smaller species: [i, j] -> small[i, j]
         self._own = self.small == np.arange(self.n)[:, None]           # small is i itself
 
-    def _state(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        """(m, alpha, (k1, k2, k3)) on the faces for concentrations (lower, upper)."""
+    def _weights(self, w: NDArray) -> None:
+        """The weights and the products of them that the coefficients take (alpha (1 -
+        alpha) = w (1 - w) whichever member rises)."""
+        self.w, self._w1 = w, 1.0 - w
+        self._w_w1, self._w2, self._w12 = w * (1.0 - w), w**2, (1.0 - w) ** 2
+        self._last: dict[str, Any] | None = None
+
+    def _state(self, lower: NDArray, upper: NDArray) -> dict[str, Any]:
+        """On the faces for concentrations (lower, upper): where m = gammadot_f S_ij,f > 0,
+        the pair products (k1, k2, k3), the coefficients (A_L, A_U), and (made on first
+        use) the slope terms. The last state is kept: a Newton step asks for it twice
+        (residual, then Jacobian)."""
+        last = self._last
+        if (last is not None and np.array_equal(last["lower"], lower)
+                and np.array_equal(last["upper"], upper)):
+            return last
         mean_small = 0.5 * (lower + upper)[self.small]                  # (n, n, F)
         m = self.m0 + self.m1 * mean_small
-        alpha = np.where(m > 0, self.w, 1.0 - self.w)
-        return m, alpha, (m * alpha * (1.0 - alpha), m * alpha**2, m * (1.0 - alpha) ** 2)
+        rising = m > 0
+        k = (m * self._w_w1, m * np.where(rising, self._w2, self._w12),
+             m * np.where(rising, self._w12, self._w2))
+        state = {"lower": lower.copy(), "upper": upper.copy(), "rising": rising, "k": k,
+                 "a": self._coefficients(k, lower, upper), "e": None}
+        self._last = state
+        return state
 
     @staticmethod
     def _coefficients(k: tuple[NDArray, NDArray, NDArray], lower: NDArray, upper: NDArray
@@ -283,42 +304,52 @@ class ConcentrationPairFlux:
     def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
         """(A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i, S at (lower,
         upper) (for a Picard step or a preconditioner: A depends on c_i through S)."""
-        return self._coefficients(self._state(lower, upper)[2], lower, upper)
+        return self._state(lower, upper)["a"]
 
     def flux(self, lower: NDArray, upper: NDArray) -> NDArray:
         """Percolation flux J_i through each face, shape (n, F), positive upwards."""
         a_lower, a_upper = self.coefficients(lower, upper)
         return lower * a_lower + upper * a_upper
 
-    def _slope_terms(self, m: NDArray, alpha: NDArray, lower: NDArray, upper: NDArray
-                     ) -> NDArray:
+    def _slope_terms(self, state: dict[str, Any]) -> NDArray:
         """E_ij = dG_ij / dc_small(ij) on either side of the face, (n, n, F): half of
         gammadot s1_ij times the pair's product P_ij(alpha)."""
-        one = 1.0 - alpha
-        rising = alpha * lower[:, None] + one * upper[:, None]           # member i
-        other = one * lower[None, :] + alpha * upper[None, :]            # member j
-        return 0.5 * self.m1 * rising * other
+        if state["e"] is None:
+            lower, upper = state["lower"], state["upper"]
+            alpha = np.where(state["rising"], self.w, self._w1)
+            one = 1.0 - alpha
+            rising = alpha * lower[:, None] + one * upper[:, None]       # member i
+            other = one * lower[None, :] + alpha * upper[None, :]        # member j
+            state["e"] = 0.5 * self.m1 * rising * other
+        return state["e"]
 
     def jacobian(self, lower: NDArray, upper: NDArray,
                  coefficients: tuple[NDArray, NDArray] | None = None
                  ) -> tuple[NDArray, NDArray]:
         """Exact dJ_i/d lower_j and dJ_i/d upper_j, each shape (n, n, F) (``coefficients``
         is accepted for :class:`PairFlux`'s signature; they are recomputed with S)."""
-        m, alpha, k = self._state(lower, upper)
-        a_lower, a_upper = self._coefficients(k, lower, upper)
-        k1, k2, k3 = k
+        state = self._state(lower, upper)
+        k1, k2, k3 = state["k"]
         d_lower = lower[:, None] * k1 + upper[:, None] * k3
         d_upper = lower[:, None] * k2 + upper[:, None] * k1
+        self._add_diagonal_and_slope(state, d_lower, d_upper)
+        return d_lower, d_upper
+
+    def _add_diagonal_and_slope(self, state: dict[str, Any], d_lower: NDArray,
+                                d_upper: NDArray) -> None:
+        """To the pair products' derivatives (n, n, F), add each class's own coefficients
+        on the diagonal and the slope terms E_ij in column small(ij) (the diagonal where
+        that is i, else column j), on both sides of the face."""
         idx = np.arange(self.n)
+        a_lower, a_upper = state["a"]
         d_lower[idx, idx] += a_lower
         d_upper[idx, idx] += a_upper
-        e = self._slope_terms(m, alpha, lower, upper)
+        e = self._slope_terms(state)
         own = np.where(self._own.reshape(self._own.shape + (1,) * (e.ndim - 2)), e, 0.0)
-        other = e - own
-        for d in (d_lower, d_upper):
-            d[idx, idx] += own.sum(axis=1)
-            d += other
-        return d_lower, d_upper
+        extra = e - own
+        extra[idx, idx] += own.sum(axis=1)
+        d_lower += extra
+        d_upper += extra
 
     def jvp(self, lower: NDArray, upper: NDArray, d_lower: NDArray, d_upper: NDArray
             ) -> NDArray:
@@ -329,13 +360,14 @@ class ConcentrationPairFlux:
                   ) -> tuple[Callable[[NDArray, NDArray], NDArray], NDArray, NDArray]:
         """The exact Jacobian-vector product at (lower, upper) as a function of (d_lower,
         d_upper), and the coefficients (A_L, A_U) of :meth:`coefficients`."""
-        m, alpha, k = self._state(lower, upper)
-        a_lower, a_upper = self._coefficients(k, lower, upper)
-        e = self._slope_terms(m, alpha, lower, upper)
+        state = self._state(lower, upper)
+        a_lower, a_upper = state["a"]
+        lower, upper, k = state["lower"], state["upper"], state["k"]
 
         def jvp(d_lower: NDArray, d_upper: NDArray) -> NDArray:
             b_lower, b_upper = self._coefficients(k, d_lower, d_upper)
-            slope = np.einsum("ij...,ij...->i...", e, (d_lower + d_upper)[self.small])
+            slope = np.einsum("ij...,ij...->i...", self._slope_terms(state),
+                              (d_lower + d_upper)[self.small])
             return (d_lower * a_lower + d_upper * a_upper + lower * b_lower + upper * b_upper
                     + slope)
         return jvp, a_lower, a_upper
@@ -345,7 +377,103 @@ class ConcentrationPairFlux:
         out = object.__new__(ConcentrationPairFlux)
         out.__dict__.update(self.__dict__)
         pick = (slice(None), slice(None)) + index
-        out.m0, out.m1, out.w = self.m0[pick], self.m1[pick], self.w[pick]
+        out.m0, out.m1 = self.m0[pick], self.m1[pick]
+        out._weights(self.w[pick])
+        return out
+
+
+class SharedWeightConcentrationFlux(ConcentrationPairFlux):
+    """:class:`ConcentrationPairFlux` with one weight w_f per face shared by every pair
+    (:func:`shared_weight` of the largest S over 0 <= c <= 1): the same fluxes, with
+    the rising and sinking members' face values shared by every pair,
+
+        p = w c_L + (1 - w) c_U,   q = (1 - w) c_L + w c_U,
+        J_i = p_i X_i + q_i Y_i,   X_i = sum_j m+_ij q_j,   Y_i = sum_j m-_ij p_j,
+
+    so that no product of the weights with S is formed per pair (two matrix-vector
+    products per face, as :class:`PairFlux` takes four).
+
+    Parameters
+    ----------
+    law : ConcentrationLaw
+    shear : ndarray, face shape
+        As for :class:`PairFlux`.
+    weight : ndarray, face shape
+        The weight of each face.
+    """
+
+    def __init__(self, law: ConcentrationLaw, shear: NDArray, weight: NDArray) -> None:
+        s0, s1 = (np.asarray(x, float) for x in law.s_parts)
+        shear = np.asarray(shear, dtype=float)
+        trailing = (1,) * shear.ndim
+        self.n = s0.shape[0]
+        self.small = np.asarray(law.small)
+        self.m0 = s0.reshape(s0.shape + trailing) * shear
+        self.m1 = s1.reshape(s1.shape + trailing) * shear
+        self._own = self.small == np.arange(self.n)[:, None]
+        self._weights(np.broadcast_to(np.asarray(weight, float), shear.shape))
+
+    def _weights(self, w: NDArray) -> None:
+        self.w, self._w1 = w, 1.0 - w
+        self._last: dict[str, Any] | None = None
+
+    def _state(self, lower: NDArray, upper: NDArray) -> dict[str, Any]:
+        last = self._last
+        if (last is not None and np.array_equal(last["lower"], lower)
+                and np.array_equal(last["upper"], upper)):
+            return last
+        m = self.m0 + self.m1 * (0.5 * (lower + upper)[self.small])
+        up = np.maximum(m, 0.0)
+        down = m - up
+        w, w1 = self.w, self._w1
+        p, q = w * lower + w1 * upper, w1 * lower + w * upper
+        x = np.einsum("ij...,j...->i...", up, q)
+        y = np.einsum("ij...,j...->i...", down, p)
+        state = {"lower": lower.copy(), "upper": upper.copy(), "rising": m > 0, "up": up,
+                 "down": down, "p": p, "q": q, "x": x, "y": y,
+                 "a": (w * x + w1 * y, w1 * x + w * y), "e": None}
+        self._last = state
+        return state
+
+    def _slope_terms(self, state: dict[str, Any]) -> NDArray:
+        if state["e"] is None:
+            pq = state["p"][:, None] * state["q"][None, :]               # p_i q_j
+            state["e"] = 0.5 * self.m1 * np.where(state["rising"], pq, pq.swapaxes(0, 1))
+        return state["e"]
+
+    def jacobian(self, lower: NDArray, upper: NDArray,
+                 coefficients: tuple[NDArray, NDArray] | None = None
+                 ) -> tuple[NDArray, NDArray]:
+        """Exact dJ_i/d lower_j and dJ_i/d upper_j, each shape (n, n, F)."""
+        state = self._state(lower, upper)
+        w, w1 = self.w, self._w1
+        p_up = state["p"][:, None] * state["up"]                          # p_i m+_ij
+        q_down = state["q"][:, None] * state["down"]                      # q_i m-_ij
+        d_lower, d_upper = w1 * p_up + w * q_down, w * p_up + w1 * q_down
+        self._add_diagonal_and_slope(state, d_lower, d_upper)
+        return d_lower, d_upper
+
+    def linearize(self, lower: NDArray, upper: NDArray
+                  ) -> tuple[Callable[[NDArray, NDArray], NDArray], NDArray, NDArray]:
+        state = self._state(lower, upper)
+        w, w1 = self.w, self._w1
+        p, q, x, y = state["p"], state["q"], state["x"], state["y"]
+
+        def jvp(d_lower: NDArray, d_upper: NDArray) -> NDArray:
+            dp, dq = w * d_lower + w1 * d_upper, w1 * d_lower + w * d_upper
+            return (dp * x + dq * y + p * np.einsum("ij...,j...->i...", state["up"], dq)
+                    + q * np.einsum("ij...,j...->i...", state["down"], dp)
+                    + np.einsum("ij...,ij...->i...", self._slope_terms(state),
+                                (d_lower + d_upper)[self.small]))
+        return jvp, *state["a"]
+
+    def take(self, index) -> "SharedWeightConcentrationFlux":
+        out = object.__new__(SharedWeightConcentrationFlux)
+        out.__dict__.update(self.__dict__)
+        pick = (slice(None), slice(None)) + index
+        # contiguous: a column's products run several times faster than on strided views
+        out.m0, out.m1 = np.ascontiguousarray(self.m0[pick]), np.ascontiguousarray(self.m1[pick])
+        out._weights(np.ascontiguousarray(self.w[index]))
         return out
 
 

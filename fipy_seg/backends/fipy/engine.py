@@ -33,6 +33,7 @@ from fipy_seg.linalg.newton import ConvergenceError
 from fipy_seg.physics.kinematics import ChuteProfile
 from fipy_seg.physics.sizes import SizeClasses
 from fipy_seg.schemes.flowing_layer import FaceClosures, LayerFluxes
+from fipy_seg.schemes.pairflux import ConcentrationLaw, s_bound
 from fipy_seg.stepping.trbdf2 import StageCounts
 
 
@@ -115,8 +116,8 @@ class FipyStages:
                            ranks=self.problem.ranks, solver_suite=solver_suite())
 
 
-def chute_stages(classes: SizeClasses, s: NDArray, profile: ChuteProfile, Gamma: float,
-                 cells: int, weight: NDArray, fitted: bool, shared: bool, tol: float,
+def chute_stages(classes: SizeClasses, s: NDArray | ConcentrationLaw, profile: ChuteProfile,
+                 Gamma: float, cells: int, weight: NDArray, fitted: bool, shared: bool, tol: float,
                  max_sweeps: int) -> FipyStages:
     """The chute (z/delta in [-1, 0], ``cells`` equal cells, D = 1) on a FiPy Grid1D, with
     transient coefficient ``weight`` (1 in time; u(z) down the chute)."""
@@ -202,7 +203,8 @@ class LayerMesh:
         return np.outer(feed, inflow)
 
 
-def layer_stages(edges: NDArray, z_edges: NDArray, cylindrical: bool, s: NDArray,
+def layer_stages(edges: NDArray, z_edges: NDArray, cylindrical: bool,
+                 s: NDArray | ConcentrationLaw,
                  fluxes: Callable[[float], LayerFluxes],
                  closures: Callable[[float], FaceClosures], feed: Callable[[float], NDArray],
                  fitted: bool, along: str, tol: float, max_sweeps: int,
@@ -212,7 +214,7 @@ def layer_stages(edges: NDArray, z_edges: NDArray, cylindrical: bool, s: NDArray
     arrays (the flow; D and the segregation factor b on the z faces, S_f = b_f s) and the
     feed composition at time t (the same functions the numpy engine uses)."""
     lm = LayerMesh(edges, z_edges, cylindrical)
-    n, nz, nx = s.shape[0], z_edges.size - 1, edges.size - 1
+    n, nz, nx = len(s_bound(s)), z_edges.size - 1, edges.size - 1
     f0, k0, c0 = fluxes(0.0), closures(0.0), feed(0.0)
     problem = SegregationProblem(lm.mesh, s, np.repeat(c0[:, None], nz * nx, axis=1),
                                  lm.z_faces(k0.percolation_shear(f0)),

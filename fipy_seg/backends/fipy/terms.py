@@ -19,14 +19,16 @@ The discretisation is the numpy solvers' own, so both reach the same discrete so
   c_L A_L + c_U A_U + v (alpha c_L + (1 - alpha) c_U) - D (c_U - c_L)/d, which FiPy carries
   exactly as a central-difference convection term with face velocity A_L + A_U + v plus a
   diffusion coefficient D + d (A_L - A_U + v (2 alpha - 1)) / 2. The classes are coupled
-  through the pair flux, which is a homogeneous quadratic in the concentrations, so its
-  Newton linearisation about c* is J(c) ~ (dJ/dc)(c*) c - J(c*). The classes are the
+  through the pair flux, whose Newton linearisation about c* is
+  J(c) ~ (dJ/dc)(c*) c + J(c*) - (dJ/dc)(c*) c* (-J(c*) for a constant S, J then being a
+  homogeneous quadratic; an S linear in c, species of two densities, adds a cubic part,
+  :class:`fipy_seg.schemes.pairflux.ConcentrationPairFlux`). The classes are the
   components of one vector ``CellVariable`` (``elementshape=(n,)``) and the derivative of
   class i's face flux with respect to class j's lower and upper cells (L_ij, U_ij) is the
   (i, j) block of one convection term (face velocity L_ij + U_ij) and one diffusion term
-  (coefficient (L_ij - U_ij) d / 2), with -J(c*) an explicit source: each FiPy sweep is one
-  Newton step of the coupled system, solved as one sparse matrix (a handful of FiPy terms
-  whatever the number of classes);
+  (coefficient (L_ij - U_ij) d / 2), with the constant part an explicit source: each
+  FiPy sweep is one Newton step of the coupled system, solved as one sparse matrix (a
+  handful of FiPy terms whatever the number of classes);
 * on the other faces, upwind convection (carried as central convection plus a diffusion
   |u| d / 2, which is upwinding exactly, so that every term of the system is one of the
   two vector terms) plus a deferred correction to the positive, sum-preserving linear upwind
@@ -59,7 +61,7 @@ from fipy_seg.backends.fipy.compat import (
 )
 from fipy_seg.backends.fipy.suite import fp
 from fipy_seg.schemes.flowing_layer import outflow_faces
-from fipy_seg.schemes.pairflux import PairFlux, shared_weight
+from fipy_seg.schemes.pairflux import pair_flux, s_bound, shared_weight
 
 ALONG_SCHEMES = ("linear", "upwind")
 """Face values along the layer: positive linear upwind extrapolation, or upwinding."""
@@ -118,8 +120,9 @@ class SegregationProblem:
     ----------
     mesh : fipy mesh
         Structured grid; z is the last coordinate.
-    s : ndarray (n, n)
-        S matrix, in the mesh's length unit.
+    s : ndarray (n, n) or ConcentrationLaw
+        S matrix, in the mesh's length unit, or S(c) linear in the concentrations (a
+        species mixture's :class:`~fipy_seg.physics.species.SizeDensityLaw`).
     initial : ndarray (n, cells)
         Initial concentrations over all cells of the mesh, in FiPy's global cell order
         (under MPI each rank takes its own cells from it).
@@ -161,7 +164,7 @@ class SegregationProblem:
         if along not in ALONG_SCHEMES:
             raise ValueError(f"along must be one of {ALONG_SCHEMES}, got {along!r}")
         self.mesh = mesh
-        self.n = n = s.shape[0]
+        self.n = n = len(s_bound(s))
         self.zf = AxisFaces.of(mesh, -1)
         self._s, self._fitted = s, fitted
         self._layer = velocity is not None
@@ -220,12 +223,12 @@ class SegregationProblem:
             self.diffusivity = float(d) if d.ndim == 0 else d[self.zf.ids]
         weight = None
         if self._shared:
-            weight = (shared_weight(float(np.abs(self._s).max()), self._shear, self.zf.distance,
+            weight = (shared_weight(float(s_bound(self._s).max()), self._shear, self.zf.distance,
                                     self.diffusivity, self._normal_z) if self._fitted
                       else np.ones(self.zf.ids.size))
             self._alpha = np.where(self._normal_z >= 0, weight, 1.0 - weight)
-        self.pairs = PairFlux(self._s, self._shear, self.zf.distance, self.diffusivity,
-                              self._fitted, weight=weight)
+        self.pairs = pair_flux(self._s, self._shear, self.zf.distance, self.diffusivity,
+                               self._fitted, weight=weight)
         if update:
             self.update_coefficients()
 
@@ -317,9 +320,12 @@ class SegregationProblem:
             diff[idx, idx, :] += self.diffusivity
         self._conv.setValue(conv)
         self._diff.setValue(diff)
-        # -J(c*) through each z face (positive upwards): a gain of the cell below, a loss of
-        # the cell above, per unit volume
-        carried = self.pairs.flux(lower, upper) * self._areas[zf.ids]
+        # J(c) ~ dJ(c*) c + J(c*) - dJ(c*) c*: the constant part through each z face
+        # (positive upwards) as an explicit loss of the cell below and gain of the cell
+        # above, per unit volume (dJ(c*) c* = 2 J(c*) for a constant S, so -J(c*) there)
+        taken = (np.einsum("ijf,jf->if", d_lower, lower) + np.einsum("ijf,jf->if", d_upper, upper)
+                 - self.pairs.flux(lower, upper))
+        carried = taken * self._areas[zf.ids]
         newton = np.zeros_like(phi)
         np.add.at(newton, (slice(None), zf.lower), carried)
         np.add.at(newton, (slice(None), zf.upper), -carried)
