@@ -1,5 +1,7 @@
 """DEM chutes of mixtures that differ in density as well as size (issue 22, item 4): the
-set-up's per-class densities reach the LIGGGHTS deck and the contact constants."""
+set-up's per-class densities reach the LIGGGHTS deck and the contact constants; the model
+chute of the two species against the recorded runs, with no fitting and with one factor on
+Duan et al.'s coefficients fitted (fipy_seg.dem.species_compare)."""
 
 import json
 import math
@@ -97,6 +99,12 @@ def test_the_size_and_density_records_are_reproduced(folder):
     assert new["predicted"].startswith(PREDICTED[folder.name])
     # the layer separates: 0.18 (size) to 0.37 (line) between the halves
     assert abs(new["large_top_half"] - new["large_bottom_half"]) > 0.1
+    # the model against it: the same numbers from the profiles alone (the recorded summary
+    # was written from the frames; the comparison uses no sub-window block)
+    for entry in ("model_no_fitting", "model_calibrated"):
+        for key in ("Gamma", "D", "shear_rate", "factor", "L1_max", "L1_max_core",
+                    "top_half_max"):
+            assert new[entry][key] == pytest.approx(old[entry][key], rel=1e-9), (entry, key)
 
 
 @pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=[p.name for p in DENSITY_RECORDS])
@@ -123,3 +131,114 @@ def test_the_lithostatic_pressure_weighs_each_class_at_its_own_density(folder):
     ratio = p[mid] / profiles.pressure(setup.bulk_density, setup.angle)[mid]
     assert ratio == pytest.approx({"size": 1.039, "line": 0.806, "density": 0.618}
                                   [folder.name], abs=0.002)
+
+
+# -- the model against the DEM (fipy_seg.dem.species_compare) ------------------------------
+
+def _layer(slabs: int = 200, delta: float = 0.025, D: float = 4e-5,
+           shear: float = 30.0):
+    """A synthetic DEM layer, 2.5 cm deep, a Bagnold-like shear gammadot = 1.5 shear
+    sqrt(-zeta) (mean ``shear`` [1/s]), uniform D [m^2/s], well mixed at 50:50 (Gamma =
+    2e-3 m x 30/s x 0.025 m / 4e-5 m^2/s = 37.5 with d0 = 2 mm)."""
+    from fipy_seg.dem.profiles import Profiles
+
+    dz = delta / slabs
+    z = (np.arange(slabs) + 0.5) * dz
+    gammadot = 1.5 * shear * np.sqrt(1.0 - z / delta)
+    u = 0.01 + np.concatenate([[0.0], np.cumsum(gammadot[:-1] * dz)])
+    return Profiles(z=z, dz=dz, c=np.full((2, slabs), 0.5), phi=np.full(slabs, 0.58), u=u,
+                    gammadot=gammadot, D=np.full(slabs, D), drift=np.zeros((2, slabs)),
+                    w=np.zeros(slabs), bottom=0.0, top=delta, window=(0.0, 1.0), frames=1)
+
+
+def test_scaled_coefficients_scale_S_and_keep_the_no_segregation_concentration():
+    """k on both of Duan's coefficients is k S for every pair and concentration (so the
+    calibration is a factor on Gamma), c_l,eq = 1 + A/B unchanged, the fitted ranges the
+    base's."""
+    from fipy_seg.dem.species_compare import ScaledCoefficients
+    from fipy_seg.physics.species import Duan2021, SizeDensityLaw, no_segregation_concentration
+
+    scaled = ScaledCoefficients(Duan2021(), 2.5)
+    assert (scaled.size_range, scaled.density_range) == ((1.0, 2.0), (1.0, 4.0))
+    c = np.random.default_rng(3).dirichlet([1.0, 1.0], 6).T
+    base = SizeDensityLaw([1.0, 1.5], [1.0, 4.0]).s_matrix(c)
+    np.testing.assert_allclose(SizeDensityLaw([1.0, 1.5], [1.0, 4.0], scaled).s_matrix(c),
+                               2.5 * base, rtol=1e-15, atol=0)
+    assert float(no_segregation_concentration(1.5, 4.0, scaled)) == pytest.approx(
+        float(no_segregation_concentration(1.5, 4.0)), rel=1e-14)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="factor must be a finite number > 0"):
+            ScaledCoefficients(Duan2021(), bad)
+
+
+@pytest.mark.parametrize("diameters, densities", [
+    ((2e-3, 3e-3), (2500.0, 3750.0)),        # size-dominated: the large species rises
+    ((2e-3, 2.4e-3), (2500.0, 10000.0)),     # density-dominated: it sinks
+])
+@pytest.mark.parametrize("factor", [2.0, 0.5])
+def test_calibration_recovers_the_factor_of_a_profile_made_by_the_model(
+        diameters, densities, factor):
+    """Same-model check (not a validation): the "DEM" profile is the model's own with
+    k x Duan's coefficients on a synthetic layer of 200 slabs; the calibration finds k to
+    1e-3 (measured 3e-5: the minimiser's tolerance in ln k is 1e-4, the rest the slabs'
+    sampling of the model's fractions) with an L1 max below 1e-4 (measured 1.4e-5)."""
+    import dataclasses
+
+    from fipy_seg.dem.species_compare import ScaledCoefficients, calibrate, model_on_slabs
+    from fipy_seg.physics.species import Duan2021
+
+    a, rho = np.array(diameters), np.array(densities)
+    layer = _layer()
+    made = model_on_slabs(layer, a, rho, ScaledCoefficients(Duan2021(), factor))
+    dem = dataclasses.replace(layer, c=made)
+    assert abs(made[1, -1] - made[1, 0]) > 0.2         # the layer separates (0.23-0.9)
+    cal = calibrate(dem, a, rho)
+    assert cal.factor == pytest.approx(factor, rel=1e-3)
+    assert cal.L1_max < 1e-4
+    assert not cal.at_bound
+
+
+RECORDED_L1 = {"size": (0.985, 0.382, 0.138), "line": (1.019, 0.994, 0.05),
+               "density": (0.549, 0.496, 0.441)}
+"""(L1 max with no fitting, calibrated, fitted k) of each recorded regime
+(validation/dem/density/*/summary.json, docs/density.md): on the line the model with
+Duan's coefficients predicts no segregation where the DEM's heavy large grains sink, and
+the calibration can only weaken the model's segregation (k at its lower bound 0.05)."""
+
+
+@pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=[p.name for p in DENSITY_RECORDS])
+def test_the_recorded_summaries_hold_the_model_comparison(folder):
+    sd = json.loads((folder / "summary.json").read_text())["size_and_density"]
+    assert "model" not in sd                                   # no "not compared" string
+    plain, fitted = sd["model_no_fitting"], sd["model_calibrated"]
+    for entry in (plain, fitted):
+        assert math.isfinite(entry["L1_max"]) and 0 <= entry["L1_max"] <= 2
+        assert entry["d0"] == min(json.loads((folder / "run" / "setup.json").read_text())
+                                  ["setup"]["diameters"])
+    assert fitted["L1_max"] <= plain["L1_max"]
+    assert plain["factor"] == 1.0 and fitted["factor_bounds"] == [0.05, 20.0]
+    expected = RECORDED_L1[folder.name]
+    assert (plain["L1_max"], fitted["L1_max"], fitted["factor"]) == pytest.approx(
+        expected, abs=1e-3)
+    assert fitted["factor_at_bound"] == (folder.name == "line")
+
+
+def test_the_species_figure_is_written(tmp_path):
+    """The record's figure from its profiles: four panels, the large species last."""
+    from fipy_seg.dem.figures import species_figure
+    from fipy_seg.dem.pipeline import species_comparison
+    from fipy_seg.dem.profiles import Profiles
+
+    folder = ROOT / "validation" / "dem" / "density" / "density"
+    setup = ChuteSetup.from_dict(json.loads((folder / "run" / "setup.json").read_text())
+                                 ["setup"])
+    with np.load(folder / "profiles.npz") as data:
+        profiles = Profiles.from_arrays(data)
+    entries, models = species_comparison(setup, profiles)
+    assert list(models) == ["no fitting (Duan et al. 2021)", "calibrated (k = 0.441 x Duan)"]
+    assert all(m.shape == (2, int(profiles.inside.sum())) for m in models.values())
+    sd = entries["size_and_density"]
+    species_figure(profiles, setup.classes.diameters, setup.class_densities, models,
+                   sd["large_species"], tmp_path / "compare.png",
+                   sd["no_segregation_concentration"], "density")
+    assert (tmp_path / "compare.png").stat().st_size > 10_000

@@ -1,5 +1,6 @@
-"""The DEM figures: the paper's figure 3 for a DEM run with the calibration, and the
-closures measured depth by depth with their cross table (:func:`closures_figure`).
+"""The DEM figures: the paper's figure 3 for a DEM run with the calibration, the closures
+measured depth by depth with their cross table (:func:`closures_figure`), and a two-species
+(size and density) run against the species model (:func:`species_figure`).
 
 One key for the four panels, below them, where it covers no data: colours are the size
 classes (and the top and bottom halves of the layer), open markers the DEM, line styles the
@@ -234,3 +235,83 @@ def closures_figure(record: Mapping[str, Any], path: str | PathLike) -> None:
     B(I) tables and the study's; B against the pressure with the fitted pressure laws; the
     cross table."""
     save(closures_panels(record), path)
+
+
+def species_panels(p: Profiles, diameters: NDArray, densities: NDArray,
+                   models: Mapping[str, NDArray], large: int,
+                   no_segregation: float | None = None, title: str = ""):
+    """The figure of :func:`species_figure`, returned rather than written."""
+    a, rho = np.asarray(diameters, float), np.asarray(densities, float)
+    n = a.size
+    sel = p.inside
+    zeta = p.zeta[sel]
+    dem = np.nan_to_num(p.c[:, sel])
+    styles = dict(zip(models, _STYLES))
+    names = [f"{a[i] * 1e3:.3g} mm, {rho[i]:g} kg/m$^3$" for i in range(n)]
+    fig, axes = plt.subplots(2, 2, figsize=(10.5, 8.4), layout="constrained")
+    ax = axes[0, 0]
+    for i in range(n):
+        ax.plot(dem[i], zeta, "o", ms=3, color=f"C{i}", mfc="none")
+        for name, model in models.items():
+            ax.plot(model[i], zeta, styles[name], color=f"C{i}")
+    ax.set_xlabel("volume concentration $c_i$")
+    ax.set_ylabel(r"$z / \delta$")
+    ax.set_ylim(-1, 0)
+    ax = axes[0, 1]
+    top = zeta > -0.5
+    x = np.arange(n)
+    for half, (_, colour) in zip((top, ~top), _HALVES):
+        ax.plot(x, dem[:, half].mean(1), "o", color=colour, mfc="none")
+        for name, model in models.items():
+            ax.plot(x, model[:, half].mean(1), styles[name], color=colour)
+    ax.plot(x, dem.mean(1), "k^", mfc="none")
+    ax.set_xticks(x, names)
+    ax.set_xlim(-0.3, n - 0.7)
+    ax.set_xlabel("species")
+    ax.set_ylabel(r"half-layer average $\langle c_i\rangle$")
+    ax = axes[1, 0]
+    for name, model in models.items():
+        ax.plot(np.abs(model - dem).sum(axis=0), zeta, styles[name], color="k")
+    ax.set_xlabel(r"$L_1$ distance $\sum_i |c_i - c_{i,\mathrm{DEM}}|$")
+    ax.set_xlim(0, 2)
+    ax.set_ylabel(r"$z / \delta$")
+    ax.set_ylim(-1, 0)
+    ax = axes[1, 1]
+    ax.plot(dem[large], zeta, "o", ms=3, color=f"C{large}", mfc="none")
+    for name, model in models.items():
+        ax.plot(model[large], zeta, styles[name], color=f"C{large}")
+    share = float(dem[large].mean() / dem.sum(axis=0).mean())
+    ax.axvline(share, ls="-.", lw=1, color="0.5")
+    if no_segregation is not None:
+        ax.axvline(no_segregation, ls=(0, (1, 3)), lw=1.5, color="0.2")
+    ax.set_xlim(0, 1)
+    ax.set_xlabel(f"large species ({names[large]}): $c_l$")
+    ax.set_ylabel(r"$z / \delta$")
+    ax.set_ylim(-1, 0)
+    key = [Line2D([], [], color=f"C{i}", lw=2, label=names[i]) for i in range(n)]
+    key += [Line2D([], [], color=colour, lw=2, label=half) for half, colour in _HALVES]
+    key += [Line2D([], [], ls="none", marker="o", mfc="none", color="k", label="DEM"),
+            Line2D([], [], ls="none", marker="^", mfc="none", color="k",
+                   label="DEM, whole layer")]
+    key += [Line2D([], [], ls=styles[name], color="k", label=name) for name in models]
+    key.append(Line2D([], [], ls="-.", lw=1, color="0.5", label=r"layer's $c_l$"))
+    key.append(Line2D([], [], ls=(0, (1, 3)), lw=1.5, color="0.2",
+                      label=r"$c_{l,\mathrm{eq}}$ (Duan et al. 2021)"
+                      if no_segregation is not None else
+                      r"$c_{l,\mathrm{eq}}$: none (large rises at every $c_l$)"))
+    fig.legend(handles=key, loc="outside lower center", ncol=3, frameon=False,
+               fontsize="small")
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    return fig
+
+
+def species_figure(p: Profiles, diameters: NDArray, densities: NDArray,
+                   models: Mapping[str, NDArray], large: int, path: str | PathLike,
+                   no_segregation: float | None = None, title: str = "") -> None:
+    """Four panels of a two-species (size and density) DEM chute written to ``path``: c_i
+    against depth (DEM points, model lines); each species' top- and bottom-half averages;
+    the L1 distance between the model's and the DEM's distributions against depth; the
+    large species' concentration against depth with the layer's share and Duan et al.'s
+    no-segregation concentration c_l,eq (:mod:`fipy_seg.dem.species_compare`)."""
+    save(species_panels(p, diameters, densities, models, large, no_segregation, title), path)

@@ -16,6 +16,13 @@ fitting and after calibration (:mod:`fipy_seg.dem.compare`), and writes
 * ``<out>/compare.png``: the paper's figure 3 for this run (concentrations against depth,
   top- and bottom-half averages, the mean diameter against depth) and the calibration.
 
+For a mixture whose classes differ in density (two species) the summary holds, besides the
+measured kinematics, ``size_and_density`` (:func:`analyse_species`): the large species' share
+of the top and bottom halves, the direction Duan et al.'s (2021) no-segregation condition
+predicts, and the model chute of the two species against the DEM with no fitting and with
+one factor on Duan's coefficients fitted (:mod:`fipy_seg.dem.species_compare`); the figure
+is :func:`~fipy_seg.dem.figures.species_figure`.
+
 The DEM's raw data (frames, restarts) stay in ``<out>/run``; what a validation record keeps
 is the rest plus ``run/setup.json`` and ``run/decks``.
 """
@@ -90,12 +97,16 @@ def _core_state(setup: ChuteSetup, profiles: Profiles) -> dict[str, float]:
             "inertial_number_core": float(np.median(inertial[sel]))}
 
 
-def analyse_species(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:
-    """What a bidisperse size-and-density run shows, against the no-segregation condition of
-    Duan et al. (2021) (:func:`~fipy_seg.physics.species.no_segregation_concentration`):
-    the large species' share of the top and bottom halves of the layer (DEM) and the
-    direction the condition predicts at the layer's composition. The chute solver takes
-    size-only laws, so no model profile is compared."""
+def species_comparison(setup: ChuteSetup, profiles: Profiles
+                       ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """What a bidisperse size-and-density run shows, against Duan et al. (2021): (summary
+    entries, model profiles on the DEM's slabs for the figure).
+
+    The entries are those of :func:`analyse_species`; the models, the steady chute of the
+    two species with the DEM's kinematics, with no fitting and with one factor k on Duan's
+    coefficients fitted to the L1 max (:func:`fipy_seg.dem.species_compare.compare_species`).
+    """
+    from fipy_seg.dem.species_compare import compare_species
     from fipy_seg.physics.species import no_segregation_concentration
 
     if setup.n != 2:
@@ -103,6 +114,7 @@ def analyse_species(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:
     a, rho = setup.classes.diameters, setup.class_densities
     large = int(np.argmax(a)) if a[0] != a[1] else int(np.argmax(rho))
     small = 1 - large
+    surface = _surface_speed(setup, profiles)
     c = np.nan_to_num(profiles.c[:, profiles.inside])
     zeta = profiles.zeta[profiles.inside]
     top, bottom = c[large, zeta > -0.5].mean(), c[large, zeta <= -0.5].mean()
@@ -114,16 +126,33 @@ def analyse_species(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:
         direction = ("no segregation (on the line)" if abs(share - c_eq) < ON_THE_LINE
                      else "large species rises" if share > c_eq else "large species sinks")
         predicted = f"{direction} (c_l = {share:.3g} against c_l,eq = {c_eq:.3g})"
-    return {**_measured(setup, profiles, _surface_speed(setup, profiles)),
-            "kinematics": _core_state(setup, profiles),
-            "size_and_density": {
-                "densities_kg_m3": rho.tolist(), "size_ratio": float(a[large] / a[small]),
-                "density_ratio": float(rho[large] / rho[small]),
-                "large_fraction": share, "no_segregation_concentration": None
-                if np.isnan(c_eq) else c_eq, "predicted": predicted,
-                "large_top_half": float(top), "large_bottom_half": float(bottom),
-                "measured": "large species rises" if top > bottom else "large species sinks",
-                "model": "not compared: the chute solver takes size-only laws"}}
+    models, arrays = compare_species(profiles, a, rho)
+    entries = {**_measured(setup, profiles, surface),
+               "kinematics": _core_state(setup, profiles),
+               "size_and_density": {
+                   "densities_kg_m3": rho.tolist(), "size_ratio": float(a[large] / a[small]),
+                   "density_ratio": float(rho[large] / rho[small]), "large_species": large,
+                   "large_fraction": share, "no_segregation_concentration": None
+                   if np.isnan(c_eq) else c_eq, "predicted": predicted,
+                   "large_top_half": float(top), "large_bottom_half": float(bottom),
+                   "measured": "large species rises" if top > bottom
+                   else "large species sinks",
+                   **models}}
+    return entries, arrays
+
+
+def analyse_species(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:
+    """What a bidisperse size-and-density run shows, against Duan et al. (2021): the
+    measured kinematics, and under ``size_and_density`` the large species' share of the top
+    and bottom halves of the layer (DEM), the direction the no-segregation condition
+    (:func:`~fipy_seg.physics.species.no_segregation_concentration`) predicts at the
+    layer's composition, and the model chute of the two species with the DEM's kinematics
+    against the DEM (:mod:`fipy_seg.dem.species_compare`): ``model_no_fitting`` (Duan's
+    coefficients) and ``model_calibrated`` (one factor k on both, fitted to the L1 max),
+    each with its ``L1_max`` and the numbers that went in (:func:`species_comparison`).
+
+    ``RuntimeError`` if the layer did not flow over the window."""
+    return species_comparison(setup, profiles)[0]
 
 
 def analyse(setup: ChuteSetup, profiles: Profiles, name: str = "this run"
@@ -203,7 +232,7 @@ def run_pipeline(setup: ChuteSetup, window: tuple[float, float], out: str | Path
                  blocks: int = 8) -> dict[str, Any]:
     """Run (or resume, or with ``run=False`` only read) the DEM in ``<out>/run``, then
     measure, compare and write (module docstring); returns the summary."""
-    from fipy_seg.dem.figures import compare_figure
+    from fipy_seg.dem.figures import compare_figure, species_figure
 
     out = Path(out)
     folder = out / "run"
@@ -211,7 +240,7 @@ def run_pipeline(setup: ChuteSetup, window: tuple[float, float], out: str | Path
     frames = chute.frames()
     profiles = measure(frames, chute.setup, window, blocks=blocks)
     mixed = chute.setup.densities is not None and len(set(chute.setup.densities)) > 1
-    entries, models = ((analyse_species(chute.setup, profiles), {}) if mixed
+    entries, models = (species_comparison(chute.setup, profiles) if mixed
                        else analyse(chute.setup, profiles, str(out)))
     summary = {"engine": chute.engine, "setup": chute.setup.to_dict(),
                "grains": chute.setup.particles, "base_grains": chute.setup.base_count,
@@ -221,7 +250,14 @@ def run_pipeline(setup: ChuteSetup, window: tuple[float, float], out: str | Path
         np.savez(fh, **profiles.arrays(), diameters=chute.setup.classes.diameters)
     with atomic_path(out / "summary.json") as tmp:
         Path(tmp).write_text(json.dumps(summary, indent=1, default=json_value))
-    compare_figure(profiles, chute.setup.classes, models, out / "compare.png",
-                   title=f"DEM periodic chute, {chute.setup.particles} grains, "
-                         f"{chute.setup.angle:g} deg, averaged {window[0]:g}-{window[1]:g} s")
+    title = (f"DEM periodic chute, {chute.setup.particles} grains, "
+             f"{chute.setup.angle:g} deg, averaged {window[0]:g}-{window[1]:g} s")
+    if mixed:
+        sd = entries["size_and_density"]
+        species_figure(profiles, chute.setup.classes.diameters, chute.setup.class_densities,
+                       models, sd["large_species"], out / "compare.png",
+                       sd["no_segregation_concentration"], title)
+    else:
+        compare_figure(profiles, chute.setup.classes, models, out / "compare.png",
+                       title=title)
     return summary
