@@ -128,8 +128,7 @@ class ChuteProblem(Immutable):
         species that differ in size and density
         (:class:`~fipy_seg.physics.species.SpeciesMixture`, diameters in units of d0, then
         ``fractions`` and ``B`` are None): each species is a class, S_ij(c) comes from
-        its :class:`~fipy_seg.physics.species.SizeDensityLaw` (``law``), and only the numpy
-        engine solves it.
+        its :class:`~fipy_seg.physics.species.SizeDensityLaw` (``law``).
     fractions : array_like (n,)
         Overall volume fractions f_i (sum 1; renormalised with a warning within 1e-6).
     Gamma : float

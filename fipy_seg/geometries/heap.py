@@ -111,7 +111,7 @@ class HeapProblem(LayerProblem):
         that differ in size and density (:class:`~fipy_seg.physics.species.SpeciesMixture`,
         diameters [m]; ``feed_fractions`` None for its fractions, or a function of time):
         each species is a class, S_ij(c) its :class:`~fipy_seg.physics.species.SizeDensityLaw`
-        (``law``; ``B`` and ``segregation`` do not apply), solved by the numpy engine.
+        (``law``; ``B`` and ``segregation`` do not apply).
     feed_fractions : array_like (n,) or callable
         Volume fractions of the feed (sum 1), or a function of time t [s] returning them.
     L, delta : float
