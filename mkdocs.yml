@@ -15,6 +15,7 @@ nav:
       - Chute (figures 3-6): cases/chute.md
       - Bounded heap: cases/heap.md
       - Conical heap: cases/cone.md
+      - Size and density: cases/density.md
   - DEM validation: dem.md
   - Performance: performance.md
   - Sweeps: sweeps.md

@@ -36,6 +36,12 @@ EXPECT = {
     "cone_drifting_feed": ["cone_bed.png", "cone.npz", "cone_bed3d.vtu"],
     "cone_table1": ["table1_deposit_sizes.png", "gamma/cone.npz", "lognormal/cone_deposit.csv",
                     "exponential/cone_deposit.csv"],
+    "heap_density_line": ["deposit_by_feed.png", "on_line.npz", "below_0.2_deposit.png",
+                          "above_0.2_deposit_sizes.png", "on_line_deposit.csv",
+                          "below_0.2_bed.vtu", "above_0.2_lab.vtu"],
+    "cone_density_blend": ["cone_deposit_mass.png", "cone_deposit.png", "cone.npz", "cone.vtu",
+                           "cone_deposit.csv", "cone_bed.vtu", "cone_bed3d.vtu",
+                           "cone_layer3d.vtu"],
 }
 
 HEAVY = {
@@ -405,3 +411,91 @@ def test_heap_closures_a_stopped_layer_stands_still_only_when_d_follows_the_shea
             assert pv.read(tmp_path / f"{stem}_layer_x10.vtu").n_cells > 0
     for figure in ("steady_closures.png", "feed_stop_closures.png"):
         assert (tmp_path / figure).stat().st_size > 10_000
+
+
+def test_heap_density_line_stays_mixed_on_the_line_and_segregates_off_it(tmp_path):
+    """Small light (1 mm, 1000 kg/m^3) and large heavy (1.5 mm, 4000 kg/m^3) grains on the
+    figure-1 heap, fed at Duan et al.'s no-segregation concentration and 0.2 below and above
+    it (by volume of the large species)."""
+    record = run_case(load_case(CASES / "heap_density_line.py"),
+                      ["--quick", "--out", str(tmp_path)], echo=False)
+    summary = record["summary"]
+    assert not record["warnings"]              # R_d 1.5, R_rho 4: inside the fitted range
+    # c_eq = 1 + A_l/B_l at R_d 1.5, R_rho 4: 0.4949 by volume, 0.7967 by mass
+    assert summary["c_eq"] == pytest.approx(0.4949, abs=1e-4)
+    assert summary["c_eq_by_mass"] == pytest.approx(0.7967, abs=1e-4)
+    runs = summary["runs"]
+    on, below, above = runs["on_line"], runs["below_0.2"], runs["above_0.2"]
+    assert on["feed_large"] == pytest.approx(summary["c_eq"], abs=1e-15)
+    # measured at --quick (50 x 10 bulk cells): the largest deposit segregation index along
+    # the heap is 0.0 on the line (w = 0 at c_eq: the deposit is the feed everywhere), 0.267
+    # below it and 0.276 above (defaults 200 x 40: 0.0, 0.271, 0.280); means 0.0, 0.099, 0.101
+    assert on["deposit_segregation_index_max"] < 0.02
+    assert on["deposit_segregation_index_by_mass_max"] < 0.02
+    assert below["deposit_segregation_index_max"] > 0.2
+    assert above["deposit_segregation_index_max"] > 0.2
+    # below the line the heavy grains sink and deposit near the feed: the large species'
+    # mass share of the deposit runs from 0.725 (x/L = 0.4) to 0.103 (the end wall) about
+    # its feed's 0.626; above it the large grains rise and ride to the end wall (0.993)
+    large = below["mass"]["large"]
+    assert large["deposit_max"] > below["feed_large_by_mass"] + 0.05
+    assert large["deposit_min"] < below["feed_large_by_mass"] - 0.3
+    assert above["mass"]["large"]["deposit_max"] > 0.98
+    for name, result in runs.items():
+        for group in result["mass"].values():
+            # steady: the deposit's mass averaged over the base is the feed's (to 1e-15)
+            assert group["deposit_average"] == pytest.approx(group["feed"], abs=1e-9), name
+        assert result["layer"]["max_sum_error"] < 1e-9
+    assert (tmp_path / "deposit_by_feed.png").stat().st_size > 30_000
+
+
+def summary_indices(summary, result, name):
+    """The species (indices into the result) of one ingredient in a case's summary."""
+    return [result.class_names.index(s) for s in summary["ingredients"][name]["species"]]
+
+
+def test_cone_density_blend_deposits_a_mass_composition_that_varies_along_r(tmp_path):
+    """The three-ingredient blend (excipient 1500 kg/m^3 in 4 bins, active and filler
+    3000 kg/m^3, 60/10/30 % by mass) on the cone: the deposit's mass fractions sum to 1 and
+    differ from the feed's along r; the views carry the mass fractions of the classes they
+    keep, averaged by mass where they merge cells."""
+    from fipy_seg.results.storage import load_result
+
+    record = run_case(load_case(CASES / "cone_density_blend.py"),
+                      ["--quick", "--out", str(tmp_path)], echo=False)
+    summary = record["summary"]
+    assert summary["species"] == 7 and not record["warnings"]    # every pair fitted
+    assert summary["deposit_mass_sum_error"] < 1e-12                  # measured 3.3e-16
+    result = load_result(tmp_path / "cone.npz")
+    rho = result.densities
+    mass = rho[:, None] * result.deposit / (rho @ result.deposit)   # by hand
+    np.testing.assert_allclose(mass.sum(axis=0), 1.0, rtol=0, atol=1e-12)
+    feed = {"excipient": 0.6, "active": 0.1, "filler": 0.3}
+    # measured at --quick: excipient 0.117..0.915 (rich from the feed zone to r/R = 0.7),
+    # active 0.049..0.159, filler 0.034..0.804 (at the wall)
+    for name, share in feed.items():
+        along = mass[summary_indices(summary, result, name)].sum(axis=0)
+        group = summary["mass"][name]
+        assert group["feed"] == pytest.approx(share, abs=1e-12)
+        assert along.min() == pytest.approx(group["deposit_min"], abs=1e-12)
+        assert along.max() == pytest.approx(group["deposit_max"], abs=1e-12)
+        assert along.min() < share - 0.04 and along.max() > share + 0.05, name
+        assert group["deposit_average"] == pytest.approx(share, abs=1e-9)   # steady
+    assert np.argmax(mass[summary_indices(summary, result, "filler")].sum(axis=0)) \
+        == result.deposit.shape[1] - 1                                      # at the wall
+    # the bed in lab coordinates keeps every species; the revolved views 6 of the 7, their
+    # mass fractions rho_i c_i / rho_mean of the merged cells' mass (to round-off: 2e-16)
+    bed = pv.read(tmp_path / "cone_bed.vtu").cell_data
+    masses = [k for k in bed if k.startswith("m_")]
+    assert len(masses) == 7
+    np.testing.assert_allclose(sum(bed[k] for k in masses), 1.0, atol=1e-12)
+    for view in ("cone_layer3d.vtu", "cone_bed3d.vtu", "cone_lab.vtu"):
+        data = pv.read(tmp_path / view).cell_data
+        kept = [k[2:] for k in data if k.startswith("c_")]
+        assert len(kept) == 6 and sorted(kept) == sorted(k[2:] for k in data
+                                                         if k.startswith("m_")), view
+        for name in kept:
+            i = result.class_names.index(name)
+            np.testing.assert_allclose(data[f"m_{name}"],
+                                       rho[i] * data[f"c_{name}"] / data["rho_mean_kg_m3"],
+                                       rtol=1e-12, atol=1e-15)

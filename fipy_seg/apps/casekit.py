@@ -17,6 +17,9 @@ no output code.
 * :func:`case_label`: how the figures a case writes name it.
 * :func:`sieve_classes`: the size classes of a measured sieve analysis (``--set psd=...``).
 * :func:`chute_panels` and :func:`lognormal_sweep_figure`: one c(z, a) panel per run.
+* :data:`SPECIES_HEAP`, :data:`SPECIES_CONE`, :func:`species_geometry`,
+  :func:`species_summary`: the cases of a mixture of species that differ in size and density
+  (:class:`fipy_seg.physics.species.SpeciesMixture`), their deposit's composition by mass.
 """
 
 from __future__ import annotations
@@ -501,3 +504,83 @@ def lognormal_sweep_figure(case: Path, out: Path, parameter: str, values: Sequen
     results = {f"{parameter} = {float(row[parameter]):g}":
                load_result(report.out / row["folder"] / "profile.npz") for row in report.rows}
     return _panel_figure(results, out / figure, 2, caption)
+
+
+# -- mixtures of species that differ in size and density ---------------------------------
+
+SPECIES_HEAP = {key: p for key, p in HEAP.items() if key != "B"}
+"""The :data:`HEAP` parameters of a heap fed a mixture of species: without ``B``, the
+prefactor of the size-only law (a :class:`~fipy_seg.physics.species.SpeciesMixture`
+segregates by its :class:`~fipy_seg.physics.species.SizeDensityLaw`, Duan et al. 2021)."""
+
+SPECIES_CONE = {key: p for key, p in CONE.items() if key != "B"}
+"""The :data:`CONE` parameters of a cone fed a mixture of species (:data:`SPECIES_HEAP`)."""
+
+
+def species_geometry(kind: str, **values: Any) -> dict[str, float]:
+    """The :data:`SPECIES_HEAP` (``kind="heap"``) or :data:`SPECIES_CONE` (``"cone"``)
+    parameters as ``solve_steady`` takes them with a mixture of species: those of
+    :func:`heap_geometry` or :func:`cone_geometry` without ``B``."""
+    make = {"heap": heap_geometry, "cone": cone_geometry}
+    if kind not in make:
+        raise ValueError(f"kind must be 'heap' or 'cone', got {kind!r}")
+    geometry = make[kind](B=None, **values)
+    del geometry["B"]
+    return geometry
+
+
+def _mass_shares(densities: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Mass fractions rho_i c_i / sum_k rho_k c_k of volume fractions ``c`` (n, ...)."""
+    m = densities.reshape((-1,) + (1,) * (np.ndim(c) - 1)) * c
+    return m / m.sum(axis=0)
+
+
+def deposit_mass_fractions(result: LayerResult) -> np.ndarray:
+    """Each species' mass fraction in the deposit along the layer, (n, columns); ValueError
+    for a size-only result (no densities)."""
+    if result.densities is None:
+        raise ValueError("a size-only result has no densities, so no mass fractions")
+    return _mass_shares(result.densities, result.deposit)
+
+
+def species_summary(result: LayerResult,
+                    groups: Mapping[str, Sequence[int]] | None = None) -> dict[str, Any]:
+    """The deposit of a heap or cone fed a mixture of species by mass.
+
+    ``groups`` names sets of species (an ingredient binned in size: the indices of its
+    species), by default each species by its class name (``1.5mm_rho4000``). For each group,
+    under ``mass``: its mass fraction in the feed entering now
+    (:attr:`~fipy_seg.results.result.LayerResult.current_feed`), the least and the most of
+    it in the deposit along the layer, and the deposit's mass averaged over the base (the
+    base area times the deposit's mass per volume: at steady state the feed's). Then the
+    deposit's segregation index along the layer against the feed by volume (its largest and
+    its mean over the base: :func:`layer_summary` has the mean too) and by mass (1/2 sum_i
+    |m_i - m_feed,i|).
+    """
+    if result.densities is None:
+        raise ValueError("a size-only result has no densities: species_summary is for a "
+                         "mixture of species")
+    names = result.class_names
+    groups = groups if groups is not None else {name: [i] for i, name in enumerate(names)}
+    rho = result.densities
+    deposit = deposit_mass_fractions(result)
+    feed = _mass_shares(rho, result.current_feed)
+    measure = result.base_measure
+    mass = measure * (rho @ result.deposit)              # mass deposited per column
+    average = (deposit * mass).sum(axis=1) / mass.sum()
+    by_group = {}
+    for name, members in groups.items():
+        members = list(members)
+        share = deposit[members].sum(axis=0)
+        by_group[name] = {"species": [names[i] for i in members],
+                          "feed": float(feed[members].sum()),
+                          "deposit_min": float(share.min()),
+                          "deposit_max": float(share.max()),
+                          "deposit_average": float(average[members].sum())}
+    index = result.deposit_statistics.segregation_index
+    by_mass = segregation_index(deposit, feed)
+    return {"mass": by_group,
+            "deposit_segregation_index_max": float(index.max()),
+            "deposit_segregation_index_mean": float(index @ measure / measure.sum()),
+            "deposit_segregation_index_by_mass_max": float(by_mass.max()),
+            "deposit_segregation_index_by_mass_mean": float(by_mass @ measure / measure.sum())}

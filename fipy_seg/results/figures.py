@@ -315,6 +315,88 @@ def bed_section(result: LayerResult, bed: Bed | None = None, ax=None,
     return ax
 
 
+def species_label(result: Result, index: int) -> str:
+    """A species of a mixture as a reader reads it: ``1.5 mm, 4000 kg/m$^3$`` (a size class
+    of a size-only result: :func:`class_label`)."""
+    if result.densities is None:
+        return class_label(result, index)
+    return f"{class_label(result, index)}, {result.densities[index]:.4g} kg/m$^3$"
+
+
+def deposit_shares(result: LayerResult, members: Sequence[int], basis: str = "mass"
+                   ) -> tuple[NDArray, float]:
+    """The share of the species ``members`` (indices) in the deposit along the layer
+    (columns,) and in the feed entering at the result's time, by ``basis``: ``"mass"``
+    (sum_i in members rho_i c_i / sum_k rho_k c_k; a mixture of species) or ``"volume"``
+    (sum_i in members c_i)."""
+    if basis not in ("mass", "volume"):
+        raise ValueError(f"basis must be 'mass' or 'volume', got {basis!r}")
+    deposit, feed = result.deposit, result.current_feed
+    if basis == "mass":
+        if result.densities is None:
+            raise ValueError("a size-only result has no densities, so no shares by mass")
+        rho = result.densities
+        deposit = rho[:, None] * deposit / (rho @ deposit)
+        feed = rho * feed / (rho @ feed)
+    members = list(members)
+    return deposit[members].sum(axis=0), float(feed[members].sum())
+
+
+def _share_axes(ax, result: LayerResult, label: str, top: float = 1.0) -> None:
+    s = result.along_over_length
+    ax.set_xlabel(_along_label(result))
+    ax.set_ylabel(label)
+    ax.set_xlim(max(0.0, s[0] - 0.5 * (s[1] - s[0])), 1)
+    ax.set_ylim(0, min(1.0, 1.1 * top))
+
+
+def species_deposit(result: LayerResult, groups: dict[str, Sequence[int]] | None = None,
+                    basis: str = "mass", ax=None, title: str | None = None):
+    """The deposit's composition by mass (``basis="volume"``: by volume) against x/L (r/R
+    for a cone) of a mixture of species: one solid curve per group of species (an
+    ingredient binned in size: the indices of its species; by default each species on its
+    own), and its share of the feed dashed in the same colour (:func:`deposit_shares`). At
+    each position the groups' shares sum to 1."""
+    own = ax is None
+    ax = ax or plt.subplots(figsize=(6.4, 3.6), layout="constrained")[1]
+    groups = groups if groups is not None else {
+        species_label(result, i): [i] for i in range(result.classes.n)}
+    top = 0.0
+    for k, (name, members) in enumerate(groups.items()):
+        deposit, feed = deposit_shares(result, members, basis)
+        colour = f"C{k % 10}"
+        ax.plot(result.along_over_length, deposit, color=colour, label=name)
+        ax.axhline(feed, color=colour, ls="--", lw=0.9)
+        top = max(top, float(deposit.max()), feed)
+    ax.plot([], [], "k--", lw=0.9, label="feed")
+    _share_axes(ax, result, f"share of the deposit by {basis}", top)
+    legend_outside(ax)
+    _title(ax, result, title, own)
+    return ax
+
+
+def deposit_share_by_feed(results: dict[str, LayerResult], members: Sequence[int],
+                          name: str, title: str | None = None):
+    """How the share of the species ``members`` (indices, called ``name``) in the deposit
+    varies along the layer for several feeds: by mass (left) and by volume (right), one
+    curve per result (the keys label them), each feed's share a dotted line in its colour.
+    Returns the figure."""
+    fig, axes = plt.subplots(1, 2, figsize=(10.4, 3.6), layout="constrained")
+    for ax, basis in zip(axes, ("mass", "volume")):
+        for k, (label, result) in enumerate(results.items()):
+            deposit, feed = deposit_shares(result, members, basis)
+            colour = f"C{k % 10}"
+            ax.plot(result.along_over_length, deposit, color=colour, label=label)
+            ax.axhline(feed, color=colour, ls=":", lw=1.2)
+        _share_axes(ax, result, f"{name} in the deposit, by {basis}")
+        ax.set_title(f"by {basis}", fontsize="medium")
+    axes[1].plot([], [], "k:", lw=1.2, label="its feed")
+    legend_outside(axes[1])
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    return fig
+
+
 def overview(result: Result, title: str | None = None):
     """The figure that suits a result: the chute's distributions and layer averages, or a
     layer's deposit."""

@@ -130,20 +130,36 @@ def bed_boundaries(bed: Bed) -> NDArray:
 def bed_data(result: LayerResult, bed: Bed) -> dict[str, NDArray]:
     """Cell arrays of a bed section (layers x columns, field order); each layer's
     ``segregation_index`` against the feed it was laid from
-    (:meth:`~fipy_seg.results.result.LayerResult.layer_feed`). The cells of a layer laid
-    while nothing was fed (zero thickness, no grains) have NaN size statistics."""
+    (:meth:`~fipy_seg.results.result.LayerResult.layer_feed`). A mixture of species adds,
+    as :meth:`~fipy_seg.results.result.Result.cell_data` does, each species' local mass
+    fraction ``m_<class>`` and the volume-weighted material density ``rho_mean_kg_m3``. The
+    cells of a layer laid while nothing was fed (zero thickness, no grains) have NaN size
+    statistics (and mass fractions and mean density)."""
     flat = bed.phi.reshape(result.classes.n, -1)
     data = {f"c_{name}": flat[i] for i, name in enumerate(result.class_names)}
     feed = np.repeat(result.layer_feed(bed), bed.phi.shape[2], axis=1)
     empty = ~(bed.thickness > 0).ravel()
     with np.errstate(invalid="ignore", divide="ignore"):     # 0/0 in the empty cells
         statistics = SizeStatistics.of(result.classes, flat, feed).arrays()
+        statistics.update(_species_arrays(result, flat))
     for values in statistics.values():
         values[empty] = np.nan
     data.update(statistics)
     mid = 0.5 * (bed.time[1:] + bed.time[:-1])
     data["deposited_at_s"] = np.repeat(mid, bed.phi.shape[2])
     return data
+
+
+def _species_arrays(result: LayerResult, flat: NDArray) -> dict[str, NDArray]:
+    """For a mixture of species, each species' mass fraction ``m_<class>`` in the mixtures
+    ``flat`` (n, cells) and their ``rho_mean_kg_m3``; nothing for a size-only result."""
+    rho = result.densities
+    if rho is None:
+        return {}
+    mass = rho[:, None] * flat
+    m = mass / mass.sum(axis=0)
+    return {**{f"m_{name}": m[i] for i, name in enumerate(result.class_names)},
+            "rho_mean_kg_m3": rho @ flat}
 
 
 @dataclass
@@ -397,16 +413,24 @@ def _view_edges(edges: NDArray, most: int) -> NDArray:
 def _block_means(data: Mapping[str, NDArray], weight: NDArray, rows: NDArray,
                  cols: NDArray) -> dict[str, NDArray]:
     """Cell arrays (field order: rows of columns, ``weight``'s shape) averaged, weighted,
-    over the blocks between the kept edge indices ``rows`` and ``cols``."""
+    over the blocks between the kept edge indices ``rows`` and ``cols``. A species' mass
+    fraction ``m_<class>`` is averaged over the cells' masses (``weight`` times
+    ``rho_mean_kg_m3``), so that the block holds the merged cells' mass of each species."""
     def block_sum(x: NDArray) -> NDArray:
         return np.add.reduceat(np.add.reduceat(x, rows[:-1], axis=0), cols[:-1], axis=1)
 
     total = block_sum(weight)
+    mass = None
+    if "rho_mean_kg_m3" in data:
+        rho = np.asarray(data["rho_mean_kg_m3"], float).reshape(weight.shape)
+        mass = np.where(weight > 0, weight * np.where(np.isfinite(rho), rho, 0.0), 0.0)
+        total_mass = block_sum(mass)
     out = {}
     for name, values in data.items():
         v = np.asarray(values, float).reshape(weight.shape + np.shape(values)[1:])
-        w = weight.reshape(weight.shape + (1,) * (v.ndim - 2))
-        t = total.reshape(total.shape + (1,) * (v.ndim - 2))
+        by_mass = mass is not None and name.startswith("m_")
+        w = (mass if by_mass else weight).reshape(weight.shape + (1,) * (v.ndim - 2))
+        t = (total_mass if by_mass else total).reshape(total.shape + (1,) * (v.ndim - 2))
         # an empty cell (NaN statistics, no volume) adds nothing
         summed = block_sum(np.where(w > 0, v * w, 0.0))
         # a block of no volume (the bed's layers while the feed paused) holds nothing
@@ -417,20 +441,23 @@ def _block_means(data: Mapping[str, NDArray], weight: NDArray, rows: NDArray,
 
 VIEW_CLASSES = 6
 """The views (x10 layer, lab coordinates, revolved 3D) carry the concentrations of at most
-this many classes, spread over the sizes, and the size statistics; the result's own VTU and
-NPZ keep every class."""
+this many classes, spread over the sizes (for a mixture of species, their mass fractions
+too, of the same classes), and the size statistics; the result's own VTU and NPZ keep every
+class."""
 
 
 def _view_arrays(data: Mapping[str, NDArray], n: int) -> dict[str, NDArray]:
     """What a view keeps: never the per-class percolation velocities (a vector per class and
     cell), the concentrations of at most :data:`VIEW_CLASSES` classes spread over the sizes,
     smallest and largest included (30 classes on the cone at 48 segments would write
-    150 MB), and the size statistics always."""
-    classes = [k for k in data if k.startswith("c_")]
+    150 MB), for a mixture of species the mass fractions ``m_<class>`` of the same classes,
+    and the size statistics (and a mixture's ``rho_mean_kg_m3``) always."""
+    classes = [k[2:] for k in data if k.startswith("c_")]
     keep = {classes[int(i)] for i in np.unique(np.linspace(0, len(classes) - 1,
                                                            min(n, VIEW_CLASSES)).round())}
     return {k: v for k, v in data.items()
-            if not k.startswith("w_p_") and (not k.startswith("c_") or k in keep)}
+            if not k.startswith("w_p_")
+            and (not k.startswith(("c_", "m_")) or k[2:] in keep)}
 
 
 def revolve(mesh: meshio.Mesh, data: Mapping[str, NDArray], segments: int = 48,
