@@ -30,7 +30,8 @@ functions above are conveniences that build it. The transients take adaptive TR-
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -38,9 +39,22 @@ from numpy.typing import ArrayLike
 
 from fipy_seg.base import checks as check
 from fipy_seg.base.immutable import Immutable
-from fipy_seg.physics.kinematics import ChuteProfile, chute_profile, gamma_number
-from fipy_seg.physics.mixture import prepare_mixture, prepare_species
-from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw
+from fipy_seg.physics.closures import (
+    DiffusionClosure,
+    LocalState,
+    SegregationClosure,
+    as_diffusion,
+    as_segregation,
+)
+from fipy_seg.physics.kinematics import (
+    GRAIN_DENSITY,
+    SOLID_FRACTION,
+    ChuteProfile,
+    chute_profile,
+    gamma_number,
+)
+from fipy_seg.physics.mixture import mixture_classes, prepare_mixture, prepare_species
+from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw, check_monotonic, s_matrix
 from fipy_seg.physics.sizes import SizeClasses
 from fipy_seg.physics.species import SizeDensityLaw, SpeciesMixture
 from fipy_seg.results.grid import Grid, uniform_edges
@@ -82,13 +96,15 @@ dense n x n blocks, and the banded LU of a Newton step about 4-5 n entries of 12
 unknown: measured for 3-50 classes)."""
 
 
-def default_cells(s: np.ndarray | SizeDensityLaw, Gamma: float, profile: ChuteProfile) -> int:
+def default_cells(s: np.ndarray | SizeDensityLaw, Gamma: float,
+                  shear: Callable[[np.ndarray], np.ndarray],
+                  diffusivity: Callable[[np.ndarray], np.ndarray] | None = None) -> int:
     """Cells for a given problem: at least :data:`DEFAULT_CELLS`, and enough that the largest
     pair Peclet number per cell, Gamma max|S_ij| max g / cells (for S(c), the largest over
     0 <= c <= 1)
     (:func:`~fipy_seg.schemes.chute_cells.layer_peclet` / cells), is at most 1 (rounded up to
     a multiple of 8 so the grid sequence of the steady solver has several levels)."""
-    need = float(np.ceil(layer_peclet(s, Gamma, profile.shear)))
+    need = float(np.ceil(layer_peclet(s, Gamma, shear, diffusivity)))
     return max(DEFAULT_CELLS, _multiple_of_8(need))
 
 
@@ -102,6 +118,132 @@ KRYLOV_FROM = 41
 KRYLOV_CELLS = 1.5
 """The Krylov path's shared face weight is more diffusive than per-pair weights (errors about
 2.5x larger at equal cells, measured): its default cells are this factor more."""
+
+
+CHUTE_ANGLE = 28.0
+"""Inclination of the paper's DEM chute [degrees] (section 3.2), :class:`ChuteFlow`'s
+default."""
+
+
+@dataclass(frozen=True)
+class ChuteFlow:
+    """The dimensional flow a chute's closures see (:class:`ChuteProblem` ``flow=``).
+
+    At z/delta = zeta the state is lithostatic from the free surface,
+    p = phi rho g cos(theta) delta (-zeta), with the shear rate gammadot_m g(zeta) of the
+    problem's profile (:meth:`~fipy_seg.physics.closures.LocalState.lithostatic`) and the
+    mixture's mean diameter d0 sum_i f_i a_i.
+
+    Attributes
+    ----------
+    depth : float
+        Layer depth delta [m].
+    shear_rate : float
+        Depth-averaged shear rate gammadot_m [1/s].
+    d0 : float
+        The length the problem's diameters are in units of [m].
+    density, solid_fraction, angle : float
+        Material density of the grains [kg/m^3], their packing fraction, the inclination
+        [degrees] (2500, 0.6, 28: the paper's chute).
+    """
+
+    depth: float
+    shear_rate: float
+    d0: float
+    density: float = GRAIN_DENSITY
+    solid_fraction: float = SOLID_FRACTION
+    angle: float = CHUTE_ANGLE
+
+    def __post_init__(self) -> None:
+        for name, unit in (("depth", "m"), ("shear_rate", "1/s"), ("d0", "m"),
+                           ("density", "kg/m^3")):
+            object.__setattr__(self, name, check.positive(name, getattr(self, name), unit))
+        object.__setattr__(self, "solid_fraction", check.in_range(
+            "solid_fraction", self.solid_fraction, 0.0, 1.0, closed=(False, True)))
+        object.__setattr__(self, "angle", check.in_range("angle", self.angle, 0.0, 90.0,
+                                                         "degrees", closed=(True, False)))
+
+    def state(self, zeta: np.ndarray, profile: ChuteProfile, mean_diameter: float
+              ) -> LocalState:
+        """The state at points zeta = z/delta in [-1, 0] (at least two)."""
+        zeta = np.asarray(zeta, float)
+        return LocalState.lithostatic(zeta * self.depth, 0.0,
+                                      self.shear_rate * np.asarray(profile.shear(zeta), float)
+                                      * np.ones_like(zeta),
+                                      density=self.density, solid_fraction=self.solid_fraction,
+                                      angle=self.angle, mean_diameter=mean_diameter)
+
+
+REFERENCE_POINTS = 2000
+"""Points (cell centres of equal cells) over which a diffusion closure's D is averaged into
+the chute's reference D_ref (the D of Gamma)."""
+
+
+@dataclass(frozen=True)
+class _ChuteClosures:
+    """A chute's closures as functions of zeta = z/delta at the feed's composition: the
+    segregation closure's factor b(zeta) (None: 1) and D(zeta)/D_ref (None: 1)."""
+
+    flow: ChuteFlow
+    profile: ChuteProfile
+    classes: SizeClasses
+    segregation: SegregationClosure
+    diffusion: DiffusionClosure | None
+    d_ref: float
+
+    def _state(self, zeta: np.ndarray) -> LocalState:
+        mean = self.flow.d0 * float(self.classes.diameters @ self.classes.fractions)
+        return self.flow.state(zeta, self.profile, mean)
+
+    def factor(self, zeta: np.ndarray) -> np.ndarray:
+        a = self.classes.diameters * self.flow.d0
+        return self.segregation.factored(self._state(zeta), a, self.classes.fractions,
+                                         warn=False)[1]
+
+    def diffusivity(self, zeta: np.ndarray) -> np.ndarray:
+        a = self.classes.diameters * self.flow.d0
+        return self.diffusion.value(self._state(zeta), self.classes.fractions[:, None],
+                                    a) / self.d_ref
+
+
+def _chute_closures(classes: SizeClasses, profile: ChuteProfile, flow: ChuteFlow | None,
+                    segregation: Any, diffusion: Any, B: Any, law: Any, Gamma: Any
+                    ) -> tuple[_ChuteClosures, np.ndarray, PercolationLaw, float]:
+    """(closures, S/d0, the size-only law [m], Gamma) of a chute given closures."""
+    if flow is None:
+        raise ValueError("segregation= and diffusion= need flow=ChuteFlow(depth=..., "
+                         "shear_rate=..., d0=...): the dimensional state they see")
+    if not isinstance(flow, ChuteFlow):
+        raise TypeError(f"flow must be a ChuteFlow, got {type(flow).__name__}")
+    if segregation is not None and (B is not None or law is not None):
+        raise ValueError("give segregation= (a closure) or B= / law= (eq. 2.3's prefactor, "
+                         "a size-only law), not both")
+    closure = as_segregation(segregation if segregation is not None else law
+                             if law is not None else B)
+    a = classes.diameters * flow.d0
+    faces = np.linspace(-1.0, 0.0, 201)
+    mean = flow.d0 * float(classes.diameters @ classes.fractions)
+    state = flow.state(faces, profile, mean)
+    closure.check(state, a)
+    size_law, _ = closure.factored(state, a, classes.fractions, warn=False)
+    centres = -1.0 + (np.arange(REFERENCE_POINTS) + 0.5) / REFERENCE_POINTS
+    if diffusion is not None:
+        if Gamma is not None:
+            raise ValueError("Gamma is d0 gammadot delta / D: with diffusion= (a closure) it "
+                             "follows from the closure's D; give one of the two")
+        diffusion = as_diffusion(diffusion)
+        d_ref = float(np.mean(diffusion.value(flow.state(centres, profile, mean),
+                                              classes.fractions[:, None], a)))
+        if not d_ref > 0:
+            raise ValueError(f"the diffusion closure's D averages {d_ref!r} over the layer: "
+                             "it must be > 0 somewhere")
+        gamma = flow.d0 * flow.shear_rate * flow.depth / d_ref
+    else:
+        gamma = 10.0 if Gamma is None else check.nonnegative("Gamma", Gamma)
+        d_ref = flow.d0 * flow.shear_rate * flow.depth / gamma if gamma > 0 else np.inf
+    s = s_matrix(a, size_law) / flow.d0
+    return (_ChuteClosures(flow, profile, classes, closure, diffusion, d_ref), s, size_law,
+            gamma)
 
 
 def _choose_method(method: str, n: int, law: PercolationLaw, fitted: bool) -> str:
@@ -168,29 +310,46 @@ class ChuteProblem(Immutable):
     """
 
     def __init__(self, diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None,
-                 *, Gamma: float = 10.0, constraint: str = "mass", cells: int | None = None,
-                 profile: str | ChuteProfile = "linear", B: float | None = None,
-                 law: PercolationLaw | SizeDensityLaw | None = None, fitted: bool = True,
+                 *, Gamma: float | None = None, constraint: str = "mass",
+                 cells: int | None = None, profile: str | ChuteProfile = "linear",
+                 B: float | None = None, law: PercolationLaw | SizeDensityLaw | None = None,
+                 segregation: SegregationClosure | None = None,
+                 diffusion: DiffusionClosure | float | None = None,
+                 flow: ChuteFlow | None = None, fitted: bool = True,
                  method: str = "auto") -> None:
+        self.profile = chute_profile(profile)
+        self.closures: _ChuteClosures | None = None
+        closed = segregation is not None or diffusion is not None
+        if not closed and flow is not None:
+            raise ValueError("flow is the state the closures see: give segregation= or "
+                             "diffusion= with it")
         if isinstance(diameters, SpeciesMixture):
+            if closed:
+                raise ValueError("a SpeciesMixture's segregation is its SizeDensityLaw (law=); "
+                                 "segregation= and diffusion= closures take size classes")
             self.species: SpeciesMixture | None = diameters
             self.classes, self.law = prepare_species(diameters, fractions, B, law)
             # S(c): the schemes take the law where they take a constant S matrix
             self.s: np.ndarray | SizeDensityLaw = self.law
+        elif closed:
+            self.species = None
+            self.classes = mixture_classes(diameters, fractions)
+            self.closures, self.s, self.law, Gamma = _chute_closures(
+                self.classes, self.profile, flow, segregation, diffusion, B, law, Gamma)
+            check_monotonic(self.classes.diameters, self.s)
         else:
             self.species = None
             self.classes, self.s, self.law = prepare_mixture(diameters, fractions, B, law)
-        self.Gamma = check.nonnegative("Gamma", Gamma)
+        self.Gamma = check.nonnegative("Gamma", 10.0 if Gamma is None else Gamma)
         if cells is not None:
             cells = check.integer("cells", cells, MIN_CELLS)
         self.constraint = check.choice("constraint", constraint, CONSTRAINTS)
-        self.profile = chute_profile(profile)
         self.fitted = check.flag("fitted", fitted)
         self.method = check.choice("method", method, ("auto", "direct", "krylov"))
         self.column_solver = _choose_method(method, self.classes.n, self.law, self.fitted)
         automatic = cells is None
         if automatic:
-            cells = default_cells(self.s, self.Gamma, self.profile)
+            cells = default_cells(self.s, self.Gamma, self.shear, self.diffusivity)
             if self.column_solver == "krylov":
                 cells = _multiple_of_8(KRYLOV_CELLS * cells)
         check.problem_size(cells, self.classes.n,
@@ -200,12 +359,32 @@ class ChuteProblem(Immutable):
         self.cells = int(cells)
         self._freeze()
 
+    def shear(self, z: np.ndarray) -> np.ndarray:
+        """What multiplies Gamma S in the pair fluxes at z/delta: the profile's shear factor
+        g(z), times the segregation closure's factor b(z) where it has one."""
+        g = np.asarray(self.profile.shear(z), float)
+        factor = None if self.closures is None else self.closures.factor(np.asarray(z, float))
+        return g if factor is None else g * factor
+
+    @property
+    def diffusivity(self) -> Callable[[np.ndarray], np.ndarray] | None:
+        """D(z)/D_ref of the diffusion closure as a function of z/delta, or None where D is
+        the constant D_ref of Gamma."""
+        if self.closures is None or self.closures.diffusion is None:
+            return None
+        return self.closures.diffusivity
+
     @property
     def record(self) -> dict[str, Any]:
         """The problem's parameters as plain values (a result's ``parameters``)."""
-        return {"Gamma": self.Gamma, "cells": self.cells, "constraint": self.constraint,
-                "profile": self.profile.name, "law": repr(self.law), "method": self.method,
-                "column_solver": self.column_solver, "fitted": self.fitted}
+        out = {"Gamma": self.Gamma, "cells": self.cells, "constraint": self.constraint,
+               "profile": self.profile.name, "law": repr(self.law), "method": self.method,
+               "column_solver": self.column_solver, "fitted": self.fitted}
+        if self.closures is not None:
+            c = self.closures
+            out.update(segregation=repr(c.segregation), diffusion=repr(c.diffusion),
+                       flow=asdict(c.flow), D_ref_m2_s=c.d_ref)
+        return out
 
     def fingerprint(self) -> str:
         """A hash of the record and the mixture (checkpoints of another problem are
@@ -233,10 +412,11 @@ class ChuteProblem(Immutable):
         c = self.classes
         if self.column_solver == "krylov":
             faces = KrylovZeroFluxSystem(c.diameters, self.law.B, c.fractions, self.Gamma,
-                                         self.profile.shear, np.ones_like, self.cells)
+                                         self.shear, np.ones_like, self.cells,
+                                         diffusivity=self.diffusivity)
         else:
-            faces = ZeroFluxSystem(self.s, c.fractions, self.Gamma, self.profile.shear,
-                                   np.ones_like, self.cells, self.fitted)
+            faces = ZeroFluxSystem(self.s, c.fractions, self.Gamma, self.shear, np.ones_like,
+                                   self.cells, self.fitted, self.diffusivity)
         return ChuteCells(faces, weight, tol)
 
     def result(self, phi: np.ndarray, parameters: dict, weight: np.ndarray,
@@ -247,11 +427,15 @@ class ChuteProblem(Immutable):
         constraint_error = phi @ weight / weight.sum() - self.classes.fractions
         diagnostics.update(mixture_diagnostics(phi),
                            constraint_error=float(np.abs(constraint_error).max()))
-        if self.species is None:
-            return ChuteResult(grid=grid, phi=phi, classes=self.classes,
-                               parameters=parameters, diagnostics=diagnostics, s=self.s)
+        law = {"s": self.s} if self.species is None else {"species_law": self.law}
+        closures = {}
+        if self.closures is not None:
+            z = grid.centres(0)
+            closures["segregation_factor"] = self.closures.factor(z)
+            if self.diffusivity is not None:
+                closures["diffusivity"] = np.asarray(self.diffusivity(z), float)
         return ChuteResult(grid=grid, phi=phi, classes=self.classes, parameters=parameters,
-                           diagnostics=diagnostics, species_law=self.law)
+                           diagnostics=diagnostics, **law, **closures)
 
 
 def chute_grid(cells: int, Gamma: float, profile: ChuteProfile) -> Grid:
@@ -271,8 +455,9 @@ def steady(problem: ChuteProblem, tol: float = 1e-10) -> ChuteResult:
     p, c = problem, problem.classes
     weight = p.profile.velocity if p.constraint == "flux" else np.ones_like
     krylov = (c.diameters, p.law.B) if p.column_solver == "krylov" else None
-    phi, report = solve_zero_flux(p.s, c.fractions, float(p.Gamma), p.profile.shear, weight,
-                                  p.cells, fitted=p.fitted, tol=tol, krylov_law=krylov)
+    phi, report = solve_zero_flux(p.s, c.fractions, float(p.Gamma), p.shear, weight,
+                                  p.cells, fitted=p.fitted, tol=tol, krylov_law=krylov,
+                                  diffusivity=p.diffusivity)
     parameters = dict(p.record, solve="steady-newton", tol=tol)
     return p.result(phi, parameters, p.weight(), newton_iterations=report.iterations,
                     residual=report.residual, continuation_steps=report.continuation_steps,
@@ -299,9 +484,9 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
     else:
         from fipy_seg.backends.fipy.engine import chute_stages
 
-        system = chute_stages(p.classes, p.s, p.profile, p.Gamma, p.cells, weight, p.fitted,
+        system = chute_stages(p.classes, p.s, p.shear, p.Gamma, p.cells, weight, p.fitted,
                               p.column_solver == "krylov", settings.sweep_tol,
-                              settings.max_sweeps)
+                              settings.max_sweeps, p.diffusivity)
     label = "x" if marching else "t"
     phi, rep = integrate(system, initial, t_end, steady_tol, settings, key=p.fingerprint(),
                          label=label, trackers=trackers)

@@ -208,6 +208,13 @@ class Result:
         (:mod:`fipy_seg.physics.species`); then ``s`` is None and each class is a species
         with a diameter and a density (diameters may repeat), the law's diameters those of
         ``classes`` in the same order.
+    segregation_factor, diffusivity : ndarray (cells,) or None
+        The closures at the cell centres (of a heap or cone at the nominal feed, rate 1),
+        in the grid's order: b >= 0, the factor of the segregation closure, S_ij = b s_ij
+        with s = ``s`` (None: b = 1 everywhere, as for ``ConstantB``; ``TabulatedB`` gives
+        b = B(I)), and D >= 0, in m^2/s, or for the chute in units of its reference
+        D_ref (the D of Gamma), None where D is that constant (or for results saved
+        before it was kept).
     """
 
     kind: ClassVar[str] = ""
@@ -222,6 +229,12 @@ class Result:
     history_name: str = ""
     s: NDArray | None = None
     species_law: SizeDensityLaw | None = None
+    segregation_factor: NDArray | None = None
+    diffusivity: NDArray | None = None
+
+    CELL_CLOSURES: ClassVar[tuple[str, ...]] = ("segregation_factor", "diffusivity")
+    """The closures' per-cell arrays (each (cells,); a saved file's are checked finite and
+    >= 0 by :func:`~fipy_seg.results.storage.load_result`)."""
 
     def __post_init__(self) -> None:
         if self.grid.kind != self.kind:
@@ -232,6 +245,11 @@ class Result:
             raise ValueError(f"phi must have shape {expect}, got {np.shape(self.phi)}")
         if self.species_law is not None:
             self._check_species_law()
+        for name in self.CELL_CLOSURES:
+            value = getattr(self, name)
+            if value is not None and np.shape(value) != (self.grid.cells,):
+                raise ValueError(f"{name} must hold one value per cell, shape "
+                                 f"({self.grid.cells},), got {np.shape(value)}")
 
     def _check_species_law(self) -> None:
         law = self.species_law
@@ -332,6 +350,8 @@ class Result:
         wp = self.percolation_velocity(phi)
         for i, name in enumerate(self.class_names):
             data[f"w_p_{name}{wp_unit}"] = wp[i]
+        if self.diffusivity is not None:
+            data["D_m2_s" if metres else "D_over_Dref"] = self.diffusivity
         if self.species_law is not None:
             rho = self.species_law.densities
             m = _mass_fractions(rho, flat)
@@ -342,8 +362,11 @@ class Result:
     @property
     def percolation_shear(self) -> NDArray:
         """What multiplies sum_j s_ij c_j in the percolation velocity, in every cell
-        (cells,): the shear rate gammadot [1/s] (the chute: in D/delta^2)."""
-        return self.grid.shear
+        (cells,): the shear rate gammadot [1/s] (the chute: in D_ref/delta^2) times the
+        :attr:`segregation_factor` (the shear rate alone without one)."""
+        if self.segregation_factor is None:
+            return self.grid.shear
+        return self.grid.shear * self.segregation_factor
 
     def percolation_velocity(self, phi: NDArray | None = None) -> NDArray:
         """w_p,i = gammadot b sum_j s_ij c_j (eq. 2.4 with S = b s) in every cell, shape
@@ -409,47 +432,10 @@ class LayerResult(Result):
     ``deposition_rate`` [m/s] is the speed at which the bed rises (the outflow through the
     base per unit base area: q/L for the heap, Q/(pi R^2) for the cone); ``bed`` (transient
     runs) holds the layers deposited (:class:`Bed`).
-
-    The closures at the cell centres, at the nominal feed (rate 1, the grid's kinematics),
-    each (cells,) in the grid's order: ``segregation_factor`` b >= 0, the factor of the
-    segregation closure, S_ij = b s_ij with s = :attr:`s` (None: b = 1 everywhere, as for
-    ``ConstantB``; ``TabulatedB`` gives b = B(I)), and ``diffusivity`` D >= 0 [m^2/s] (None
-    for results saved before it was kept).
     """
 
     deposition_rate: float
     bed: Bed | None = None
-    segregation_factor: NDArray | None = None
-    diffusivity: NDArray | None = None
-
-    CELL_CLOSURES: ClassVar[tuple[str, ...]] = ("segregation_factor", "diffusivity")
-    """The closures' per-cell arrays (each (cells,); a saved file's are checked finite and
-    >= 0 by :func:`~fipy_seg.results.storage.load_result`)."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        for name in self.CELL_CLOSURES:
-            value = getattr(self, name)
-            if value is not None and np.shape(value) != (self.grid.cells,):
-                raise ValueError(f"{name} must hold one value per cell, shape "
-                                 f"({self.grid.cells},), got {np.shape(value)}")
-
-    @property
-    def percolation_shear(self) -> NDArray:
-        """gammadot b in every cell [1/s]: the shear rate times the
-        :attr:`segregation_factor` (the shear rate alone without one)."""
-        if self.segregation_factor is None:
-            return self.grid.shear
-        return self.grid.shear * self.segregation_factor
-
-    def cell_data(self, phi: NDArray | None = None, reference: NDArray | None = None
-                  ) -> dict[str, NDArray]:
-        """:meth:`Result.cell_data`, with ``D_m2_s``, the :attr:`diffusivity` [m^2/s],
-        when the result holds it."""
-        data = super().cell_data(phi, reference)
-        if self.diffusivity is not None:
-            data["D_m2_s"] = self.diffusivity
-        return data
 
     @property
     def z(self) -> NDArray:

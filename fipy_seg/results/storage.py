@@ -145,10 +145,10 @@ def save_result(result: Result, path: str | PathLike) -> Path:
     if law is not None:
         arrays["densities"] = law.densities
         meta["species_coefficients"] = species
+    arrays.update({name: getattr(result, name) for name in result.CELL_CLOSURES
+                   if getattr(result, name) is not None})
     if isinstance(result, LayerResult):
         meta["deposition_rate"] = result.deposition_rate
-        arrays.update({name: getattr(result, name) for name in result.CELL_CLOSURES
-                       if getattr(result, name) is not None})
         if result.bed is not None:
             arrays.update({f"bed_{k}": getattr(result.bed, k) for k in _BED})
             meta["bed_length"] = result.bed.length
@@ -458,7 +458,7 @@ def _build(r: _Reader) -> Result:
                                             "the speed at which the bed rises [m/s]")
         if "bed_length" in meta or any(r.has(f"bed_{k}") for k in _BED):
             extra["bed"] = _bed(r, meta, grid, n, tol)
-        extra.update(_cell_closures(r, grid))
+    extra.update(_cell_closures(r, grid))
     return RESULT_TYPES[kind](classes=classes, phi=phi, grid=grid,
                               parameters=meta["parameters"], diagnostics=meta["diagnostics"],
                               versions=meta["versions"], history_name=meta["history_name"],
@@ -642,16 +642,16 @@ def _s_matrix(r: _Reader, n: int) -> np.ndarray:
 
 _CELL_CLOSURES = {"segregation_factor": "the segregation closure's factor b at each cell "
                                          "centre (S = b s)",
-                  "diffusivity": "D [m^2/s] at each cell centre"}
-"""What a heap's or cone's per-cell closure arrays hold
-(:attr:`~fipy_seg.results.result.LayerResult.CELL_CLOSURES`), for the messages."""
+                  "diffusivity": "D at each cell centre ([m^2/s]; the chute's D/D_ref)"}
+"""What a result's per-cell closure arrays hold
+(:attr:`~fipy_seg.results.result.Result.CELL_CLOSURES`), for the messages."""
 
 
 def _cell_closures(r: _Reader, grid: Grid) -> dict[str, np.ndarray]:
     """The closures' arrays a file holds (results saved before them hold none, and a
     closure whose factor is 1 saves no factor): one finite value >= 0 per cell."""
     out = {}
-    for name in LayerResult.CELL_CLOSURES:
+    for name in Result.CELL_CLOSURES:
         if not r.has(name):
             continue
         value = r.array(name, (grid.cells,), what=_CELL_CLOSURES[name])

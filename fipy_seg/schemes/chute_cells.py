@@ -167,11 +167,14 @@ class ZeroFluxSystem:
     gamma : float
         Gamma = d0 gammadot delta / D.
     shear, weight : callable
-        Shear factor g(z) (evaluated at faces) and constraint weight u(z) (at cell centres;
-        1 for the mass constraint), z in [-1, 0].
+        Shear factor g(z) (evaluated at faces; times the segregation closure's factor b(z)
+        where S varies across the layer) and constraint weight u(z) (at cell centres; 1 for
+        the mass constraint), z in [-1, 0].
     cells : int
     fitted : bool
         Exponentially fitted (second order) or upwinded (first order) pair fluxes.
+    diffusivity : callable, optional
+        D(z) / D_ref >= 0 at the faces (a diffusion closure; None: 1, D = D_ref everywhere).
     """
 
     coupled = True
@@ -179,18 +182,22 @@ class ZeroFluxSystem:
 
     def __init__(self, s: NDArray | ConcentrationLaw, fractions: NDArray, gamma: float,
                  shear: Callable[[NDArray], NDArray], weight: Callable[[NDArray], NDArray],
-                 cells: int, fitted: bool = True) -> None:
+                 cells: int, fitted: bool = True,
+                 diffusivity: Callable[[NDArray], NDArray] | None = None) -> None:
         self.n, self.cells, self.h = fractions.size, cells, 1.0 / cells
         self.z = -1.0 + (np.arange(cells) + 0.5) * self.h
         self.weights = np.asarray(weight(self.z), dtype=float) * np.ones(cells)
         self.targets = fractions * self.h * self.weights.sum()
         faces_z = -1.0 + np.arange(1, cells) * self.h
         self.face_shear = gamma * np.asarray(shear(faces_z), dtype=float) * np.ones(cells - 1)
+        self.face_diffusivity = np.ones(cells - 1) * (
+            1.0 if diffusivity is None else np.asarray(diffusivity(faces_z), dtype=float))
+        self._conductance = self.face_diffusivity / self.h
         self.flux = self._make_flux(s, fitted)
 
     def _make_flux(self, s: NDArray | ConcentrationLaw, fitted: bool):
-        return pair_flux(s, self.face_shear, np.full(self.cells - 1, self.h), 1.0,
-                         fitted=fitted)
+        return pair_flux(s, self.face_shear, np.full(self.cells - 1, self.h),
+                         self.face_diffusivity, fitted=fitted)
 
     @cached_property
     def steps(self) -> BorderedSteps:
@@ -201,23 +208,24 @@ class ZeroFluxSystem:
     # -- the face fluxes: the one assembly of the steady and the transient chute ---------
     def face_flux(self, phi: NDArray) -> NDArray:
         """Net flux of every class through every interior face (n, cells - 1): the pair
-        flux minus diffusion, J - (phi_above - phi_below) / h."""
+        flux minus diffusion, J - D_f (phi_above - phi_below) / h."""
         lower, upper = phi[:, :-1], phi[:, 1:]
-        return self.flux.flux(lower, upper) - (upper - lower) / self.h
+        return self.flux.flux(lower, upper) - self._conductance * (upper - lower)
 
     def face_jacobian(self, phi: NDArray) -> tuple[NDArray, NDArray]:
         """d(face_flux) / d(phi below) and / d(phi above), each (n, n, cells - 1)."""
         d_lower, d_upper = self.flux.jacobian(phi[:, :-1], phi[:, 1:])
         idx = np.arange(self.n)
-        d_lower[idx, idx, :] += 1.0 / self.h
-        d_upper[idx, idx, :] -= 1.0 / self.h
+        d_lower[idx, idx, :] += self._conductance
+        d_upper[idx, idx, :] -= self._conductance
         return d_lower, d_upper
 
     def face_scale(self, phi: NDArray) -> NDArray:
         """Size of the terms of each face flux (n, cells - 1), for relative residuals."""
         lower, upper = phi[:, :-1], phi[:, 1:]
         a_lower, a_upper = self.flux.coefficients(lower, upper)
-        return np.abs(lower * a_lower) + np.abs(upper * a_upper) + (lower + upper) / self.h
+        return (np.abs(lower * a_lower) + np.abs(upper * a_upper)
+                + (lower + upper) * self._conductance)
 
     def linearization(self, phi: NDArray
                       ) -> tuple[Callable[[NDArray], NDArray], NDArray, NDArray]:
@@ -229,8 +237,8 @@ class ZeroFluxSystem:
 
         def change(dphi: NDArray) -> NDArray:
             d_lo, d_up = dphi[:, :-1], dphi[:, 1:]
-            return jvp(d_lo, d_up) - (d_up - d_lo) / self.h
-        return change, a_lower + 1.0 / self.h, a_upper - 1.0 / self.h
+            return jvp(d_lo, d_up) - self._conductance * (d_up - d_lo)
+        return change, a_lower + self._conductance, a_upper - self._conductance
 
     # -- the steady system ----------------------------------------------------------------
     def residual(self, phi: NDArray) -> NDArray:
@@ -304,17 +312,24 @@ def _start(history: list[_State], gamma: float, cells: int, extrapolate: bool) -
 
 
 def layer_peclet(s: NDArray | ConcentrationLaw, gamma: float,
-                 shear: Callable[[NDArray], NDArray]) -> float:
-    """The layer's Peclet number Gamma max|S_ij| max g: the e-folds across the layer of the
-    pair that segregates most (the cells it needs for a cell Peclet number of 1)."""
-    g_max = float(np.max(shear(np.linspace(-1.0, 0.0, 201))))
-    return float(gamma * s_bound(s).max() * g_max)
+                 shear: Callable[[NDArray], NDArray],
+                 diffusivity: Callable[[NDArray], NDArray] | None = None) -> float:
+    """The layer's Peclet number Gamma max|S_ij| max g / d (d = D/D_ref, 1 by default): the
+    e-folds across the layer of the pair that segregates most (the cells it needs for a
+    cell Peclet number of 1). Points where g and d both vanish carry nothing."""
+    z = np.linspace(-1.0, 0.0, 201)
+    g = np.asarray(shear(z), float) * np.ones_like(z)
+    d = np.ones_like(z) if diffusivity is None else (np.asarray(diffusivity(z), float)
+                                                     * np.ones_like(z))
+    ratio = np.divide(g, d, out=np.where(g > 0, np.inf, 0.0), where=d > 0)
+    return float(gamma * s_bound(s).max() * np.max(ratio))
 
 
 def solve_zero_flux(s: NDArray | ConcentrationLaw, fractions: NDArray, gamma: float,
                     shear: Callable[[NDArray], NDArray], weight: Callable[[NDArray], NDArray],
                     cells: int, fitted: bool = True, tol: float = 1e-10,
-                    max_iter: int = 30, krylov_law: tuple[NDArray, float] | None = None
+                    max_iter: int = 30, krylov_law: tuple[NDArray, float] | None = None,
+                    diffusivity: Callable[[NDArray], NDArray] | None = None
                     ) -> tuple[NDArray, NewtonReport]:
     """Solve the zero-flux system (module docstring) for phi, shape (n, cells).
 
@@ -327,12 +342,13 @@ def solve_zero_flux(s: NDArray | ConcentrationLaw, fractions: NDArray, gamma: fl
     while (half := -(-levels[-1] // 2)) >= COARSEST:
         levels.append(half)
     levels.reverse()
-    strong = layer_peclet(s, gamma, shear) > STRONG_PECLET
+    strong = layer_peclet(s, gamma, shear, diffusivity) > STRONG_PECLET
 
     def system(g: float, cells_l: int) -> ZeroFluxSystem:
         if krylov_law is not None:
-            return KrylovZeroFluxSystem(*krylov_law, fractions, g, shear, weight, cells_l)
-        return ZeroFluxSystem(s, fractions, g, shear, weight, cells_l, fitted)
+            return KrylovZeroFluxSystem(*krylov_law, fractions, g, shear, weight, cells_l,
+                                        diffusivity=diffusivity)
+        return ZeroFluxSystem(s, fractions, g, shear, weight, cells_l, fitted, diffusivity)
 
     def level_gamma(cells_l: int) -> float:
         return gamma * (cells_l / cells) if strong else gamma
@@ -416,14 +432,15 @@ class KrylovZeroFluxSystem(ZeroFluxSystem):
 
     def __init__(self, diameters: NDArray, B: float, fractions: NDArray, gamma: float,
                  shear: Callable[[NDArray], NDArray], weight: Callable[[NDArray], NDArray],
-                 cells: int, gmres_rtol: float = 1e-10) -> None:
+                 cells: int, gmres_rtol: float = 1e-10,
+                 diffusivity: Callable[[NDArray], NDArray] | None = None) -> None:
         self._diameters, self._B, self.gmres_rtol = np.asarray(diameters, float), B, gmres_rtol
         self.gmres_iterations = 0
-        super().__init__(None, fractions, gamma, shear, weight, cells)
+        super().__init__(None, fractions, gamma, shear, weight, cells, diffusivity=diffusivity)
 
     def _make_flux(self, s: None, fitted: bool) -> SharedWeightLogFlux:
         return SharedWeightLogFlux(self._diameters, self._B, self.face_shear,
-                                   np.full(self.cells - 1, self.h), 1.0)
+                                   np.full(self.cells - 1, self.h), self.face_diffusivity)
 
     def linear_step(self, phi: NDArray, res: NDArray) -> NDArray:
         n, cells, h = self.n, self.cells, self.h

@@ -30,7 +30,6 @@ from fipy_seg.backends.fipy.parallel import collect_solver_garbage
 from fipy_seg.backends.fipy.suite import fp, solver_suite
 from fipy_seg.backends.fipy.terms import SegregationProblem
 from fipy_seg.linalg.newton import ConvergenceError
-from fipy_seg.physics.kinematics import ChuteProfile
 from fipy_seg.physics.sizes import SizeClasses
 from fipy_seg.schemes.flowing_layer import FaceClosures, LayerFluxes
 from fipy_seg.schemes.pairflux import ConcentrationLaw, s_bound
@@ -116,17 +115,21 @@ class FipyStages:
                            ranks=self.problem.ranks, solver_suite=solver_suite())
 
 
-def chute_stages(classes: SizeClasses, s: NDArray | ConcentrationLaw, profile: ChuteProfile,
-                 Gamma: float, cells: int, weight: NDArray, fitted: bool, shared: bool, tol: float,
-                 max_sweeps: int) -> FipyStages:
-    """The chute (z/delta in [-1, 0], ``cells`` equal cells, D = 1) on a FiPy Grid1D, with
-    transient coefficient ``weight`` (1 in time; u(z) down the chute)."""
+def chute_stages(classes: SizeClasses, s: NDArray | ConcentrationLaw,
+                 shear: Callable[[NDArray], NDArray], Gamma: float, cells: int,
+                 weight: NDArray, fitted: bool, shared: bool, tol: float, max_sweeps: int,
+                 diffusivity: Callable[[NDArray], NDArray] | None = None) -> FipyStages:
+    """The chute (z/delta in [-1, 0], ``cells`` equal cells) on a FiPy Grid1D, with the
+    shear factor ``shear(z)`` (times the segregation closure's factor), D/D_ref
+    ``diffusivity(z)`` (1 by default) at the faces, and transient coefficient ``weight``
+    (1 in time; u(z) down the chute)."""
     mesh = fp.Grid1D(nx=cells, dx=1.0 / cells) + ((-1.0,),)
-    shear = Gamma * profile.shear(np.asarray(mesh.faceCenters)[0])
+    faces = np.asarray(mesh.faceCenters)[0]
+    d = 1.0 if diffusivity is None else np.asarray(diffusivity(faces), float)
     initial = np.repeat(classes.fractions[:, None], cells, axis=1)
     transient = 1.0 if np.all(weight == 1.0) else weight
-    problem = SegregationProblem(mesh, s, initial, shear, 1.0, transient=transient,
-                                 fitted=fitted, shared=shared)
+    problem = SegregationProblem(mesh, s, initial, Gamma * shear(faces), d,
+                                 transient=transient, fitted=fitted, shared=shared)
     mass = np.broadcast_to(np.asarray(weight, float) / cells, (classes.n, cells))
     return FipyStages(problem, mass, tol, max_sweeps)
 

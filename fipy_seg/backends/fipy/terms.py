@@ -130,8 +130,8 @@ class SegregationProblem:
         Shear rate at every face of the mesh (only the z faces are used), times the
         segregation closure's factor b_f where S varies along a layer (S_f = b_f s).
     diffusivity : float or ndarray (faces,)
-        D, in mesh length^2 per time unit: one value, or one per face of the mesh (a fed
-        layer; only its z faces are used, D >= 0).
+        D, in mesh length^2 per time unit: one value, or one per face of the mesh (only its
+        z faces are used, D >= 0).
     velocity : ndarray (dim, faces), optional
         Mean face velocity (a fed layer); its normal components should come from
         face-integrated fluxes so that it is divergence-free cell by cell, and the flow
@@ -217,9 +217,7 @@ class SegregationProblem:
         self._shear = np.asarray(shear, dtype=float)[self.zf.ids]
         if diffusivity is not None:
             d = np.asarray(diffusivity, dtype=float)
-            if d.ndim and not self._layer:
-                raise ValueError("diffusivity per face needs a fed layer (velocity given)")
-            # D on the z faces (the only faces with diffusion in a fed layer): one per face
+            # D on the z faces (the only faces with diffusion): one per face
             self.diffusivity = float(d) if d.ndim == 0 else d[self.zf.ids]
         weight = None
         if self._shared:
@@ -317,7 +315,7 @@ class SegregationProblem:
             diff[idx, idx, :] += 0.5 * normal * self._distance
             diff[idx[:, None], idx[:, None], zf.ids] += self.diffusivity
         else:
-            diff[idx, idx, :] += self.diffusivity
+            diff[idx[:, None], idx[:, None], zf.ids] += self.diffusivity
         self._conv.setValue(conv)
         self._diff.setValue(diff)
         # J(c) ~ dJ(c*) c + J(c*) - dJ(c*) c*: the constant part through each z face
