@@ -595,3 +595,23 @@ def test_closures_import_no_fipy():
             "assert 'fipy' not in sys.modules, 'FiPy was imported'\n")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
+
+
+def test_a_changing_feed_warns_where_the_closures_follow_the_composition():
+    """The closures are taken at the feed's composition at t = 0: a ClosureWarning where
+    they depend on it (D = C gammadot dbar^2) and the feed changes; none for the constants."""
+    import warnings as _warnings
+
+    from fipy_seg.geometries.heap import HeapProblem
+    from fipy_seg.physics.closures import ClosureWarning
+
+    def feed(t):
+        return [0.5, 0.5] if t < 1.0 else [0.3, 0.7]
+
+    flow = dict(L=0.4, delta=0.012, q=8e-4, nx=20, nz=8)
+    with pytest.warns(ClosureWarning, match="by up to 0.2"):
+        HeapProblem([1e-3, 2e-3], feed, diffusion=ShearDiffusion(), **flow)
+    with _warnings.catch_warnings():
+        _warnings.simplefilter("error", ClosureWarning)
+        HeapProblem([1e-3, 2e-3], feed, D=1e-6, **flow)
+        HeapProblem([1e-3, 2e-3], [0.5, 0.5], diffusion=ShearDiffusion(), **flow)

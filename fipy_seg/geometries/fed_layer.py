@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from fipy_seg.base import checks as check
 from fipy_seg.base.immutable import Immutable
 from fipy_seg.physics.closures import (
+    ClosureWarning,
     Closures,
     ConstantB,
     ConstantDiffusion,
@@ -43,6 +44,7 @@ from fipy_seg.physics.closures import (
     SegregationClosure,
     SpeciesLaw,
     as_segregation,
+    follows_the_composition,
 )
 from fipy_seg.physics.mixture import mixture_classes, prepare_species
 from fipy_seg.physics.percolation import LogRatioLaw, PercolationLaw, check_monotonic, s_matrix
@@ -408,6 +410,8 @@ class LayerProblem(Immutable):
         self._faces = lru_cache(maxsize=8)(self._face_closures)
         # the fitted ranges, once: on the nominal feed's state (rate 1), not per face or rate
         closures.segregation.check(self._face_state(1.0), self.classes.diameters)
+        if callable(feed_fractions) and follows_the_composition(closures):
+            self._warn_of_a_changing_feed()
         diffusion = closures.diffusion
         # the grid's cells as graded: the record says what was solved
         self._record = dict(inputs, **{self.columns_name: geometry.nx},
@@ -423,6 +427,19 @@ class LayerProblem(Immutable):
                             column_solver=self.column_solver,
                             time_dependent_feed=self.time_dependent)
         self._freeze()
+
+    def _warn_of_a_changing_feed(self) -> None:
+        """ClosureWarning where the feed's composition at :data:`PROBE_TIMES` leaves its
+        composition at t = 0, which the closures are evaluated at (docs/model.md)."""
+        first = self.classes.fractions
+        moved = max(float(np.abs(self.feed(t) - first).max()) for t in PROBE_TIMES)
+        if moved > 1e-12:
+            warnings.warn(f"the feed's composition changes in time (by up to {moved:.3g} in a "
+                          f"volume fraction) but the closures "
+                          f"{type(self.closures.segregation).__name__} and "
+                          f"{type(self.closures.diffusion).__name__} are evaluated at its "
+                          "composition at t = 0 (docs/model.md, 'At the feed's composition')",
+                          ClosureWarning, stacklevel=4)
 
     # -- the closures on the faces -----------------------------------------------------
     def _state(self, z: NDArray, gammadot: NDArray) -> LocalState:

@@ -375,6 +375,19 @@ class DiffusionClosure(Protocol):
         ...
 
 
+class ClosureWarning(UserWarning):
+    """Closures evaluated on a state they do not follow (a feed whose composition changes,
+    seen by closures taken at the feed's composition at t = 0)."""
+
+
+def follows_the_composition(closures: "Closures") -> bool:
+    """Whether any of the closures depends on the mixture's composition: through c itself
+    (``concentration_dependent``), or through the mean diameter of the local state (every
+    closure of the state: I, D = C gammadot dbar^2). The constant laws do not."""
+    return not (isinstance(closures.diffusion, ConstantDiffusion)
+                and isinstance(closures.segregation, (ConstantB, SizeLaw, SpeciesLaw)))
+
+
 @dataclass(frozen=True)
 class ConstantDiffusion:
     """D constant [m^2/s] (the paper's model: one D, the layer mean).
