@@ -33,6 +33,8 @@ EXPECT = {
     "heap_interrupted_feed": ["heap_bed.png", "heap.npz", "heap_bed.vtu"],
     "heap_closures": ["steady_closures.png", "feed_stop_closures.png", "steady_study.npz",
                       "feed_stop_paper_bed.vtu"],
+    "cone_closures": ["steady_closures.png", "feed_stop_closures.png", "steady_study.npz",
+                      "feed_stop_paper_bed3d.vtu", "steady_paper_deposit.csv"],
     "cone_drifting_feed": ["cone_bed.png", "cone.npz", "cone_bed3d.vtu"],
     "cone_table1": ["table1_deposit_sizes.png", "gamma/cone.npz", "lognormal/cone_deposit.csv",
                     "exponential/cone_deposit.csv"],
@@ -372,12 +374,18 @@ def test_the_segregation_index_is_measured_against_the_feed_each_part_was_laid_f
         (segregation_index(r.bed.phi, r.average_feed) * volume).sum() / volume.sum(),
         rel=1e-12)
     assert summary["bed_segregation_index_mean"] == pytest.approx(0.309, abs=1e-3)
-    # without its history (or with a bed that is not its own) the layers cannot be told
-    # apart: each is measured against the average feed rather than feed(0)
+    # the bed keeps what was fed while each layer was laid: without the history the layers
+    # are measured against their own feed all the same (the run's integral of the feed)
     bare = dataclasses.replace(r, history=None)
-    np.testing.assert_allclose(bare.layer_feed(), np.repeat(bare.average_feed[:, None], 10, 1))
+    np.testing.assert_allclose(bare.layer_feed(), layers, atol=1e-12)   # measured 2.2e-14
+    # a bed without those volumes (an older file) and no history cannot tell the layers
+    # apart: each is measured against the average feed rather than feed(0)
+    unknown = dataclasses.replace(bare, bed=dataclasses.replace(r.bed, fed=None))
+    np.testing.assert_allclose(unknown.layer_feed(),
+                               np.repeat(unknown.average_feed[:, None], 10, 1))
     np.testing.assert_allclose(bare.current_feed, [0.35, 0.3, 0.35], atol=1e-14)
-    swapped = dataclasses.replace(r, bed=dataclasses.replace(r.bed, thickness=2 * r.bed.thickness))
+    swapped = dataclasses.replace(r, bed=dataclasses.replace(r.bed, fed=None,
+                                                             thickness=2 * r.bed.thickness))
     np.testing.assert_allclose(swapped.layer_feed()[:, -1], [0.35, 0.3, 0.35], atol=1e-14)
 
 
@@ -409,6 +417,35 @@ def test_heap_closures_a_stopped_layer_stands_still_only_when_d_follows_the_shea
         for stem in (f"steady_{name}", f"feed_stop_{name}"):
             assert (tmp_path / f"{stem}.npz").is_file()
             assert pv.read(tmp_path / f"{stem}_layer_x10.vtu").n_cells > 0
+    for figure in ("steady_closures.png", "feed_stop_closures.png"):
+        assert (tmp_path / figure).stat().st_size > 10_000
+
+
+def test_cone_closures_a_stopped_layer_stands_still_only_when_d_follows_the_shear(tmp_path):
+    """The cone counterpart of the heap's: the README's cone, 1/2/3 mm, --quick (uniform
+    50 x 10 cells, the feed stopping at 2 s, 6 s of flow)."""
+    record = run_case(load_case(CASES / "cone_closures.py"),
+                      ["--quick", "--out", str(tmp_path)], echo=False)
+    summary = record["summary"]
+    paper, study = summary["paper"], summary["study"]
+    # D = C gammadot dbar^2 vanishes with the shear when the feed stops: nothing moves
+    # (measured 0 exactly); the constant D remixes the standing layer (measured 0.496 over 4 s)
+    assert study["remix"] == 0.0
+    assert paper["remix"] == pytest.approx(0.496, abs=0.02)
+    # the weaker B(I) leaves a less segregated deposit (measured 0.433 and 0.158)
+    assert paper["deposit_segregation_index_mean"] == pytest.approx(0.433, abs=0.005)
+    assert study["deposit_segregation_index_mean"] == pytest.approx(0.158, abs=0.005)
+    for name in ("paper", "study"):
+        steady = summary[name]["steady"]
+        assert steady["deposit_segregation_index_mean"] == \
+            summary[name]["deposit_segregation_index_mean"]
+        # steady: the deposit averaged over the base area (r dr) is the feed (to 2e-16)
+        np.testing.assert_allclose(steady["deposit_average"], [1 / 3] * 3, atol=1e-6)
+        for stem in (f"steady_{name}", f"feed_stop_{name}"):
+            assert (tmp_path / f"{stem}.npz").is_file()
+            assert (tmp_path / f"{stem}_deposit.csv").is_file()
+            for view in ("layer_x10", "bed3d", "layer3d"):
+                assert pv.read(tmp_path / f"{stem}_{view}.vtu").n_cells > 0, (stem, view)
     for figure in ("steady_closures.png", "feed_stop_closures.png"):
         assert (tmp_path / figure).stat().st_size > 10_000
 

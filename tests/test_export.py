@@ -365,6 +365,10 @@ def test_stopped_and_resumed_run_matches_the_uninterrupted_run(tmp_path):
     resumed = heap.solve_transient(**args, checkpoint=ckpt, checkpoint_every=3, resume=True)
     np.testing.assert_allclose(resumed.phi, full.phi, rtol=0, atol=1e-12)
     assert resumed.diagnostics["steps"] == full.diagnostics["steps"]
+    # the bed's layers and what was fed while each was laid survive the checkpoint
+    np.testing.assert_allclose(resumed.bed.fed, full.bed.fed, rtol=0, atol=4e-14)  # 4.1e-15
+    np.testing.assert_allclose(resumed.bed.thickness, full.bed.thickness, rtol=0,
+                               atol=2e-13)                                 # 1.8e-14
 
 
 def test_resuming_a_finished_run_returns_it_unchanged(tmp_path):

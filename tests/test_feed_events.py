@@ -121,9 +121,13 @@ def test_the_controller_dates_every_layer_after_a_pause():
     settings = MarchSettings(breakpoints=(1, 2, 3), output_every=0.5, progress=False)
     _, report = integrate(LayerTransient(problem, 1e-10), problem.initial_state(None), 3.0,
                           None, settings, key="")
-    assert [(a, b) for a, b, _ in report.layers] == [(0, 0.5), (0.5, 1), (1, 2), (2, 2.5),
+    assert [(x.start, x.end) for x in report.layers] == [(0, 0.5), (0.5, 1), (1, 2), (2, 2.5),
                                                       (2.5, 3)]
-    assert [bool(v.any()) for _, _, v in report.layers] == [True, True, False, True, True]
+    assert [bool(x.volume.any()) for x in report.layers] == [True, True, False, True, True]
+    # what was fed while each layer was laid: half a second of the feed, none in the pause
+    fed = np.array([x.fed.sum() for x in report.layers])
+    q = FIGURE1_HEAP["q"]
+    np.testing.assert_allclose(fed, [0.5 * q, 0.5 * q, 0.0, 0.5 * q, 0.5 * q], rtol=1e-12)
 
 
 def test_the_bed_is_dated_right_after_a_pause():

@@ -57,7 +57,7 @@ from fipy_seg.schemes.flowing_layer import FaceClosures, LayerFluxes, LayerSchem
 from fipy_seg.schemes.grading import refined_sizes
 from fipy_seg.schemes.pairflux import s_bound
 from fipy_seg.stepping.settings import MarchSettings, check_run_length, march_settings
-from fipy_seg.stepping.trackers import Tracker
+from fipy_seg.stepping.trackers import LaidLayer, Tracker
 from fipy_seg.stepping.trbdf2 import StageCounts, fingerprint, integrate
 
 MIN_CELLS = 4
@@ -639,25 +639,31 @@ def _fipy_system(problem: LayerProblem, settings: MarchSettings):
     return system
 
 
-def bed_from_layers(geom: LayerGeometry, layers: list) -> Bed | None:
-    """The deposited bed from (start, end, volume (n, nx)) per layer; None without deposit.
+def bed_from_layers(geom: LayerGeometry, layers: list[LaidLayer]) -> Bed | None:
+    """The deposited bed from the run's layers (start, end, volume (n, nx), fed (n,));
+    None without deposit.
 
     Layers with nothing in them before the first deposit and after the last are left out;
     those between (the feed paused) stay, with zero thickness and zero fractions, so that
-    every layer keeps its own start and end time."""
-    filled = [k for k, (_, _, v) in enumerate(layers) if np.asarray(v).sum() > 0]
+    every layer keeps its own start and end time. The bed keeps what was fed while each
+    layer was laid where the run knew it for every layer."""
+    filled = [k for k, x in enumerate(layers) if np.asarray(x.volume).sum() > 0]
     if not filled:
         return None
     layers = layers[filled[0]:filled[-1] + 1]
-    volume = np.stack([v for _, _, v in layers], axis=1)                # (n, layers, nx)
+    volume = np.stack([x.volume for x in layers], axis=1)               # (n, layers, nx)
+    fed = None
+    if all(x.fed is not None for x in layers):
+        fed = np.stack([x.fed for x in layers], axis=1)                  # (n, layers)
+        fed = fed if np.isfinite(fed).all() else None
     base = geom.measure(geom.x) * geom.widths
     thickness = volume.sum(axis=0) / base                                # (layers, nx)
     phi = volume / np.maximum(volume.sum(axis=0), 1e-300)
     top = np.cumsum(thickness, axis=0)
     mid = (top - 0.5 * thickness) @ base / base.sum()
-    times = np.array([layers[0][0]] + [b for _, b, _ in layers])
+    times = np.array([layers[0].start] + [x.end for x in layers])
     return Bed(along=geom.x, length=geom.length, time=times, height=mid, thickness=thickness,
-               phi=phi)
+               phi=phi, fed=fed)
 
 
 def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = None,

@@ -148,6 +148,10 @@ class Bed:
         Thickness of each layer at each position [m].
     phi : ndarray (n, layers, nx)
         Composition of each layer (volume fractions, summing to 1).
+    fed : ndarray (n, layers) or None
+        Volume of each class fed while each layer was laid [m^3 per unit gap width, or per
+        radian for the cone], from the run's own integral of the feed; None for a bed not
+        laid by a run that kept it (a steady bed, an older file).
     """
 
     along: NDArray
@@ -156,6 +160,7 @@ class Bed:
     height: NDArray
     thickness: NDArray
     phi: NDArray
+    fed: NDArray | None = None
 
     @property
     def x_over_L(self) -> NDArray:
@@ -562,11 +567,21 @@ class LayerResult(Result):
     def layer_feed(self, bed: Bed | None = None) -> NDArray:
         """The feed each layer of ``bed`` (default the result's own, else its
         :meth:`steady_bed`) was laid from, (n, layers): what was fed while the layer was laid
-        (a layer laid while nothing was fed: the feed entering before it). A feed that does
+        (a layer laid while nothing was fed: the feed entering before it), from the bed's own
+        ``fed`` volumes where it has them, else from the history's frames. A feed that does
         not change is the feed of every layer; a layer whose start and end are not frames
         of the history (or a run without one) gets :attr:`average_feed`."""
         bed = bed if bed is not None else (self.bed or self.steady_bed())
         layers = bed.thickness.shape[0]
+        if self._feed_varies and bed.fed is not None:
+            # what the run fed while each layer was laid; a pause: the feed before it
+            shares, fed_some = _compositions(bed.fed.T, bed.fed.sum())
+            out = np.empty((self.classes.n, layers))
+            before = self.classes.fractions
+            for k in range(layers):
+                before = shares[k] if fed_some[k] else before
+                out[:, k] = before
+            return out
         fed = self._cumulative_fed() if self._feed_varies else None
         at = None if fed is None else _frame_indices(np.asarray(self.history_axis), bed.time)
         if at is None:

@@ -151,6 +151,8 @@ def save_result(result: Result, path: str | PathLike) -> Path:
         meta["deposition_rate"] = result.deposition_rate
         if result.bed is not None:
             arrays.update({f"bed_{k}": getattr(result.bed, k) for k in _BED})
+            if result.bed.fed is not None:
+                arrays["bed_fed"] = result.bed.fed
             meta["bed_length"] = result.bed.length
     text = json.dumps(meta, default=_jsonable, indent=1)
     arrays["meta_json"] = np.array(text)
@@ -707,8 +709,14 @@ def _bed(r: _Reader, meta: dict[str, Any], grid: Grid, n: int, tol: float) -> Be
     if abs(length - grid.length) > LENGTH_TOLERANCE * grid.length:
         r.fail('meta_json["bed_length"]', f'meta_json["bed_length"] must be the grid\'s length '
                                           f"{grid.length!r}, got {length!r}")
+    fed = None
+    if r.has("bed_fed"):
+        fed = r.array("bed_fed", (n, layers), what="the volume of each class fed while each "
+                                                  "layer was laid")
+        if fed.min() < 0:
+            r.fail("bed_fed", f"bed_fed must be >= 0, got {fed.min():.6g}")
     return Bed(along=along, length=length, time=time, height=height, thickness=thickness,
-               phi=phi)
+               phi=phi, fed=fed)
 
 
 def _legacy_rate(kind: str, params: dict, length: float) -> float:

@@ -27,7 +27,7 @@ import zipfile
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -148,14 +148,27 @@ class Frames(Tracker):
         self.times, self.frames = times, list(data["frames"])
 
 
+class LaidLayer(NamedTuple):
+    """One layer of the bed: its start and end time, the volume of each class laid in each
+    column (n, nx), and the volume of each class fed while it was laid (n,), None where
+    nothing is fed."""
+
+    start: float
+    end: float
+    volume: NDArray
+    fed: NDArray | None
+
+
 class BedLayers(Tracker):
     """The bed laid down: the volume of each class and column in one layer per output
-    interval (one per step without ``output_every``), each with its start and end time;
-    consecutive intervals that laid nothing merge into one empty layer (a pause)."""
+    interval (one per step without ``output_every``), each with its start and end time and
+    what was fed meanwhile; consecutive intervals that laid nothing merge into one empty
+    layer (a pause)."""
 
     def __init__(self) -> None:
-        self.layers: list[tuple[float, float, NDArray]] = []
+        self.layers: list[LaidLayer] = []
         self.start_time = 0.0
+        self.start_fed: NDArray | None = None
         self.layer: NDArray | None = None
         self.deposited: NDArray | None = None
 
@@ -165,43 +178,60 @@ class BedLayers(Tracker):
             self.deposited = total if self.deposited is None else self.deposited + total
             self.layer = bed if self.layer is None else self.layer + bed
         if run.output:
-            self._close_layer(run.t)
+            self._close_layer(run)
 
-    def _close_layer(self, t: float) -> None:
+    def _close_layer(self, run: RunState) -> None:
         if self.layer is None:
             return
-        layers, volume = self.layers, self.layer
-        if layers and not volume.any() and not layers[-1][2].any() \
-                and layers[-1][1] == self.start_time:
-            layers[-1] = (layers[-1][0], t, layers[-1][2])
+        t, layers, volume = run.t, self.layers, self.layer
+        fed = None
+        if run.fed is not None:
+            fed = run.fed - (0.0 if self.start_fed is None else self.start_fed)
+        if layers and not volume.any() and not layers[-1].volume.any() \
+                and layers[-1].end == self.start_time:
+            last = layers[-1]
+            layers[-1] = LaidLayer(last.start, t, last.volume,
+                                   None if fed is None or last.fed is None else last.fed + fed)
         else:
-            layers.append((self.start_time, t, volume))
+            layers.append(LaidLayer(self.start_time, t, volume, fed))
         self.start_time, self.layer = t, None
+        self.start_fed = None if run.fed is None else np.array(run.fed, dtype=float)
 
     def finish(self, run: RunState) -> None:
-        self._close_layer(run.t)
+        self._close_layer(run)
 
     def state(self) -> dict[str, NDArray]:
         arrays = {"layer_start": np.array(self.start_time),
-                  "layer_times": np.array([(a, b) for a, b, _ in self.layers]),
-                  "layer_volumes": np.array([v for _, _, v in self.layers])}
-        for name, value in (("layer", self.layer), ("deposited", self.deposited)):
+                  "layer_times": np.array([(x.start, x.end) for x in self.layers]),
+                  "layer_volumes": np.array([x.volume for x in self.layers])}
+        if self.layers and all(x.fed is not None for x in self.layers):
+            arrays["layer_fed"] = np.array([x.fed for x in self.layers])
+        for name, value in (("layer", self.layer), ("deposited", self.deposited),
+                            ("layer_start_fed", self.start_fed)):
             if value is not None:
                 arrays[name] = value
         return arrays
 
     def restore(self, data: Mapping[str, NDArray], run: RunState, path: Path) -> None:
-        self.layers = [(float(a), float(b), v) for (a, b), v in
-                       zip(data["layer_times"], data["layer_volumes"])]
+        fed = data["layer_fed"] if "layer_fed" in data else [None] * len(data["layer_times"])
+        self.layers = [LaidLayer(float(a), float(b), v, f) for (a, b), v, f in
+                       zip(data["layer_times"], data["layer_volumes"], fed)]
         self.start_time = float(data["layer_start"])
-        bounds = [0.0] + [b for _, b, _ in self.layers]
-        starts = [a for a, _, _ in self.layers] + [self.start_time]
+        bounds = [0.0] + [x.end for x in self.layers]
+        starts = [x.start for x in self.layers] + [self.start_time]
         if bounds != starts or self.start_time > run.t * (1 + 1e-12):
-            run.refuse(path, f"holds bed layers {[(a, b) for a, b, _ in self.layers]} and a "
-                             f"layer from {self.start_time:g}, not one after another from 0 "
+            run.refuse(path, f"holds bed layers {[(x.start, x.end) for x in self.layers]} and "
+                             f"a layer from {self.start_time:g}, not one after another from 0 "
                              f"to t = {run.t:g}")
         self.layer = data["layer"] if "layer" in data else None
         self.deposited = data["deposited"] if "deposited" in data else None
+        if "layer_start_fed" in data:
+            self.start_fed = data["layer_start_fed"]
+        elif run.fed is not None:
+            # a checkpoint that kept no fed volumes: the open layer's cannot be known (NaN)
+            self.start_fed = np.full_like(np.asarray(run.fed, dtype=float), np.nan)
+        else:
+            self.start_fed = None
 
 
 class Progress(Tracker):

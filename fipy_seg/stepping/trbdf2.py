@@ -77,6 +77,7 @@ from fipy_seg.stepping.settings import (
 )
 from fipy_seg.stepping.trackers import (
     BedLayers,
+    LaidLayer,
     Checkpoint,
     Frames,
     RunState,
@@ -149,8 +150,8 @@ class TransientReport:
     steady: bool = False
     fed: NDArray | None = None
     deposited: NDArray | None = None
-    layers: list[tuple[float, float, NDArray]] = field(default_factory=list)
-    """Bed layers (start, end, volume) covering [0, time] one after another: one per output
+    layers: list[LaidLayer] = field(default_factory=list)
+    """Bed layers (start, end, volume, fed) covering [0, time] one after another: one per output
     interval, consecutive intervals that laid nothing merged into one empty layer (a
     pause), so every layer carries its own start and end time."""
     feed_jumps: list[tuple[float, float]] = field(default_factory=list)
