@@ -1,5 +1,4 @@
-"""Conical heap of a three-ingredient blend with two material densities: the deposit's
-composition by mass.
+"""Conical heap of a three-ingredient blend of two densities: the deposit's composition by mass.
 
 The cone of cone_tridisperse (R = 0.5 m, feed-zone radius 3 cm, 1.305 kg/s at a bulk
 density of 1500 kg/m^3, Q = 8.7e-4 m^3/s; delta = 1 cm, D = 1.4e-6 m^2/s, k = 2.3) fed a

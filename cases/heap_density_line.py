@@ -1,5 +1,5 @@
-"""The figure-1 heap fed grains that differ in size and density, on both sides of the
-no-segregation line.
+"""The figure-1 heap fed grains of two sizes and densities on both sides of the line of no
+segregation.
 
 Two species in the heap of figure 1 (W = L = 46.7 cm, T = 15 mm, 11.7 g/s at a bulk density
 of 1500 kg/m^3, so q = 5.2e-4 m^2/s for every feed; delta = 1 cm, D = 1.4e-6 m^2/s,
