@@ -556,11 +556,12 @@ class LayerScheme:
         return self.fluxes.base_outflow(c)
 
     # -- linear algebra of the columns (direct) ----------------------------------------
-    def _blocks(self, products: _Products, cols: slice, sigma: float) -> NDArray:
-        """Each column's own Jacobian in band storage (m, rows, n nz)."""
+    def _blocks(self, products: _Products, cols: slice, sigma: float,
+                flux: PairFlux | ConcentrationPairFlux) -> NDArray:
+        """Each column's own Jacobian in band storage (m, rows, n nz); ``flux``: the
+        percolation flux of those columns (the one their residual used)."""
         n, c = self.n, products.c
         _, f, dfc, _ = products.faces
-        flux = self.flux.take((slice(None), cols))
         d_lower, d_upper = flux.jacobian(c[:, :-1], c[:, 1:],
                                          products.flux[1:])                # (n, n, nz-1, m)
         d_lower *= self.area[cols]
@@ -580,11 +581,12 @@ class LayerScheme:
         block[:, :, 1:] -= d_upper
         return self._band.assemble(block, d_upper, -d_lower)
 
-    def _direct_solver(self, products: _Products, cols: slice, sigma: float
+    def _direct_solver(self, products: _Products, cols: slice, sigma: float,
+                       flux: PairFlux | ConcentrationPairFlux
                        ) -> Callable[[int, NDArray], NDArray]:
         """A function ``solve(k, b)`` of the k-th column of ``cols``'s own linear system
         (band LU of the dense-block Jacobian)."""
-        factors = [self._band.factor(b) for b in self._blocks(products, cols, sigma)]
+        factors = [self._band.factor(b) for b in self._blocks(products, cols, sigma, flux)]
 
         def solve(k: int, b: NDArray) -> NDArray:
             return self._band.solve(factors[k], b)
@@ -609,7 +611,7 @@ class LayerScheme:
         def step(c: NDArray, r: NDArray) -> NDArray:
             products = _reuse(last, c) or self._products(c[..., None], up, cols, flux)
             if self.method == "direct":
-                return self._direct_solver(products, cols, 0.0)(0, -r)
+                return self._direct_solver(products, cols, 0.0, flux)(0, -r)
             eta = gmres_tolerance(float(np.abs(r / self.scale[:, i]).max()), self.rtol)
             system = _KrylovColumns(self, products, cols, 0.0, coupled=False)
             x, its = system.solve(-r[..., None], eta)
@@ -686,7 +688,7 @@ class LayerScheme:
     def _forward_substitution(self, products: _Products, r: NDArray, sigma: float
                               ) -> NDArray:
         """Solve J d = -r (direct), J block lower triangular over the columns."""
-        solve = self._direct_solver(products, slice(None), sigma)
+        solve = self._direct_solver(products, slice(None), sigma, self.flux)
         _, f, dfc, dfp = products.faces
         total = f.sum(axis=0)
         # d(face) = a d - b sum(df d) (:func:`face_derivative`), per column
