@@ -8,7 +8,7 @@ small light grains (1 mm, 1000 kg/m^3) and large heavy ones (1.5 mm, 4000 kg/m^3
 ratio R_d = 1.5 and a density ratio R_rho = 4, large over small. Size drives the large
 grains up, density drives the heavy grains down: the two oppose, and they balance at one
 composition, the no-segregation concentration c_eq = 1 + A_l/B_l = 0.495 of the large
-species by volume (0.796 by mass;
+species by volume (0.797 by mass;
 :func:`~fipy_seg.physics.species.no_segregation_concentration`). Three feeds, one steady
 run each: the large species' volume fraction c_eq + ``offsets`` (below the line the heavy
 grains sink and deposit near the feed, above it the large grains rise and ride to the end

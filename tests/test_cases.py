@@ -467,8 +467,9 @@ def test_heap_density_line_stays_mixed_on_the_line_and_segregates_off_it(tmp_pat
     # measured at --quick (50 x 10 bulk cells): the largest deposit segregation index along
     # the heap is 0.0 on the line (w = 0 at c_eq: the deposit is the feed everywhere), 0.267
     # below it and 0.276 above (defaults 200 x 40: 0.0, 0.271, 0.280); means 0.0, 0.099, 0.101
-    assert on["deposit_segregation_index_max"] < 0.02
-    assert on["deposit_segregation_index_by_mass_max"] < 0.02
+    # the target is < 0.02 on the line; the law's S is 0 there, so 0.0 exactly
+    assert on["deposit_segregation_index_max"] < 1e-12
+    assert on["deposit_segregation_index_by_mass_max"] < 1e-12
     assert below["deposit_segregation_index_max"] > 0.2
     assert above["deposit_segregation_index_max"] > 0.2
     # below the line the heavy grains sink and deposit near the feed: the large species'
@@ -481,8 +482,8 @@ def test_heap_density_line_stays_mixed_on_the_line_and_segregates_off_it(tmp_pat
     for name, result in runs.items():
         for group in result["mass"].values():
             # steady: the deposit's mass averaged over the base is the feed's (to 1e-15)
-            assert group["deposit_average"] == pytest.approx(group["feed"], abs=1e-9), name
-        assert result["layer"]["max_sum_error"] < 1e-9
+            assert group["deposit_average"] == pytest.approx(group["feed"], abs=1e-13), name
+        assert result["layer"]["max_sum_error"] < 1e-12                 # measured 9.7e-14
     assert (tmp_path / "deposit_by_feed.png").stat().st_size > 30_000
 
 
@@ -517,7 +518,7 @@ def test_cone_density_blend_deposits_a_mass_composition_that_varies_along_r(tmp_
         assert along.min() == pytest.approx(group["deposit_min"], abs=1e-12)
         assert along.max() == pytest.approx(group["deposit_max"], abs=1e-12)
         assert along.min() < share - 0.04 and along.max() > share + 0.05, name
-        assert group["deposit_average"] == pytest.approx(share, abs=1e-9)   # steady
+        assert group["deposit_average"] == pytest.approx(share, abs=1e-11)  # 3e-12, steady
     assert np.argmax(mass[summary_indices(summary, result, "filler")].sum(axis=0)) \
         == result.deposit.shape[1] - 1                                      # at the wall
     # the bed in lab coordinates keeps every species; the revolved views 6 of the 7, their

@@ -26,6 +26,9 @@ from fipy_seg.physics.species import SpeciesMixture
 FLOW = ChuteFlow(depth=0.062, shear_rate=31.0, d0=2e-3)     # the paper's chute (seed 3.2)
 MIXTURE = ([0.75, 1.0, 1.5], [0.3, 0.4, 0.3])
 PRESSURE_LAW = TrewhelaPressure(density=2500.0, inertial_range=None)
+# the law's S_ls at p = 0 in units of d0 for 1 and 1.5 (x d0) at 50/50: B dbar F / C with
+# dbar = 1.25 and F = (R - 1) + E c_l (R - 1)^2 (docs/model.md), written out
+S_LARGE = PRESSURE_LAW.B * 1.25 * (0.5 + PRESSURE_LAW.E * 0.5 * 0.5**2) / PRESSURE_LAW.C
 
 
 def test_constant_closures_are_the_plain_chute():
@@ -71,7 +74,7 @@ def test_a_pressure_law_converges_to_the_closed_form_at_second_order():
         p = ChuteProblem([1.0, 1.5], [0.5, 0.5], segregation=PRESSURE_LAW, Gamma=50.0,
                          flow=FLOW, cells=cells)
         r = steady(p)
-        errors.append(np.abs(r.phi[1] - pressure_profile(50.0, p.s[1, 0], r.z)).max())
+        errors.append(np.abs(r.phi[1] - pressure_profile(50.0, S_LARGE, r.z)).max())
     rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert errors[-1] < 3e-5                                                # 5.9e-6
     # the order approaches 2 as the cells resolve b's steep fall below the surface
@@ -85,7 +88,7 @@ def test_variable_d_transient_conserves_mass_and_ends_on_the_steady_profile():
                      flow=FLOW, profile="bagnold", cells=64)
     r = transient(p, steady_tol=1e-8, progress=False)
     assert r.diagnostics["mass_error"] < 1e-12                             # 6.7e-16
-    np.testing.assert_allclose(r.phi, steady(p).phi, atol=1e-7)            # 5.5e-13
+    np.testing.assert_allclose(r.phi, steady(p).phi, atol=1e-9)            # 7e-11 to 5e-13
     assert r.diffusivity is not None and r.diffusivity.shape == (64,)
 
 
@@ -95,11 +98,12 @@ def test_fipy_engine_takes_the_chute_closures():
                      flow=FLOW, profile="bagnold", cells=48)
     ours = transient(p, t_end=0.05, engine="fipy", progress=False)
     np.testing.assert_allclose(ours.phi, transient(p, t_end=0.05, progress=False).phi,
-                               atol=1e-9)
+                               atol=5e-11)                                 # 5.8e-12
 
 
 @pytest.mark.parametrize("kwargs, error, message", [
     (dict(diffusion=ShearDiffusion()), ValueError, "need flow=ChuteFlow"),
+    (dict(segregation=ConstantB(), flow=FLOW, Gamma=0.0), ValueError, "Gamma must be"),
     (dict(flow=FLOW), ValueError, "flow is the state the closures see"),
     (dict(diffusion=ShearDiffusion(), flow=FLOW, Gamma=10.0), ValueError,
      "follows from the closure's D"),
@@ -123,3 +127,14 @@ def test_species_take_no_chute_closures():
     with pytest.raises(ValueError, match="closures take size classes"):
         ChuteProblem(SpeciesMixture([1.0, 1.5], [1.0, 4.0], [0.5, 0.5]),
                      diffusion=ShearDiffusion(), flow=FLOW)
+
+
+def test_a_diffusion_closure_that_vanishes_inside_the_layer_is_refused():
+    """g = 0 over the upper half (a plug riding on a sheared base): D = C gammadot dbar^2
+    vanishes there and the steady balance is singular; an error names the closure."""
+    from fipy_seg.physics.kinematics import ChuteProfile
+
+    plug = ChuteProfile("plug", lambda z: np.minimum(1.0 + 2.0 * np.asarray(z), 1.0),
+                        lambda z: np.where(np.asarray(z) < -0.5, 2.0, 0.0) * np.ones_like(z))
+    with pytest.raises(ValueError, match="vanishes inside the layer"):
+        ChuteProblem(*MIXTURE, diffusion=ShearDiffusion(), flow=FLOW, profile=plug)

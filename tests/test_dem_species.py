@@ -1,4 +1,4 @@
-"""DEM chutes of mixtures that differ in density as well as size (issue 22, item 4): the
+"""DEM chutes of mixtures that differ in density as well as size: the
 set-up's per-class densities reach the LIGGGHTS deck and the contact constants; the model
 chute of the two species against the recorded runs, with no fitting and with one factor on
 Duan et al.'s coefficients fitted (fipy_seg.dem.species_compare)."""
@@ -193,7 +193,7 @@ def test_calibration_recovers_the_factor_of_a_profile_made_by_the_model(
     dem = dataclasses.replace(layer, c=made)
     assert abs(made[1, -1] - made[1, 0]) > 0.2         # the layer separates (0.23-0.9)
     cal = calibrate(dem, a, rho)
-    assert cal.factor == pytest.approx(factor, rel=1e-3)
+    assert cal.factor == pytest.approx(factor, rel=3e-4)                  # measured 3e-5
     assert cal.L1_max < 1e-4
     assert not cal.at_bound
 

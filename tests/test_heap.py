@@ -18,6 +18,7 @@ from fipy_seg import heap
 from fipy_seg.apps import accuracy
 from fipy_seg.base.paper import FIGURE1_FEED, FIGURE1_HEAP, FIGURE1_MIXTURE
 from fipy_seg.physics.closures import (
+    ClosureWarning,
     ConstantB,
     ConstantDiffusion,
     JingInertial,
@@ -450,7 +451,8 @@ def test_a_uniform_tabulated_b_is_constant_b():
         return [0.6, 0.3, 0.1] if t < 0.25 else [0.1, 0.3, 0.6]
 
     ref = heap.solve_transient(A, switch, **run)
-    flat = heap.solve_transient(A, switch, **run, segregation=FLAT_B)
+    with pytest.warns(ClosureWarning, match="TabulatedB and ConstantDiffusion"):
+        flat = heap.solve_transient(A, switch, **run, segregation=FLAT_B)
     assert flat.diagnostics["steps"] == ref.diagnostics["steps"]
     np.testing.assert_allclose(flat.phi, ref.phi, rtol=0, atol=4e-15)
 
@@ -488,10 +490,11 @@ def test_a_varying_b_conserves_every_class_in_a_transient():
     Newton tolerance (1e-10 scaled per cell: measured 3.5e-13; 3.2e-13 without the rate
     change, 1.5e-15 with the paper's closures, whose Newton steps happen to land lower),
     the classes sum to 1 in [0, 1] (measured 6.2e-15)."""
-    r = heap.solve_transient(A, lambda t: [0.6, 0.3, 0.1] if t < 0.5 else [0.1, 0.3, 0.6],
-                             **FLOW, diffusion=ShearDiffusion(), segregation=DEM_B, nx=24,
-                             nz=6, t_end=1.5, breakpoints=(0.5, 1.0),
-                             rate=lambda t: 1.0 if t < 1.0 else 0.4, progress=False)
+    with pytest.warns(ClosureWarning, match="evaluated at its composition at t = 0"):
+        r = heap.solve_transient(A, lambda t: [0.6, 0.3, 0.1] if t < 0.5 else [0.1, 0.3, 0.6],
+                                 **FLOW, diffusion=ShearDiffusion(), segregation=DEM_B, nx=24,
+                                 nz=6, t_end=1.5, breakpoints=(0.5, 1.0),
+                                 rate=lambda t: 1.0 if t < 1.0 else 0.4, progress=False)
     assert max(map(abs, r.diagnostics["conservation_error"])) < 2e-12
     np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=5e-14)
     assert r.phi.min() >= 0 and r.phi.max() <= 1

@@ -27,7 +27,11 @@ from fipy_seg.physics.species import (
     duan2021_coefficients,
     no_segregation_concentration,
 )
-from fipy_seg.schemes.pairflux import ConcentrationPairFlux, PairFlux
+from fipy_seg.schemes.pairflux import (
+    ConcentrationPairFlux,
+    PairFlux,
+    SharedWeightConcentrationFlux,
+)
 
 # large-heavy over small-light, inside Duan et al.'s fitted range (R_d 1.5, R_rho 4)
 SIZE_RATIO, DENSITY_RATIO = 1.5, 4.0
@@ -80,6 +84,56 @@ def test_pair_flux_of_a_constant_law_is_pair_flux():
     ours = ConcentrationPairFlux(law, shear, h, 0.05).flux(lower, upper)
     theirs = PairFlux(law.s_parts[0], shear, h, 0.05).flux(lower, upper)
     np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-15)
+
+
+def pair_by_pair(law, shear, w, lower, upper):
+    """G_ij = m+ P_ij(w) + m- P_ij(1 - w) with m = gammadot S_ij(mean face c), summed over j,
+    written pair by pair (docs/density.md), one weight per face."""
+    s0, s1 = law.s_parts
+    n, faces = lower.shape
+    flux = np.zeros((n, faces))
+    for f in range(faces):
+        mean = 0.5 * (lower[:, f] + upper[:, f])
+        for i in range(n):
+            for j in range(n):
+                m = shear[f] * (s0[i, j] + s1[i, j] * mean[law.small[i, j]])
+                a = w[f] if m > 0 else 1.0 - w[f]
+                flux[i, f] += m * ((a * lower[i, f] + (1 - a) * upper[i, f])
+                                   * ((1 - a) * lower[j, f] + a * upper[j, f]))
+    return flux
+
+
+def test_shared_weight_flux_is_the_pair_formula_with_an_exact_jacobian():
+    law = SizeDensityLaw([1.0, 1.5, 1.5, 2.0], [2500, 2500, 6000, 1000], warn=False)
+    rng = np.random.default_rng(3)
+    faces = 6
+    shear, w = rng.uniform(0.5, 2.0, faces), rng.uniform(0.5, 1.0, faces)
+    flux = SharedWeightConcentrationFlux(law, shear, w)
+    lower, upper = rng.dirichlet(np.ones(4), faces).T, rng.dirichlet(np.ones(4), faces).T
+    np.testing.assert_allclose(flux.flux(lower, upper),
+                               pair_by_pair(law, shear, w, lower, upper), atol=1e-15)
+    d_lower, d_upper = flux.jacobian(lower, upper)
+    eps = 1e-7
+    for k in range(4):
+        e = np.zeros_like(lower)
+        e[k] = eps
+        np.testing.assert_allclose(
+            d_lower[:, k], (flux.flux(lower + e, upper) - flux.flux(lower - e, upper)) / (2 * eps),
+            atol=2e-9)                                                       # FD: ~1e-10
+        np.testing.assert_allclose(
+            d_upper[:, k], (flux.flux(lower, upper + e) - flux.flux(lower, upper - e)) / (2 * eps),
+            atol=2e-9)
+    a, b = rng.normal(size=lower.shape), rng.normal(size=lower.shape)
+    np.testing.assert_allclose(flux.linearize(lower, upper)[0](a, b),
+                               np.einsum("ikf,kf->if", d_lower, a)
+                               + np.einsum("ikf,kf->if", d_upper, b), atol=1e-14)
+    part = flux.take((slice(2, 5),))
+    np.testing.assert_allclose(part.flux(lower[:, 2:5], upper[:, 2:5]),
+                               flux.flux(lower, upper)[:, 2:5], rtol=0, atol=0)
+    # the cached coefficients are read-only: a caller cannot change later fluxes through them
+    a_lower, _ = flux.coefficients(lower, upper)
+    with pytest.raises(ValueError, match="read-only"):
+        a_lower *= 0.0
 
 
 # -- the chute ---------------------------------------------------------------------------
@@ -156,7 +210,7 @@ def test_heap_on_the_no_segregation_line_stays_mixed():
     on = deposit_index(solve_layer_steady(HeapProblem(pair(C_EQ), **HEAP)))
     below = deposit_index(solve_layer_steady(HeapProblem(pair(0.35), **HEAP)))
     above = deposit_index(solve_layer_steady(HeapProblem(pair(0.65), **HEAP)))
-    assert on < 0.02                                                       # 0.0
+    assert on < 1e-12           # the target is 0.02; S = 0 at c_eq, so 0.0 exactly
     assert below > 0.2 and above > 0.2                                     # 0.314, 0.321
 
 
@@ -218,6 +272,18 @@ def test_fipy_engine_heap_of_species_matches_numpy():
     ours = solve_layer_transient(p, 2.0, engine="fipy", progress=False)
     np.testing.assert_allclose(ours.phi, solve_layer_transient(p, 2.0, progress=False).phi,
                                atol=1e-9)                                 # 8.1e-11
+
+
+def test_heap_checkpoints_tell_species_of_other_densities_apart():
+    light, heavy = pair(0.5), SpeciesMixture([1e-3, 1.5e-3], [1000.0, 1500.0], [0.5, 0.5])
+    assert (HeapProblem(light, **HEAP).fingerprint()
+            != HeapProblem(heavy, **HEAP).fingerprint())
+    assert "(0.0015, 4000)" in HeapProblem(light, **HEAP).record["law"]
+
+
+def test_heap_refuses_fractions_beside_a_species_mixture():
+    with pytest.raises(ValueError, match="feed_fractions must be None"):
+        HeapProblem(pair(0.5), [0.3, 0.7], **HEAP)
 
 
 def test_heap_refuses_a_segregation_closure_for_species():

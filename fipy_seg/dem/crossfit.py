@@ -92,7 +92,7 @@ TREWHELA_C_RANGE = (1e-3, 1e2)
 """Bounds of the search for Trewhela's C (its published value 0.2712 lies inside)."""
 
 TARGET_L1 = 0.3
-"""L1 max a closure should reach on a run it was not fitted on (issue 20)."""
+"""L1 max a closure should reach on a run it was not fitted on."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,5 +1,5 @@
 """The size-and-density model against a DEM chute of two species, with no fitting and
-calibrated (issue 22, item 4).
+calibrated.
 
 **The model chute** (:func:`model_problem`) is the size-only comparison's
 (:func:`fipy_seg.dem.compare.model_problem`) with the species law: the steady chute profile,

@@ -238,9 +238,17 @@ def _chute_closures(classes: SizeClasses, profile: ChuteProfile, flow: ChuteFlow
             raise ValueError(f"the diffusion closure's D averages {d_ref!r} over the layer: "
                              "it must be > 0 somewhere")
         gamma = flow.d0 * flow.shear_rate * flow.depth / d_ref
+        inside = np.linspace(-1.0, 0.0, 201)[1:-1]
+        d_inside = diffusion.value(flow.state(inside, profile, mean),
+                                   classes.fractions[:, None], a)
+        if np.any(d_inside <= 0):
+            raise ValueError(f"the diffusion closure {diffusion!r} vanishes inside the layer "
+                             f"(at z/delta = {inside[np.argmax(d_inside <= 0)]:.3g}): with no "
+                             "diffusion there the steady chute is singular; choose a profile "
+                             "that shears the whole layer or another closure")
     else:
-        gamma = 10.0 if Gamma is None else check.nonnegative("Gamma", Gamma)
-        d_ref = flow.d0 * flow.shear_rate * flow.depth / gamma if gamma > 0 else np.inf
+        gamma = 10.0 if Gamma is None else check.positive("Gamma", Gamma)
+        d_ref = flow.d0 * flow.shear_rate * flow.depth / gamma
     s = s_matrix(a, size_law) / flow.d0
     return (_ChuteClosures(flow, profile, classes, closure, diffusion, d_ref), s, size_law,
             gamma)
@@ -273,8 +281,10 @@ class ChuteProblem(Immutable):
         its :class:`~fipy_seg.physics.species.SizeDensityLaw` (``law``).
     fractions : array_like (n,)
         Overall volume fractions f_i (sum 1; renormalised with a warning within 1e-6).
-    Gamma : float
-        d0 gammadot delta / D, >= 0.
+    Gamma : float or None
+        d0 gammadot delta / D, >= 0 (> 0 with closures); None is 10, or with a diffusion
+        closure d0 gammadot_m delta / D_ref with D_ref its mean over the layer (giving both
+        is an error).
     constraint : {"mass", "flux"}
         Mass of each class fixed (periodic chute, eq. 3.9) or its flux (long chute, eq. 3.7).
     cells : int or None
@@ -282,7 +292,9 @@ class ChuteProblem(Immutable):
         where Gamma max|S| exceeds 100. The scheme is second order; at the default the L1
         distance between distributions, max over depth of sum_i |phi_i - phi_i,exact|,
         is about 1e-3 for 50 log-normal classes at Gamma = 200 and below 0.01 for every
-        distribution of Table 1 at Gamma <= 200, n <= 50 (tested).
+        distribution of Table 1 at Gamma <= 200, n <= 50 (tested). For species whose pair
+        S changes sign with the concentration, a grid much coarser than the default can
+        stall Newton at the flux's kink (m = 0): keep the default or more cells.
     profile : {"linear", "bagnold"} or ChuteProfile
         Velocity profile: sets the shear factor and the flux-constraint weight.
     B : float or None
@@ -291,6 +303,16 @@ class ChuteProblem(Immutable):
     law : callable or SizeDensityLaw, optional
         Any antisymmetric S(a_i, a_j) (dimensionless, in units of d0); overrides ``B``. For a
         SpeciesMixture, a SizeDensityLaw on its species (default: Duan et al. 2021).
+    segregation : SegregationClosure, optional
+        A segregation closure of the local flow (:mod:`fipy_seg.physics.closures`,
+        docs/model.md "How the chute uses them"): S = b(z) s with its size-only law s (in
+        units of d0) and factor b on each face; instead of ``B`` or ``law``. Needs ``flow``.
+    diffusion : DiffusionClosure or float, optional
+        A diffusion closure (e.g. ``ShearDiffusion()``; a number is a constant D [m^2/s]):
+        D(z)/D_ref on each face, Gamma from D_ref. Needs ``flow``.
+    flow : ChuteFlow, optional
+        The dimensional flow the closures see (depth, shear rate, d0, density, packing,
+        angle); only with ``segregation`` or ``diffusion``.
     fitted : bool
         Exponentially fitted pair fluxes (second order) or pair upwinding (first order).
     method : {"auto", "direct", "krylov"}
@@ -349,7 +371,7 @@ class ChuteProblem(Immutable):
         self.column_solver = _choose_method(method, self.classes.n, self.law, self.fitted)
         automatic = cells is None
         if automatic:
-            cells = default_cells(self.s, self.Gamma, self.shear, self.diffusivity)
+            cells = default_cells(self.s, self.Gamma, self.shear, self.diffusion_profile)
             if self.column_solver == "krylov":
                 cells = _multiple_of_8(KRYLOV_CELLS * cells)
         check.problem_size(cells, self.classes.n,
@@ -367,7 +389,7 @@ class ChuteProblem(Immutable):
         return g if factor is None else g * factor
 
     @property
-    def diffusivity(self) -> Callable[[np.ndarray], np.ndarray] | None:
+    def diffusion_profile(self) -> Callable[[np.ndarray], np.ndarray] | None:
         """D(z)/D_ref of the diffusion closure as a function of z/delta, or None where D is
         the constant D_ref of Gamma."""
         if self.closures is None or self.closures.diffusion is None:
@@ -413,10 +435,10 @@ class ChuteProblem(Immutable):
         if self.column_solver == "krylov":
             faces = KrylovZeroFluxSystem(c.diameters, self.law.B, c.fractions, self.Gamma,
                                          self.shear, np.ones_like, self.cells,
-                                         diffusivity=self.diffusivity)
+                                         diffusivity=self.diffusion_profile)
         else:
             faces = ZeroFluxSystem(self.s, c.fractions, self.Gamma, self.shear, np.ones_like,
-                                   self.cells, self.fitted, self.diffusivity)
+                                   self.cells, self.fitted, self.diffusion_profile)
         return ChuteCells(faces, weight, tol)
 
     def result(self, phi: np.ndarray, parameters: dict, weight: np.ndarray,
@@ -432,8 +454,8 @@ class ChuteProblem(Immutable):
         if self.closures is not None:
             z = grid.centres(0)
             closures["segregation_factor"] = self.closures.factor(z)
-            if self.diffusivity is not None:
-                closures["diffusivity"] = np.asarray(self.diffusivity(z), float)
+            if self.diffusion_profile is not None:
+                closures["diffusivity"] = np.asarray(self.diffusion_profile(z), float)
         return ChuteResult(grid=grid, phi=phi, classes=self.classes, parameters=parameters,
                            diagnostics=diagnostics, **law, **closures)
 
@@ -457,7 +479,7 @@ def steady(problem: ChuteProblem, tol: float = 1e-10) -> ChuteResult:
     krylov = (c.diameters, p.law.B) if p.column_solver == "krylov" else None
     phi, report = solve_zero_flux(p.s, c.fractions, float(p.Gamma), p.shear, weight,
                                   p.cells, fitted=p.fitted, tol=tol, krylov_law=krylov,
-                                  diffusivity=p.diffusivity)
+                                  diffusivity=p.diffusion_profile)
     parameters = dict(p.record, solve="steady-newton", tol=tol)
     return p.result(phi, parameters, p.weight(), newton_iterations=report.iterations,
                     residual=report.residual, continuation_steps=report.continuation_steps,
@@ -486,7 +508,7 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
 
         system = chute_stages(p.classes, p.s, p.shear, p.Gamma, p.cells, weight, p.fitted,
                               p.column_solver == "krylov", settings.sweep_tol,
-                              settings.max_sweeps, p.diffusivity)
+                              settings.max_sweeps, p.diffusion_profile)
     label = "x" if marching else "t"
     phi, rep = integrate(system, initial, t_end, steady_tol, settings, key=p.fingerprint(),
                          label=label, trackers=trackers)
@@ -513,7 +535,8 @@ def solve_steady(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None
                  tol: float = 1e-10, **problem: Any) -> ChuteResult:
     """Steady, fully developed chute profile (eq. 3.6 with eq. 3.9 or 3.7): the
     :class:`ChuteProblem` of these arguments (``Gamma``, ``constraint``, ``cells``,
-    ``profile``, ``B``, ``law``, ``fitted``, ``method``) solved by :func:`steady`.
+    ``profile``, ``B``, ``law``, ``segregation``, ``diffusion``, ``flow``, ``fitted``,
+    ``method``) solved by :func:`steady`.
 
     Returns
     -------
@@ -540,7 +563,8 @@ def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
     max |dphi/dt| falls below ``steady_tol`` (the default: steady state, which satisfies the
     mass constraint eq. 3.9). ``engine``: the stage solver of the adaptive TR-BDF2 steps,
     "numpy" (the default) or "fipy" (FiPy sweeps). ``options``: the :class:`ChuteProblem`'s
-    parameters (``Gamma``, ``cells``, ``profile``, ``B``, ``law``, ``fitted``, ``method``;
+    parameters (``Gamma``, ``cells``, ``profile``, ``B``, ``law``, ``segregation``,
+    ``diffusion``, ``flow``, ``fitted``, ``method``;
     the constraint is "mass") and the fields of
     :class:`~fipy_seg.stepping.settings.MarchSettings` (``record``, ``output_every``,
     ``dt0``, ``checkpoint``, ``resume``, ``progress`` ...). The mass of each class is

@@ -365,6 +365,9 @@ class LayerProblem(Immutable):
         if isinstance(diameters, SpeciesMixture):
             # one class per species (diameters may repeat); its law is the closure's
             self.species: SpeciesMixture | None = diameters
+            if feed_fractions is not None and not callable(feed_fractions):
+                raise ValueError("feed_fractions must be None (the SpeciesMixture's own "
+                                 "fractions) or a function of time for a SpeciesMixture")
             if first is not None:
                 first = check.fractions("feed_fractions(0)", first, n=diameters.n)
             self.classes = SizeClasses(diameters.diameters.copy(),
@@ -519,6 +522,8 @@ class LayerProblem(Immutable):
         key = {"kind": self.kind, **self._record, "feed": feed, "rate": rate,
                "edges": self.geometry.edges.tolist(), "z_edges": self.geometry.z_edges.tolist(),
                "diameters": self.classes.diameters.tolist()}
+        if self.species is not None:
+            key["densities"] = self.species.densities.tolist()
         return fingerprint(key)
 
     # -- pieces of the solves --------------------------------------------------------------

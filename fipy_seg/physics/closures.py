@@ -381,9 +381,10 @@ class ClosureWarning(UserWarning):
 
 
 def follows_the_composition(closures: "Closures") -> bool:
-    """Whether any of the closures depends on the mixture's composition: through c itself
-    (``concentration_dependent``), or through the mean diameter of the local state (every
-    closure of the state: I, D = C gammadot dbar^2). The constant laws do not."""
+    """Whether any of the closures is evaluated at the feed's composition: a closure of the
+    local state (through its mean diameter: I, D = C gammadot dbar^2, or through c, as
+    ``TrewhelaPressure``). The constant laws are not, and neither is ``SpeciesLaw``, whose
+    S the schemes evaluate at the local concentrations."""
     return not (isinstance(closures.diffusion, ConstantDiffusion)
                 and isinstance(closures.segregation, (ConstantB, SizeLaw, SpeciesLaw)))
 

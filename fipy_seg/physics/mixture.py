@@ -73,6 +73,9 @@ def prepare_mixture(diameters: Any, fractions: Any, B: Any = None,
     a = classes.diameters
     if law is None:
         law = LogRatioLaw(check.nonnegative("B", DEFAULT_B if B is None else B))
+    elif isinstance(law, SizeDensityLaw):
+        raise TypeError("a SizeDensityLaw takes species of a size and a density: pass the "
+                        "mixture as a SpeciesMixture (fractions None)")
     elif not callable(law):
         raise TypeError(f"law must be a callable S(a_i, a_j), got {type(law).__name__}")
     if isinstance(law, LogRatioLaw):

@@ -485,7 +485,9 @@ class SizeDensityLaw(Immutable):
                 f"{_listed(listed, p.size)}", PercolationWarning, stacklevel=3)
 
     def __repr__(self) -> str:
-        return f"SizeDensityLaw({self.coefficients!r})"
+        species = ", ".join(f"({d:.6g}, {r:.6g})" for d, r in zip(self.diameters,
+                                                                  self.densities))
+        return f"SizeDensityLaw({self.coefficients!r}, species [(diameter, density)]: {species})"
 
     @property
     def s_parts(self) -> tuple[NDArray, NDArray]:

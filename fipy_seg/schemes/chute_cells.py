@@ -3,10 +3,12 @@
 At steady state with no-flux walls the net flux of every class vanishes on every face
 (paper eq. 3.5). In dimensionless form, per face f between cells k (below) and k+1 (above),
 
-    R_i,f = J_i,f(phi) - (phi_i,k+1 - phi_i,k) / h = 0,       i = 1..n,  f = 1..N-1,
+    R_i,f = J_i,f(phi) - d_f (phi_i,k+1 - phi_i,k) / h = 0,    i = 1..n,  f = 1..N-1,
 
 with J the pair-split, exponentially fitted percolation flux of :mod:`fipy_seg.schemes.pairflux`
-(shear rate Gamma g(z_f), D = 1). One integral constraint per class closes the system:
+(shear rate Gamma g(z_f), times a segregation closure's factor b(z_f) where there is one) and
+d_f = D(z_f)/D_ref (1 without a diffusion closure). One integral constraint per class closes
+the system:
 
     sum_k h u_k phi_i,k = f_i sum_k h u_k,
 
@@ -21,7 +23,7 @@ Starting guesses come from grid sequencing: the same problem on grids about half
 to ``COARSEST`` cells, prolonged linearly in log phi; on the coarsest grid, from continuation
 in Gamma starting at the well-mixed state (one grid finer where that fails: the coarsest grid
 can be too coarse for the sharpest sublayers). Up to a layer Peclet number P = Gamma
-max|S_ij| max g of ``STRONG_PECLET`` every grid solves the target Gamma. Above, the profile
+max|S_ij| max g/d of ``STRONG_PECLET`` every grid solves the target Gamma. Above, the profile
 spans e^-P (hundreds of decades at P = 1000) and a coarse grid at the target Gamma cannot
 hold it: every grid solves Gamma in proportion to its cells (the finest grid's cell Peclet
 number), from the coarser grid's solution extrapolated linearly in log phi over Gamma. Where
@@ -78,7 +80,7 @@ COARSEST = 16
 """Fewest cells of a grid in the grid sequence."""
 
 STRONG_PECLET = 200.0
-"""Layer Peclet number Gamma max|S_ij| max g above which the grids of the sequence solve Gamma
+"""Layer Peclet number Gamma max|S_ij| max g/d above which the grids of the sequence solve Gamma
 in proportion to their cells (module docstring). Below it, the target Gamma on every grid
 (Table 1 at Gamma = 200 has 63-152, the broad log-normal at Gamma = 300 of the robustness
 tests 141). Figure 3's log-normal at Gamma = 5000 has 940: solving that Gamma on every grid
@@ -461,12 +463,12 @@ class ChuteCells:
     """The chute's cell balances for transients: M dphi/dt + R(phi) = 0 with no-flux walls.
 
     R is the divergence of the face fluxes of :class:`ZeroFluxSystem` (the pair flux minus
-    diffusion, D = 1; its ``face_*`` methods are the one assembly of both), so a transient
-    ends on the same discrete steady state as
-    :func:`solve_zero_flux`; M is the cell width h times ``weight`` (1 in time, the
-    velocity u(z) when the march runs down the chute, x playing the role of time). The stage
-    solves R(phi) + sigma M phi = rhs of :mod:`fipy_seg.stepping.trbdf2` use Newton's method with
-    the block-tridiagonal Jacobian (``method="direct"``) or, for the log-ratio law, GMRES with
+    diffusion, d_f = D/D_ref; its ``face_*`` methods are the one assembly of both), so a
+    transient ends on the same discrete steady state as :func:`solve_zero_flux`; M is the cell
+    width h times ``weight`` (1 in time, the velocity u(z) when the march runs down the
+    chute, x playing the role of time). The stage solves R(phi) + sigma M phi = rhs of
+    :mod:`fipy_seg.stepping.trbdf2` use Newton's method with the block-tridiagonal Jacobian
+    (``method="direct"``) or, for the log-ratio law, GMRES with
     each class's own tridiagonal operator as preconditioner (``"krylov"``).
 
     Parameters

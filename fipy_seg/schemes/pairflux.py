@@ -121,7 +121,7 @@ class PairFlux:
         if weight is not None:
             w = np.broadcast_to(np.asarray(weight, float), m.shape)
         elif fitted:
-            peclet = np.abs(m) * (np.asarray(spacing, float) / np.asarray(diffusivity, float))
+            peclet = _peclet(np.abs(m), spacing, diffusivity)
             w = fitted_weight(peclet)
         else:
             w = np.ones_like(m)
@@ -187,6 +187,34 @@ class PairFlux:
         return out
 
 
+def _readonly(a: NDArray) -> NDArray:
+    a.setflags(write=False)
+    return a
+
+
+def _frozen(state: dict[str, Any]) -> dict[str, Any]:
+    """A cached face state with its arrays read-only: the fluxes hand them out (the
+    coefficients), and a caller writing into one would change every later call's."""
+    for value in state.values():
+        for a in (value if isinstance(value, tuple) else (value,)):
+            if isinstance(a, np.ndarray):
+                a.setflags(write=False)
+    return state
+
+
+def _peclet(carried: NDArray, spacing: NDArray, diffusivity: float | NDArray) -> NDArray:
+    """carried (h / D) per face (and pair): infinite where D = 0 and something is carried,
+    0 where nothing is (never 0 / 0, which a vanishing D would give)."""
+    h = np.asarray(spacing, float)
+    d = np.asarray(diffusivity, float)
+    shape = np.broadcast_shapes(h.shape, d.shape)
+    ratio = np.divide(np.broadcast_to(h, shape), np.broadcast_to(d, shape),
+                      out=np.full(shape, np.inf), where=np.broadcast_to(d, shape) > 0)
+    with np.errstate(invalid="ignore"):
+        peclet = carried * ratio
+    return np.where(carried > 0, peclet, 0.0)
+
+
 class ConcentrationLaw(Protocol):
     """An S matrix linear in the concentrations (:class:`fipy_seg.physics.species.SizeDensityLaw`):
     S_ij(c) = s0_ij + s1_ij c_small(ij), each part antisymmetric."""
@@ -231,21 +259,21 @@ class ConcentrationPairFlux:
 
     continuous in c (both parts vanish where m = 0), and bounded like :class:`PairFlux`: the
     weight w of each pair comes from its largest Peclet number over 0 <= c <= 1,
-    gammadot_f max|S_ij| h_f / D (or is the face's shared weight), so the downwind
-    coefficient stays below D/h whatever the concentrations. :meth:`jacobian` and
-    :meth:`linearize` are exact, including dS/dc; away from m = 0 the flux is smooth.
+    gammadot_f max|S_ij| h_f / D (:class:`SharedWeightConcentrationFlux`: the face's
+    shared weight), so the downwind coefficient stays below D/h whatever the
+    concentrations. :meth:`jacobian` and :meth:`linearize` are exact, including dS/dc;
+    away from m = 0 the flux is smooth.
 
     Parameters
     ----------
     law : ConcentrationLaw
         (s0, s1) and the pairs' smaller species.
-    shear, spacing, diffusivity, fitted, weight
+    shear, spacing, diffusivity, fitted
         As for :class:`PairFlux`.
     """
 
     def __init__(self, law: ConcentrationLaw, shear: NDArray, spacing: NDArray,
-                 diffusivity: float | NDArray, fitted: bool = True,
-                 weight: NDArray | None = None) -> None:
+                 diffusivity: float | NDArray, fitted: bool = True) -> None:
         s0, s1 = (np.asarray(x, float) for x in law.s_parts)
         shear = np.asarray(shear, dtype=float)
         trailing = (1,) * shear.ndim
@@ -254,11 +282,8 @@ class ConcentrationPairFlux:
         self.m0 = s0.reshape(s0.shape + trailing) * shear
         self.m1 = s1.reshape(s1.shape + trailing) * shear
         bound = s_bound(law).reshape(s0.shape + trailing) * np.abs(shear)
-        if weight is not None:
-            w = np.broadcast_to(np.asarray(weight, float), self.m0.shape)
-        elif fitted:
-            w = fitted_weight(bound * (np.asarray(spacing, float)
-                                       / np.asarray(diffusivity, float)))
+        if fitted:
+            w = fitted_weight(_peclet(bound, spacing, diffusivity))
         else:
             w = np.ones_like(self.m0)
         self._weights(w)
@@ -286,8 +311,8 @@ class ConcentrationPairFlux:
         rising = m > 0
         k = (m * self._w_w1, m * np.where(rising, self._w2, self._w12),
              m * np.where(rising, self._w12, self._w2))
-        state = {"lower": lower.copy(), "upper": upper.copy(), "rising": rising, "k": k,
-                 "a": self._coefficients(k, lower, upper), "e": None}
+        state = _frozen({"lower": lower.copy(), "upper": upper.copy(), "rising": rising,
+                         "k": k, "a": self._coefficients(k, lower, upper), "e": None})
         self._last = state
         return state
 
@@ -320,7 +345,7 @@ class ConcentrationPairFlux:
             one = 1.0 - alpha
             rising = alpha * lower[:, None] + one * upper[:, None]       # member i
             other = one * lower[None, :] + alpha * upper[None, :]        # member j
-            state["e"] = 0.5 * self.m1 * rising * other
+            state["e"] = _readonly(0.5 * self.m1 * rising * other)
         return state["e"]
 
     def jacobian(self, lower: NDArray, upper: NDArray,
@@ -429,16 +454,17 @@ class SharedWeightConcentrationFlux(ConcentrationPairFlux):
         p, q = w * lower + w1 * upper, w1 * lower + w * upper
         x = np.einsum("ij...,j...->i...", up, q)
         y = np.einsum("ij...,j...->i...", down, p)
-        state = {"lower": lower.copy(), "upper": upper.copy(), "rising": m > 0, "up": up,
-                 "down": down, "p": p, "q": q, "x": x, "y": y,
-                 "a": (w * x + w1 * y, w1 * x + w * y), "e": None}
+        state = _frozen({"lower": lower.copy(), "upper": upper.copy(), "rising": m > 0,
+                         "up": up, "down": down, "p": p, "q": q, "x": x, "y": y,
+                         "a": (w * x + w1 * y, w1 * x + w * y), "e": None})
         self._last = state
         return state
 
     def _slope_terms(self, state: dict[str, Any]) -> NDArray:
         if state["e"] is None:
             pq = state["p"][:, None] * state["q"][None, :]               # p_i q_j
-            state["e"] = 0.5 * self.m1 * np.where(state["rising"], pq, pq.swapaxes(0, 1))
+            state["e"] = _readonly(0.5 * self.m1 * np.where(state["rising"], pq,
+                                                            pq.swapaxes(0, 1)))
         return state["e"]
 
     def jacobian(self, lower: NDArray, upper: NDArray,
