@@ -529,18 +529,10 @@ def species_geometry(kind: str, **values: Any) -> dict[str, float]:
     return geometry
 
 
-def _mass_shares(densities: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Mass fractions rho_i c_i / sum_k rho_k c_k of volume fractions ``c`` (n, ...)."""
-    m = densities.reshape((-1,) + (1,) * (np.ndim(c) - 1)) * c
-    return m / m.sum(axis=0)
-
-
 def deposit_mass_fractions(result: LayerResult) -> np.ndarray:
     """Each species' mass fraction in the deposit along the layer, (n, columns); ValueError
     for a size-only result (no densities)."""
-    if result.densities is None:
-        raise ValueError("a size-only result has no densities, so no mass fractions")
-    return _mass_shares(result.densities, result.deposit)
+    return result.mass_fractions_of(result.deposit)
 
 
 def species_summary(result: LayerResult,
@@ -564,7 +556,7 @@ def species_summary(result: LayerResult,
     groups = groups if groups is not None else {name: [i] for i, name in enumerate(names)}
     rho = result.densities
     deposit = deposit_mass_fractions(result)
-    feed = _mass_shares(rho, result.current_feed)
+    feed = result.mass_fractions_of(result.current_feed)
     measure = result.base_measure
     mass = measure * (rho @ result.deposit)              # mass deposited per column
     average = (deposit * mass).sum(axis=1) / mass.sum()

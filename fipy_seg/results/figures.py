@@ -333,11 +333,7 @@ def deposit_shares(result: LayerResult, members: Sequence[int], basis: str = "ma
         raise ValueError(f"basis must be 'mass' or 'volume', got {basis!r}")
     deposit, feed = result.deposit, result.current_feed
     if basis == "mass":
-        if result.densities is None:
-            raise ValueError("a size-only result has no densities, so no shares by mass")
-        rho = result.densities
-        deposit = rho[:, None] * deposit / (rho @ deposit)
-        feed = rho * feed / (rho @ feed)
+        deposit, feed = result.mass_fractions_of(deposit), result.mass_fractions_of(feed)
     members = list(members)
     return deposit[members].sum(axis=0), float(feed[members].sum())
 

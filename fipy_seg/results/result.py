@@ -75,12 +75,6 @@ def class_name(diameter: float, unit: str, density: float | None = None) -> str:
     return size if density is None else f"{size}_rho{density:.6g}"
 
 
-def _mass_fractions(densities: NDArray, c: NDArray) -> NDArray:
-    """Local mass fractions rho_i c_i / sum_k rho_k c_k of volume fractions ``c`` (n, cells)."""
-    m = densities[:, None] * c
-    return m / m.sum(axis=0)
-
-
 @dataclass(frozen=True)
 class SizeStatistics:
     """What a user of a polydisperse deposit reads, for each of a set of mixtures.
@@ -294,9 +288,22 @@ class Result:
         ValueError
             For a size-only result (no :attr:`species_law`).
         """
+        return self.mass_fractions_of(self.phi.reshape(self.classes.n, -1))
+
+    def mass_fractions_of(self, c: NDArray) -> NDArray:
+        """Mass fractions rho_i c_i / sum_k rho_k c_k of volume fractions ``c`` (n, ...) of
+        this result's species (the deposit, the feed, a frame), same shape.
+
+        Raises
+        ------
+        ValueError
+            For a size-only result (no :attr:`species_law`).
+        """
         if self.species_law is None:
             raise ValueError("a size-only result has no densities, so no mass fractions")
-        return _mass_fractions(self.species_law.densities, self.phi.reshape(self.classes.n, -1))
+        c = np.asarray(c, dtype=float)
+        m = self.species_law.densities.reshape((-1,) + (1,) * (c.ndim - 1)) * c
+        return m / m.sum(axis=0)
 
     @property
     def mean_diameter(self) -> NDArray:
@@ -359,7 +366,7 @@ class Result:
             data["D_m2_s" if metres else "D_over_Dref"] = self.diffusivity
         if self.species_law is not None:
             rho = self.species_law.densities
-            m = _mass_fractions(rho, flat)
+            m = self.mass_fractions_of(flat)
             data.update({f"m_{name}": m[i] for i, name in enumerate(self.class_names)})
             data["rho_mean_kg_m3"] = rho @ flat
         return data

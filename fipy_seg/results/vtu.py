@@ -156,8 +156,7 @@ def _species_arrays(result: LayerResult, flat: NDArray) -> dict[str, NDArray]:
     rho = result.densities
     if rho is None:
         return {}
-    mass = rho[:, None] * flat
-    m = mass / mass.sum(axis=0)
+    m = result.mass_fractions_of(flat)
     return {**{f"m_{name}": m[i] for i, name in enumerate(result.class_names)},
             "rho_mean_kg_m3": rho @ flat}
 
