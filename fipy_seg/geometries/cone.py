@@ -123,7 +123,7 @@ class ConeProblem(LayerProblem):
         Your own cell widths along r (sum R - r_feed) and heights across the layer from the
         base up (sum delta) [m]; they override ``nr``, ``nz`` and ``grading``.
     diffusion, k, B, law, segregation, density, solid_fraction, angle, rate, grading, fitted,
-    along, method
+    along, method, streamwise
         As in :class:`~fipy_seg.geometries.heap.HeapProblem`; ``rate(t)`` is a factor on Q,
         ``angle`` the slope of the cone.
     """
@@ -142,14 +142,15 @@ class ConeProblem(LayerProblem):
                  rate: Callable[[float], float] | None = None, nr: int = 200, nz: int = 40,
                  grading: str | float = "auto", widths: ArrayLike | None = None,
                  heights: ArrayLike | None = None, fitted: bool = True, along: str = "linear",
-                 method: str = "auto") -> None:
+                 method: str = "auto", streamwise: bool = False) -> None:
         geom = ConeGeometry(R, r_feed, delta, Q, k, nr, nz, widths, heights)
         species = diameters if isinstance(diameters, SpeciesMixture) else None
         self._setup(geom, diameters, feed_fractions,
                     layer_closures(D, diffusion, B, law, segregation, species), rate, grading,
                     widths, heights, fitted, along, method,
                     dict(R=geom.R, r_feed=geom.r_feed, delta=geom.delta, Q=geom.Q, k=geom.k),
-                    density=density, solid_fraction=solid_fraction, angle=angle)
+                    density=density, solid_fraction=solid_fraction, angle=angle,
+                    streamwise=streamwise)
 
 
 def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike | None = None, *, R: float,

@@ -360,7 +360,7 @@ class LayerProblem(Immutable):
     def _setup(self, geometry: LayerGeometry, diameters: Any, feed_fractions: Any,
                closures: Closures, rate: Any, grading: Any, widths: Any, heights: Any,
                fitted: Any, along: Any, method: Any, inputs: dict[str, Any], *,
-               density: Any, solid_fraction: Any, angle: Any) -> None:
+               density: Any, solid_fraction: Any, angle: Any, streamwise: Any = False) -> None:
         first = feed_fractions(0.0) if callable(feed_fractions) else feed_fractions
         if isinstance(diameters, SpeciesMixture):
             # one class per species (diameters may repeat); its law is the closure's
@@ -401,6 +401,15 @@ class LayerProblem(Immutable):
             self.s = s_matrix(self.classes.diameters, self.law)
             check_monotonic(self.classes.diameters, self.s)
         self.column_solver = choose_method(method, self.classes.n, self.law)
+        self.streamwise = check.flag("streamwise", streamwise)
+        if self.streamwise:
+            if not isinstance(closures.diffusion, ConstantDiffusion):
+                raise ValueError("streamwise=True takes a constant D (D=...), got the "
+                                 f"diffusion closure {closures.diffusion!r}")
+            if self.column_solver != "direct":
+                raise ValueError("streamwise=True takes method='direct' (the Krylov column "
+                                 f"solver has no streamwise coupling); {self.classes.n} "
+                                 f"classes chose {self.column_solver!r}")
         s_max = float(s_bound(self.s).max())
         self.first_cell = grade(geometry, grading,
                                 s_max if inlet.factor is None else s_max * inlet.factor,
@@ -428,7 +437,8 @@ class LayerProblem(Immutable):
                             own_heights=heights is not None, fitted=self.fitted,
                             along=self.along, method=self.method,
                             column_solver=self.column_solver,
-                            time_dependent_feed=self.time_dependent)
+                            time_dependent_feed=self.time_dependent,
+                            **({"streamwise": True} if self.streamwise else {}))
         self._freeze()
 
     def _warn_of_a_changing_feed(self) -> None:
@@ -535,7 +545,19 @@ class LayerProblem(Immutable):
         return LayerScheme(self._fluxes(rate), self.s, faces.diffusivity.T,
                            method=self.column_solver, law=krylov, rtol=tol, fitted=self.fitted,
                            second_order=self.along == "linear",
-                           factor=None if faces.factor is None else faces.factor.T)
+                           factor=None if faces.factor is None else faces.factor.T,
+                           streamwise=self.streamwise_conductances())
+
+    def streamwise_conductances(self) -> NDArray | None:
+        """K = D A / d of the x faces between neighbouring columns (nz, nx - 1): A the face
+        area in the area measure (height, times r for the cone), d the distance of the two
+        column centres; None without streamwise diffusion."""
+        if not self.streamwise:
+            return None
+        g = self.geometry
+        x = g.x
+        area = np.outer(g.heights, g.measure(g.edges[1:-1]))              # (nz, nx - 1)
+        return self.closures.diffusion.D * area / np.diff(x)[None, :]
 
     def initial_state(self, initial: Any) -> NDArray:
         """``initial`` checked (volume fractions on the grid's cells), or the feed at t = 0
@@ -591,6 +613,7 @@ def solve_layer_steady(problem: LayerProblem, tol: float = 1e-11) -> LayerResult
                    "max_newton_iterations_per_column": rep.max_iterations,
                    "residual": rep.residual, "repaired_columns": rep.repaired_columns,
                    "gmres_iterations": rep.gmres_iterations,
+                   **({"streamwise_sweeps": rep.sweeps} if problem.streamwise else {}),
                    "mass_balance": ((outflow - inflow) / np.maximum(inflow, 1e-300)).tolist()}
     parameters = dict(problem.record, solve=f"{problem.kind}-steady-march", tol=tol)
     return problem.result(phi, parameters, diagnostics)
@@ -639,7 +662,8 @@ def _fipy_system(problem: LayerProblem, settings: MarchSettings):
     system = layer_stages(g.edges, g.z_edges, problem.kind == "cone", problem.s,
                           problem.fluxes, problem.face_closures, problem.feed, problem.fitted,
                           problem.along, settings.sweep_tol, settings.max_sweeps,
-                          problem.outflow, problem.inflow)
+                          problem.outflow, problem.inflow,
+                          problem.closures.diffusion.D if problem.streamwise else None)
     system.time_dependent_feed = problem.time_dependent
     return system
 

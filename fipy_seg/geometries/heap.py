@@ -165,6 +165,12 @@ class HeapProblem(LayerProblem):
     method : {"auto", "direct", "krylov"}
         Column solver: sparse LU of dense n x n blocks (any law), or Newton-Krylov with O(n)
         products (the default law; "auto" from 20 classes up). Both solve the same equations.
+    streamwise : bool
+        Keep the streamwise part of div(D grad c) (the seed's eq. 2.1), with a constant D,
+        between neighbouring columns; the steady march then repeats until the downstream
+        neighbours it takes stop changing (docs/numerics.md). False (default): the paper's
+        layer model, which drops it (streamwise Peclet u L / D of order 10^4 but for the
+        slow flow by the end wall). The direct column solver only.
     """
 
     kind = "heap"
@@ -181,14 +187,14 @@ class HeapProblem(LayerProblem):
                  rate: Callable[[float], float] | None = None, nx: int = 200, nz: int = 40,
                  grading: str | float = "auto", widths: ArrayLike | None = None,
                  heights: ArrayLike | None = None, fitted: bool = True, along: str = "linear",
-                 method: str = "auto") -> None:
+                 method: str = "auto", streamwise: bool = False) -> None:
         geom = HeapGeometry(L, delta, q, k, nx, nz, widths, heights)
         species = diameters if isinstance(diameters, SpeciesMixture) else None
         self._setup(geom, diameters, feed_fractions,
                     layer_closures(D, diffusion, B, law, segregation, species), rate, grading,
                     widths, heights, fitted, along, method,
                     dict(L=geom.L, delta=geom.delta, q=geom.q, k=geom.k), density=density,
-                    solid_fraction=solid_fraction, angle=angle)
+                    solid_fraction=solid_fraction, angle=angle, streamwise=streamwise)
 
 
 def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike | None = None, *, L: float,

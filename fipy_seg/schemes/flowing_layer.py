@@ -83,6 +83,13 @@ from fipy_seg.schemes.pairflux import (
 
 METHODS = ("direct", "krylov")
 
+STREAMWISE_TOL = 1e-14
+"""Largest change of a concentration between two marches below which the steady march with
+streamwise diffusion has converged."""
+
+STREAMWISE_SWEEPS = 200
+"""Most marches the steady state with streamwise diffusion may take."""
+
 GMRES_FLOOR = 1e-10
 """The most accurate GMRES solve a Krylov Newton step asks for."""
 
@@ -398,13 +405,15 @@ class _KrylovColumns:
 class MarchReport:
     """Newton iterations (all columns, and the most in one column or solve), the largest
     final scaled residual, the columns where a class's outflow face was repaired to stay
-    positive, and GMRES iterations (Krylov)."""
+    positive, GMRES iterations (Krylov), and the marches of a steady state with streamwise
+    diffusion (1 without)."""
 
     iterations: int = 0
     max_iterations: int = 0
     residual: float = 0.0
     repaired_columns: int = 0
     gmres_iterations: int = 0
+    sweeps: int = 1
 
     def add(self, iterations: int, residual: float) -> None:
         self.iterations += iterations
@@ -442,18 +451,35 @@ class LayerScheme:
         The segregation closure's factor b_f >= 0 on each interior z face (S_f = b_f s);
         None is 1 everywhere. It multiplies the face's shear rate in the pair flux and in the
         shared weight's Peclet number alike, so the bound holds face by face.
+    streamwise : ndarray (nz, nx - 1), optional
+        Conductances K = D A / d of the x faces between neighbouring columns (D, the face
+        area A in the area measure, d the distance of the two cell centres) [volume flux per
+        unit concentration]: streamwise diffusion K (c_i - c_i+1) out of column i. None: no
+        streamwise diffusion (the paper's layer model). Direct column solver only.
     """
 
     def __init__(self, fluxes: LayerFluxes, s: NDArray, diffusivity: float | NDArray,
                  method: str = "direct", law: tuple[NDArray, float] | None = None,
                  rtol: float = 1e-11, max_iter: int = 40, fitted: bool = True,
-                 second_order: bool = True, factor: NDArray | None = None) -> None:
+                 second_order: bool = True, factor: NDArray | None = None,
+                 streamwise: NDArray | None = None) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if method == "krylov" and law is None:
             raise ValueError("method='krylov' needs the log-ratio law (diameters, B)")
+        if streamwise is not None and method != "direct":
+            raise ValueError("streamwise diffusion takes the direct column solver")
         self.method, self.rtol, self.max_iter = method, rtol, max_iter
         self.nx, self.nz = nx, nz = fluxes.shape
+        self.kx = None if streamwise is None else np.asarray(streamwise, float)
+        if self.kx is not None and self.kx.shape != (nz, nx - 1):
+            raise ValueError(f"streamwise must have shape ({nz}, {nx - 1}), got "
+                             f"{self.kx.shape}")
+        # each cell's own streamwise conductance: its faces to both neighbours
+        self.kx_cell = np.zeros((nz, nx))
+        if self.kx is not None:
+            self.kx_cell[:, :-1] += self.kx
+            self.kx_cell[:, 1:] += self.kx
         self.s = np.asarray(s, float) if isinstance(s, np.ndarray) else s
         self.D = _face_array("diffusivity", diffusivity, nz, nx)
         self.n = len(s_bound(self.s))
@@ -532,7 +558,13 @@ class LayerScheme:
         inflow = np.concatenate([np.broadcast_to(np.asarray(feed, float)[:, None, None],
                                                  (self.n, self.nz, 1)), face[..., :-1]],
                                 axis=-1)
-        return self._residual(products, inflow, slice(None), self.flux, sigma, rhs)
+        r = self._residual(products, inflow, slice(None), self.flux, sigma, rhs)
+        if self.kx is not None:
+            c = products.c
+            out = self.kx * (c[..., :-1] - c[..., 1:])           # column i to column i + 1
+            r[..., :-1] += out
+            r[..., 1:] -= out
+        return r
 
     @staticmethod
     def upstream(c: NDArray) -> NDArray:
@@ -574,7 +606,7 @@ class LayerScheme:
         # block tridiagonal: the diagonal blocks collect the cell's two faces, its outflow
         # face (a diagonal and a rank-1 part), the base outflow and the transient term
         block = -np.einsum("kjc,mjc->kmjc", qout * f / total**2, dfc)     # (n, n, nz, m)
-        diag = sigma * self.volume[:, cols] + qout * dfc / total
+        diag = sigma * self.volume[:, cols] + qout * dfc / total + self.kx_cell[:, cols]
         diag[:, 0] += self.base[cols]
         block[idx, idx] += diag
         block[:, :, :-1] += d_lower
@@ -594,10 +626,12 @@ class LayerScheme:
 
     # -- the steady march --------------------------------------------------------------
     def solve_column(self, i: int, guess: NDArray, inflow: NDArray, previous: NDArray,
-                     report: MarchReport | None = None) -> NDArray:
+                     report: MarchReport | None = None, ahead: NDArray | None = None
+                     ) -> NDArray:
         """Column i's steady concentrations (n, nz), given its inflow face values and the
         upstream column ``previous`` (for the first column, anything: its face is first
-        order), by Newton from ``guess``."""
+        order), by Newton from ``guess``; with streamwise diffusion, ``ahead`` is the
+        downstream column as last known (None: no flux through that face yet)."""
         report = report if report is not None else MarchReport()
         cols = slice(i, i + 1)
         up, inflow = previous[..., None], inflow[..., None]
@@ -606,7 +640,13 @@ class LayerScheme:
 
         def residual(c: NDArray) -> NDArray:
             last[:] = [(c, self._products(c[..., None], up, cols, flux))]
-            return self._residual(last[0][1], inflow, cols, flux)[..., 0]
+            r = self._residual(last[0][1], inflow, cols, flux)[..., 0]
+            if self.kx is not None:
+                if i >= 1:
+                    r = r + self.kx[:, i - 1] * (c - previous)
+                if ahead is not None and i < self.nx - 1:
+                    r = r + self.kx[:, i] * (c - ahead)
+            return r
 
         def step(c: NDArray, r: NDArray) -> NDArray:
             products = _reuse(last, c) or self._products(c[..., None], up, cols, flux)
@@ -626,16 +666,39 @@ class LayerScheme:
         return c
 
     def march(self, feed: NDArray) -> tuple[NDArray, MarchReport]:
-        """The steady state (n, nz, nx): every column in turn, from the inlet."""
+        """The steady state (n, nz, nx): every column in turn, from the inlet. With
+        streamwise diffusion the march is repeated, each column taking its downstream
+        neighbour from the march before (block Gauss-Seidel along the flow), until no
+        concentration changes by more than :data:`STREAMWISE_TOL`."""
+        phi, report = self._sweep(feed, None)
+        if self.kx is None:
+            return phi, report
+        change = np.inf
+        for sweep in range(2, STREAMWISE_SWEEPS + 1):
+            new, _ = self._sweep(feed, phi, report)
+            change = float(np.abs(new - phi).max())
+            phi = new
+            if change <= STREAMWISE_TOL:
+                report.sweeps = sweep
+                return phi, report
+        raise ConvergenceError(f"the steady march with streamwise diffusion changed by "
+                               f"{change:.3g} after {STREAMWISE_SWEEPS} sweeps")
+
+    def _sweep(self, feed: NDArray, before: NDArray | None,
+               report: MarchReport | None = None) -> tuple[NDArray, MarchReport]:
+        """One march from the inlet; ``before``: the layer of the march before (the
+        downstream neighbours of streamwise diffusion)."""
         n, nz, nx = self.n, self.nz, self.nx
         phi = np.empty((n, nz, nx))
         inflow = np.repeat(np.asarray(feed, float)[:, None], nz, axis=1)
-        report = MarchReport()
+        report = report if report is not None else MarchReport()
         previous = inflow
         x = np.cumsum(self.fluxes.widths) - 0.5 * self.fluxes.widths
         for i in range(nx):
             guess = previous
-            if i >= 2:
+            if before is not None:
+                guess = before[:, :, i]
+            elif i >= 2:
                 # Newton starts from the two upstream columns extrapolated (kept positive
                 # and summing to 1): about one Newton step per column less than from the
                 # upstream column alone
@@ -643,7 +706,8 @@ class LayerScheme:
                 guess = np.maximum(previous + slope * (previous - phi[:, :, i - 2]),
                                    0.5 * previous)
                 guess /= guess.sum(axis=0)
-            c = self.solve_column(i, guess, inflow, previous, report)
+            ahead = None if before is None or i == nx - 1 else before[:, :, i + 1]
+            c = self.solve_column(i, guess, inflow, previous, report, ahead)
             phi[:, :, i] = c
             inflow = outflow_faces(c, previous, self.g[i])[0]
             previous = c
@@ -706,6 +770,11 @@ class LayerScheme:
                              - b[..., j] * (dfp[..., j] * d[..., j - 1]).sum(0))
                 d_out = a_p[..., i] * d[..., j] - b[..., i] * (dfp[..., i] * d[..., j]).sum(0)
                 rhs = rhs + self.qin[:, i] * d_in - self.qout[:, i] * d_out
+                if self.kx is not None:
+                    # the upstream neighbour's streamwise flux; the downstream one's is left
+                    # out of the step (the residual holds it: Newton converges linearly,
+                    # as fast as the flow outweighs the streamwise diffusion)
+                    rhs = rhs + self.kx[:, j] * d[..., j]
             d[..., i] = solve(i, rhs)
         return d
 

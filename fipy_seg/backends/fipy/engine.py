@@ -212,10 +212,12 @@ def layer_stages(edges: NDArray, z_edges: NDArray, cylindrical: bool,
                  closures: Callable[[float], FaceClosures], feed: Callable[[float], NDArray],
                  fitted: bool, along: str, tol: float, max_sweeps: int,
                  outflow: Callable[[NDArray, float], NDArray],
-                 inflow: Callable[[float], NDArray]) -> FipyStages:
+                 inflow: Callable[[float], NDArray],
+                 streamwise: float | None = None) -> FipyStages:
     """A fed layer on FiPy: ``fluxes(t)``, ``closures(t)`` and ``feed(t)`` are the scheme's
     arrays (the flow; D and the segregation factor b on the z faces, S_f = b_f s) and the
-    feed composition at time t (the same functions the numpy engine uses)."""
+    feed composition at time t (the same functions the numpy engine uses); ``streamwise``:
+    the constant D between columns (None: no streamwise diffusion)."""
     lm = LayerMesh(edges, z_edges, cylindrical)
     n, nz, nx = len(s_bound(s)), z_edges.size - 1, edges.size - 1
     f0, k0, c0 = fluxes(0.0), closures(0.0), feed(0.0)
@@ -223,7 +225,7 @@ def layer_stages(edges: NDArray, z_edges: NDArray, cylindrical: bool,
                                  lm.z_faces(k0.percolation_shear(f0)),
                                  lm.z_faces(k0.diffusivity), velocity=lm.velocity(f0),
                                  widths=lm.widths, sink=lm.sink(f0), source=lm.source(f0, c0),
-                                 fitted=fitted, along=along)
+                                 fitted=fitted, along=along, streamwise=streamwise)
     state = {"fluxes": f0, "closures": k0, "feed": c0}
 
     def forcing(t: float) -> None:

@@ -153,6 +153,9 @@ class SegregationProblem:
         Face values along the layer (:data:`ALONG_SCHEMES`).
     solver : fipy solver, optional
         Linear solver of the coupled system; default :func:`default_solver`.
+    streamwise : float, optional
+        A fed layer's constant D on the faces between its columns (the streamwise part of
+        div(D grad c)); None: none (the paper's layer model).
     """
 
     def __init__(self, mesh, s: NDArray, initial: NDArray, shear: NDArray,
@@ -160,10 +163,12 @@ class SegregationProblem:
                  widths: NDArray | None = None,
                  transient: float | NDArray = 1.0, sink: NDArray | None = None,
                  source: NDArray | None = None, fitted: bool = True,
-                 shared: bool | None = None, along: str = "linear", solver=None) -> None:
+                 shared: bool | None = None, along: str = "linear", solver=None,
+                 streamwise: float | None = None) -> None:
         if along not in ALONG_SCHEMES:
             raise ValueError(f"along must be one of {ALONG_SCHEMES}, got {along!r}")
         self.mesh = mesh
+        self.streamwise = streamwise
         self.n = n = len(s_bound(s))
         self.zf = AxisFaces.of(mesh, -1)
         self._s, self._fitted = s, fitted
@@ -314,6 +319,9 @@ class SegregationProblem:
             conv[:, idx, idx, :] += along[:, None, :]
             diff[idx, idx, :] += 0.5 * normal * self._distance
             diff[idx[:, None], idx[:, None], zf.ids] += self.diffusivity
+            if self.streamwise is not None:
+                # the streamwise part of div(D grad c): D on the faces between columns
+                diff[idx[:, None], idx[:, None], self._along.ids] += self.streamwise
         else:
             diff[idx[:, None], idx[:, None], zf.ids] += self.diffusivity
         self._conv.setValue(conv)
