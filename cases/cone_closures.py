@@ -23,37 +23,26 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from matplotlib.colors import Normalize
-from matplotlib.pyplot import cm
-
 from fipy_seg.apps.casekit import (
     CONE,
     DIAMETERS,
     TIME_SERIES,
-    case_label,
+    closure_figure_title,
     cone_geometry,
     diameters_m,
+    feed_stop_pair,
     fractions,
     grid_parameters,
+    mean_diameter_fields,
+    mean_diameter_mm,
     output_parameters,
-    solve_layer_case,
-    write_layer_outputs,
 )
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
 from fipy_seg.backends.fipy.parallel import is_root
-from fipy_seg.dem.crossfit import closure_from_record
-from fipy_seg.dem.presets import RECORDED_CLOSURES
 from fipy_seg.geometries import cone
 from fipy_seg.results import figures as plots
 from fipy_seg.results.result import LayerResult
-
-STUDY = "B(I) of the study"
-"""The recorded closure set against the paper's (docs/dem.md: the best from well mixed)."""
-
-GRAIN_DENSITY = 2500.0
-"""Density of the glass grains [kg/m^3], as the cone's local state takes it."""
 
 PARAMETERS = dict(
     **DIAMETERS, feed=fractions((1 / 3, 1 / 3, 1 / 3)),
@@ -70,52 +59,15 @@ PARAMETERS = dict(
 QUICK = dict(nr=50, nz=10, grading="uniform", stop_s=2.0, t_end=6.0, segments=12)
 
 
-def closures(D_m2_s: float, B: float) -> dict[str, tuple[str, dict[str, Any]]]:
-    """The two closures by their names in summary.json: how the figures label each, and
-    its keywords to the cone, the paper's (``D``, ``B``) and the study's (``segregation``,
-    ``diffusion``)."""
-    record = next(r for r in RECORDED_CLOSURES if r["closure"] == STUDY)
-    study = closure_from_record(record, GRAIN_DENSITY)
-    return {"paper": (f"paper: B = {B:g}, D = {D_m2_s:.3g} m$^2$/s", dict(D=D_m2_s, B=B)),
-            "study": (r"B(I) of the study, $D = C\,\dot\gamma\,\bar{d}^{2}$",
-                      dict(segregation=study.segregation, diffusion=study.diffusion))}
-
-
-def mean_diameter_mm(result: LayerResult, frame: np.ndarray | None = None) -> np.ndarray:
-    """The layer's mean diameter [mm] per cell: of the result, or of one of its frames."""
-    phi = result.phi if frame is None else frame
-    return 1e3 * np.tensordot(result.classes.diameters, phi, axes=1)
-
-
-def draw_fields(axes, panels: dict[str, tuple[LayerResult, np.ndarray]], fig) -> None:
-    """One panel per entry (its title: the key) of a result's r-z grid coloured by a field
-    in mm against r/R, all on one colour scale with one colour bar beside them."""
-    values = np.concatenate([field.ravel() for _, field in panels.values()])
-    norm = Normalize(float(values.min()), float(values.max()))
-    for (name, (result, field)), ax in zip(panels.items(), axes):
-        along, across = result.grid.edges
-        ax.pcolormesh(along / result.grid.length, across * 1e3, field, norm=norm,
-                      cmap="cividis", shading="flat")
-        ax.set_title(name, fontsize="medium")
-        ax.set_xlabel("$r / R$")
-        ax.set_ylabel("$z$ [mm]")
-        ax.set_xlim(0, 1)
-    fig.colorbar(cm.ScalarMappable(norm=norm, cmap="cividis"), ax=axes,
-                 label=r"mean diameter $\langle a\rangle$ [mm]", pad=0.02)
-
-
-def figure_title(path: Path, caption: str) -> str:
-    return ": ".join(filter(None, (case_label(path.parent), caption)))
-
-
 def steady_figure(steady: dict[str, LayerResult], path: Path) -> None:
     """Per closure (a column): the layer's mean diameter over r/R and z, and below it the
     deposit of each class against r/R with the feed."""
     fig, axes = plots.panels(2 * len(steady), ncols=len(steady), size=(4.6, 2.4),
-                             title=figure_title(path, "steady, paper closure and B(I) of "
-                                                "the study"))
+                             title=closure_figure_title(path, "steady, paper closure and "
+                                                        "B(I) of the study"))
     fields, deposits = axes[:len(steady)], axes[len(steady):]
-    draw_fields(fields, {label: (r, mean_diameter_mm(r)) for label, r in steady.items()}, fig)
+    mean_diameter_fields(fields, {label: (r, mean_diameter_mm(r))
+                                  for label, r in steady.items()}, fig)
     top = max(float(r.deposit.max()) for r in steady.values())
     for (label, result), ax in zip(steady.items(), deposits):
         for a, c, f in zip(result.classes.diameters, result.deposit, result.current_feed):
@@ -130,53 +82,28 @@ def steady_figure(steady: dict[str, LayerResult], path: Path) -> None:
     plots.save(fig, path)
 
 
-def stop_figure(panels: dict[str, tuple[LayerResult, np.ndarray]], path: Path) -> None:
+def stop_figure(panels: dict[str, tuple[LayerResult, Any]], path: Path) -> None:
     """The layer's mean diameter per closure (a row) at the stop and at the end."""
     fig, axes = plots.panels(len(panels), ncols=2, size=(4.6, 2.2),
-                             title=figure_title(path, "the feed stops: constant D remixes, "
-                                                "D(gammadot) stands still"))
-    draw_fields(axes, panels, fig)
+                             title=closure_figure_title(path, "the feed stops: constant D "
+                                                        "remixes, D(gammadot) stands still"))
+    mean_diameter_fields(axes, panels, fig)
     plots.save(fig, path)
 
 
 def run(out: Path, diameters_mm, feed, stop_s, t_end, output_every, engine, D_m2_s, B,
         paraview, segments, **values) -> dict:
-    if not stop_s < t_end:
-        raise ValueError(f"stop_s must be before t_end = {t_end:g} s, got {stop_s:g} s")
-
-    def rate(t: float) -> float:
-        # a time on the stop belongs to the interval that starts there (a breakpoint)
-        return 1.0 if t < stop_s * (1 - 1e-12) else 0.0
-
     grid = {key: values.pop(key) for key in ("nr", "nz", "grading")}
     flow = {k: v for k, v in cone_geometry(D_m2_s=D_m2_s, B=B, **values).items()
             if k not in ("D", "B")}
     mixture = dict(diameters=diameters_m(diameters_mm, feed=feed), feed_fractions=feed)
-    written = dict(paraview=paraview, segments=segments, figures=False)
-    summary: dict[str, Any] = {"Q_m3_s": flow["Q"]}
-    steady_results, stop_panels = {}, {}
-    for name, (label, closure) in closures(D_m2_s, B).items():
-        args = {**mixture, **flow, **grid, **closure}
-        steady = solve_layer_case(cone, "steady", None, None, None, None, **args)
-        stopped = solve_layer_case(cone, "transient", t_end, None, output_every, None,
-                                   engine, rate=rate, breakpoints=(stop_s,), **args)
-        if not is_root():
-            continue
-        at_stop = stopped.history[int(np.argmin(np.abs(stopped.history_axis - stop_s)))]
-        steady_summary = write_layer_outputs(steady, out, f"steady_{name}", **written)
-        summary[name] = {
-            "deposit_segregation_index_mean": steady_summary["deposit_segregation_index_mean"],
-            "remix": float(np.abs(stopped.phi - at_stop).max()),
-            "steady": steady_summary,
-            "feed_stop": write_layer_outputs(stopped, out, f"feed_stop_{name}", **written)}
-        steady_results[label] = steady
-        stop_panels[f"{label}, at the stop, t = {stop_s:g} s"] = (
-            stopped, mean_diameter_mm(stopped, at_stop))
-        stop_panels[f"{label}, t = {t_end:g} s"] = (stopped, mean_diameter_mm(stopped))
+    runs, steady, stop_panels = feed_stop_pair(
+        cone, out, {**mixture, **flow, **grid}, D_m2_s, B, stop_s, t_end, output_every,
+        engine, dict(paraview=paraview, segments=segments, figures=False))
     if is_root():
-        steady_figure(steady_results, out / "steady_closures.png")
+        steady_figure(steady, out / "steady_closures.png")
         stop_figure(stop_panels, out / "feed_stop_closures.png")
-    return summary
+    return {"Q_m3_s": flow["Q"], **runs}
 
 
 if __name__ == "__main__":

@@ -19,37 +19,26 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from matplotlib.colors import Normalize
-from matplotlib.pyplot import cm
-
 from fipy_seg.apps.casekit import (
     DIAMETERS,
     HEAP,
     TIME_SERIES,
-    case_label,
+    closure_figure_title,
     diameters_m,
+    feed_stop_pair,
     fractions,
     grid_parameters,
     heap_geometry,
+    mean_diameter_fields,
+    mean_diameter_mm,
     output_parameters,
-    solve_layer_case,
-    write_layer_outputs,
 )
 from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
 from fipy_seg.backends.fipy.parallel import is_root
-from fipy_seg.dem.crossfit import closure_from_record
-from fipy_seg.dem.presets import RECORDED_CLOSURES
 from fipy_seg.geometries import heap
 from fipy_seg.results import figures as plots
 from fipy_seg.results.result import LayerResult
-
-STUDY = "B(I) of the study"
-"""The recorded closure set against the paper's (docs/dem.md: the best from well mixed)."""
-
-GRAIN_DENSITY = 2500.0
-"""Density of the glass grains [kg/m^3], as the heap's local state takes it."""
 
 PARAMETERS = dict(
     **DIAMETERS, feed=fractions((1 / 3, 1 / 3, 1 / 3)),
@@ -63,85 +52,31 @@ PARAMETERS = dict(
 QUICK = dict(nx=50, nz=10, stop_s=2.0, t_end=6.0)
 
 
-def closures(D_m2_s: float, B: float) -> dict[str, tuple[str, dict[str, Any]]]:
-    """The two closures by their names in summary.json: how the figures label each, and
-    its keywords to the heap, the paper's (``D``, ``B``) and the study's (``segregation``,
-    ``diffusion``)."""
-    record = next(r for r in RECORDED_CLOSURES if r["closure"] == STUDY)
-    study = closure_from_record(record, GRAIN_DENSITY)
-    return {"paper": (f"paper: B = {B:g}, D = {D_m2_s:.3g} m$^2$/s", dict(D=D_m2_s, B=B)),
-            "study": (r"B(I) of the study, $D = C\,\dot\gamma\,\bar{d}^{2}$",
-                      dict(segregation=study.segregation, diffusion=study.diffusion))}
-
-
-def mean_diameter_mm(result: LayerResult, frame: np.ndarray | None = None) -> np.ndarray:
-    """The layer's mean diameter [mm] per cell: of the result, or of one of its frames."""
-    phi = result.phi if frame is None else frame
-    return 1e3 * np.tensordot(result.classes.diameters, phi, axes=1)
-
-
-def comparison_figure(panels: dict[str, tuple[LayerResult, np.ndarray]], path: Path,
-                      caption: str, ncols: int) -> None:
-    """One panel per entry (its title: the key) of a result's grid coloured by a field in
-    mm, all on one colour scale with one colour bar; the figure titled with the case."""
-    title = ": ".join(filter(None, (case_label(path.parent), caption)))
-    fig, axes = plots.panels(len(panels), ncols=ncols, size=(4.6, 2.2), title=title)
-    values = np.concatenate([field.ravel() for _, field in panels.values()])
-    norm = Normalize(float(values.min()), float(values.max()))
-    for (name, (result, field)), ax in zip(panels.items(), axes):
-        along, across = result.grid.edges
-        ax.pcolormesh(along / result.grid.length, across * 1e3, field, norm=norm,
-                      cmap="cividis", shading="flat")
-        ax.set_title(name, fontsize="medium")
-        ax.set_xlabel("$x / L$")
-        ax.set_ylabel("$z$ [mm]")
-    fig.colorbar(cm.ScalarMappable(norm=norm, cmap="cividis"), ax=axes,
-                 label=r"mean diameter $\langle a\rangle$ [mm]", pad=0.02)
+def comparison_figure(panels: dict[str, tuple[LayerResult, Any]], path: Path,
+                      caption: str) -> None:
+    """Two panels a row, each a result's grid coloured by the layer's mean diameter."""
+    fig, axes = plots.panels(len(panels), ncols=2, size=(4.6, 2.2),
+                             title=closure_figure_title(path, caption))
+    mean_diameter_fields(axes, panels, fig)
     plots.save(fig, path)
 
 
 def run(out: Path, diameters_mm, feed, stop_s, t_end, output_every, engine, D_m2_s, B,
         paraview, **values) -> dict:
-    if not stop_s < t_end:
-        raise ValueError(f"stop_s must be before t_end = {t_end:g} s, got {stop_s:g} s")
-
-    def rate(t: float) -> float:
-        # a time on the stop belongs to the interval that starts there (a breakpoint)
-        return 1.0 if t < stop_s * (1 - 1e-12) else 0.0
-
     grid = {key: values.pop(key) for key in ("nx", "nz", "grading")}
     flow = {k: v for k, v in heap_geometry(D_m2_s=D_m2_s, B=B, **values).items()
             if k not in ("D", "B")}
     mixture = dict(diameters=diameters_m(diameters_mm, feed=feed), feed_fractions=feed)
-    summary: dict[str, Any] = {"q_m2_s": flow["q"]}
-    steady_panels, stop_panels = {}, {}
-    for name, (label, closure) in closures(D_m2_s, B).items():
-        args = {**mixture, **flow, **grid, **closure}
-        steady = solve_layer_case(heap, "steady", None, None, None, None, **args)
-        stopped = solve_layer_case(heap, "transient", t_end, None, output_every, None,
-                                   engine, rate=rate, breakpoints=(stop_s,), **args)
-        if not is_root():
-            continue
-        at_stop = stopped.history[int(np.argmin(np.abs(stopped.history_axis - stop_s)))]
-        steady_summary = write_layer_outputs(steady, out, f"steady_{name}", paraview=paraview,
-                                             figures=False)
-        summary[name] = {
-            "deposit_segregation_index_mean": steady_summary["deposit_segregation_index_mean"],
-            "remix": float(np.abs(stopped.phi - at_stop).max()),
-            "steady": steady_summary,
-            "feed_stop": write_layer_outputs(stopped, out, f"feed_stop_{name}",
-                                             paraview=paraview, figures=False)}
-        steady_panels[label] = (steady, mean_diameter_mm(steady))
-        stop_panels[f"{label}, at the stop, t = {stop_s:g} s"] = (
-            stopped, mean_diameter_mm(stopped, at_stop))
-        stop_panels[f"{label}, t = {t_end:g} s"] = (stopped, mean_diameter_mm(stopped))
+    runs, steady, stop_panels = feed_stop_pair(
+        heap, out, {**mixture, **flow, **grid}, D_m2_s, B, stop_s, t_end, output_every,
+        engine, dict(paraview=paraview, figures=False))
     if is_root():
-        comparison_figure(steady_panels, out / "steady_closures.png",
-                          "steady layer, paper closure and B(I) of the study", ncols=2)
+        comparison_figure({label: (r, mean_diameter_mm(r)) for label, r in steady.items()},
+                          out / "steady_closures.png",
+                          "steady layer, paper closure and B(I) of the study")
         comparison_figure(stop_panels, out / "feed_stop_closures.png",
-                          "the feed stops: constant D remixes, D(gammadot) stands still",
-                          ncols=2)
-    return summary
+                          "the feed stops: constant D remixes, D(gammadot) stands still")
+    return {"q_m2_s": flow["q"], **runs}
 
 
 if __name__ == "__main__":

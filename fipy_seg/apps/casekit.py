@@ -453,6 +453,101 @@ def solve_layer_case(geometry: ModuleType, method: str, t_end: float | None,
     raise ValueError(f"method must be 'steady' or 'transient', got {method!r}")
 
 
+STUDY = "B(I) of the study"
+"""The recorded closure the closure cases set against the paper's (docs/dem.md: the best
+from well mixed)."""
+
+GLASS_DENSITY = 2500.0
+"""Density of the glass grains [kg/m^3], as the closure cases' local state takes it."""
+
+
+def paper_and_study(D_m2_s: float, B: float) -> dict[str, tuple[str, dict[str, Any]]]:
+    """The two closures of the closure cases by their names in summary.json: how the figures
+    label each, and its keywords to a heap or cone, the paper's (``D``, ``B``) and the
+    study's (``segregation``, ``diffusion``: :data:`STUDY`)."""
+    from fipy_seg.dem.crossfit import closure_from_record
+    from fipy_seg.dem.presets import RECORDED_CLOSURES
+
+    record = next(r for r in RECORDED_CLOSURES if r["closure"] == STUDY)
+    study = closure_from_record(record, GLASS_DENSITY)
+    return {"paper": (f"paper: B = {B:g}, D = {D_m2_s:.3g} m$^2$/s", dict(D=D_m2_s, B=B)),
+            "study": (r"B(I) of the study, $D = C\,\dot\gamma\,\bar{d}^{2}$",
+                      dict(segregation=study.segregation, diffusion=study.diffusion))}
+
+
+def mean_diameter_mm(result: LayerResult, frame: np.ndarray | None = None) -> np.ndarray:
+    """The layer's mean diameter [mm] per cell: of the result, or of one of its frames."""
+    phi = result.phi if frame is None else frame
+    return 1e3 * np.tensordot(result.classes.diameters, phi, axes=1)
+
+
+def feed_stop_pair(geometry: ModuleType, out: Path, args: dict[str, Any], D_m2_s: float,
+                   B: float, stop_s: float, t_end: float, output_every: float, engine: str,
+                   written: dict[str, Any]
+                   ) -> tuple[dict[str, Any], dict[str, LayerResult], dict[str, tuple]]:
+    """The closure cases' runs: for the paper's closure and the study's
+    (:func:`paper_and_study`), the layer of ``geometry`` (``args``: mixture, flow, grid)
+    steady, and in time with the feed stopping at ``stop_s`` until ``t_end``; each result's
+    files written (``written``: :func:`write_layer_outputs`' options). Returns the summary
+    (per closure its steady ``deposit_segregation_index_mean`` and ``remix``, the largest
+    change of any class in the layer from the stop to ``t_end``), the steady results by
+    label, and the mean-diameter panels (result, field) at the stop and at the end."""
+    if not stop_s < t_end:
+        raise ValueError(f"stop_s must be before t_end = {t_end:g} s, got {stop_s:g} s")
+
+    def rate(t: float) -> float:
+        # a time on the stop belongs to the interval that starts there (a breakpoint)
+        return 1.0 if t < stop_s * (1 - 1e-12) else 0.0
+
+    summary: dict[str, Any] = {}
+    steady_results, stop_panels = {}, {}
+    for name, (label, closure) in paper_and_study(D_m2_s, B).items():
+        run = {**args, **closure}
+        steady = solve_layer_case(geometry, "steady", None, None, None, None, **run)
+        stopped = solve_layer_case(geometry, "transient", t_end, None, output_every, None,
+                                   engine, rate=rate, breakpoints=(stop_s,), **run)
+        if not is_root():
+            continue
+        at_stop = stopped.history[int(np.argmin(np.abs(stopped.history_axis - stop_s)))]
+        steady_summary = write_layer_outputs(steady, out, f"steady_{name}", **written)
+        summary[name] = {
+            "deposit_segregation_index_mean": steady_summary["deposit_segregation_index_mean"],
+            "remix": float(np.abs(stopped.phi - at_stop).max()),
+            "steady": steady_summary,
+            "feed_stop": write_layer_outputs(stopped, out, f"feed_stop_{name}", **written)}
+        steady_results[label] = steady
+        stop_panels[f"{label}, at the stop, t = {stop_s:g} s"] = (
+            stopped, mean_diameter_mm(stopped, at_stop))
+        stop_panels[f"{label}, t = {t_end:g} s"] = (stopped, mean_diameter_mm(stopped))
+    return summary, steady_results, stop_panels
+
+
+def mean_diameter_fields(axes, panels: Mapping[str, tuple[LayerResult, np.ndarray]],
+                         fig) -> None:
+    """One panel per entry (its title: the key) of a result's grid coloured by a field in
+    mm, all on one colour scale with one colour bar beside them."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    values = np.concatenate([field.ravel() for _, field in panels.values()])
+    norm = Normalize(float(values.min()), float(values.max()))
+    for (name, (result, field)), ax in zip(panels.items(), axes):
+        along, across = result.grid.edges
+        ax.pcolormesh(along / result.grid.length, across * 1e3, field, norm=norm,
+                      cmap="cividis", shading="flat")
+        ax.set_title(name, fontsize="medium")
+        ax.set_xlabel(f"${result.grid.along_label}$")
+        ax.set_ylabel("$z$ [mm]")
+        ax.set_xlim(0, 1)
+    fig.colorbar(ScalarMappable(norm=norm, cmap="cividis"), ax=axes,
+                 label=r"mean diameter $\langle a\rangle$ [mm]", pad=0.02)
+
+
+def closure_figure_title(path: Path, caption: str) -> str:
+    """A closure case's figure title: the case, then ``caption``."""
+    return _named(case_label(path.parent), caption)
+
+
 _SYMBOLS = {"Gamma": r"$\Gamma$", "sigma": r"$\sigma$"}
 
 

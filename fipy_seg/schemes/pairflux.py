@@ -274,6 +274,17 @@ class ConcentrationPairFlux:
 
     def __init__(self, law: ConcentrationLaw, shear: NDArray, spacing: NDArray,
                  diffusivity: float | NDArray, fitted: bool = True) -> None:
+        shear = self._pairs(law, shear)
+        bound = s_bound(law).reshape(self.m0.shape[:2] + (1,) * shear.ndim) * np.abs(shear)
+        if fitted:
+            w = fitted_weight(_peclet(bound, spacing, diffusivity))
+        else:
+            w = np.ones_like(self.m0)
+        self._weights(w)
+
+    def _pairs(self, law: ConcentrationLaw, shear: NDArray) -> NDArray:
+        """m0, m1 = gammadot (s0, s1) on the faces, the pairs' smaller species, and which
+        pairs' smaller species is their first member; returns the shear as an array."""
         s0, s1 = (np.asarray(x, float) for x in law.s_parts)
         shear = np.asarray(shear, dtype=float)
         trailing = (1,) * shear.ndim
@@ -281,14 +292,9 @@ class ConcentrationPairFlux:
         self.small = np.asarray(law.small)
         self.m0 = s0.reshape(s0.shape + trailing) * shear
         self.m1 = s1.reshape(s1.shape + trailing) * shear
-        bound = s_bound(law).reshape(s0.shape + trailing) * np.abs(shear)
-        if fitted:
-            w = fitted_weight(_peclet(bound, spacing, diffusivity))
-        else:
-            w = np.ones_like(self.m0)
-        self._weights(w)
-        # which pairs' concentration is each pair's smaller species: [i, j] -> small[i, j]
-        self._own = self.small == np.arange(self.n)[:, None]           # small is i itself
+        # [i, j]: whether small[i, j] is i itself (else j)
+        self._own = self.small == np.arange(self.n)[:, None]
+        return shear
 
     def _weights(self, w: NDArray) -> None:
         """The weights and the products of them that the coefficients take (alpha (1 -
@@ -428,14 +434,7 @@ class SharedWeightConcentrationFlux(ConcentrationPairFlux):
     """
 
     def __init__(self, law: ConcentrationLaw, shear: NDArray, weight: NDArray) -> None:
-        s0, s1 = (np.asarray(x, float) for x in law.s_parts)
-        shear = np.asarray(shear, dtype=float)
-        trailing = (1,) * shear.ndim
-        self.n = s0.shape[0]
-        self.small = np.asarray(law.small)
-        self.m0 = s0.reshape(s0.shape + trailing) * shear
-        self.m1 = s1.reshape(s1.shape + trailing) * shear
-        self._own = self.small == np.arange(self.n)[:, None]
+        shear = self._pairs(law, shear)
         self._weights(np.broadcast_to(np.asarray(weight, float), shear.shape))
 
     def _weights(self, w: NDArray) -> None:
