@@ -49,23 +49,30 @@ def math_label(label: str) -> str:
     return label
 
 
-def compare_panels(p: Profiles, classes: SizeClasses, models: Mapping[str, NDArray],
-                   title: str = ""):
-    """The figure of :func:`compare_figure`, returned rather than written."""
-    a = classes.diameters
-    sel = p.inside
-    zeta = p.zeta[sel]
-    dem = np.nan_to_num(p.c[:, sel])
+def _concentrations_panel(p: Profiles, models: Mapping[str, NDArray]):
+    """A 2 x 2 figure whose first panel holds each class's concentration against depth,
+    the DEM's (circles) and each model's; returns (figure, axes, depth zeta and the DEM's
+    concentrations over the layer, the models' line styles)."""
+    zeta = p.zeta[p.inside]
+    dem = np.nan_to_num(p.c[:, p.inside])
     styles = dict(zip(models, _STYLES))
     fig, axes = plt.subplots(2, 2, figsize=(10.5, 8.4), layout="constrained")
     ax = axes[0, 0]
-    for i in range(classes.n):
+    for i in range(dem.shape[0]):
         ax.plot(dem[i], zeta, "o", ms=3, color=f"C{i}", mfc="none")
         for name, model in models.items():
             ax.plot(model[i], zeta, styles[name], color=f"C{i}")
     ax.set_xlabel("volume concentration $c_i$")
     ax.set_ylabel(r"$z / \delta$")
     ax.set_ylim(-1, 0)
+    return fig, axes, zeta, dem, styles
+
+
+def compare_panels(p: Profiles, classes: SizeClasses, models: Mapping[str, NDArray],
+                   title: str = ""):
+    """The figure of :func:`compare_figure`, returned rather than written."""
+    a = classes.diameters
+    fig, axes, zeta, dem, styles = _concentrations_panel(p, models)
     ax = axes[0, 1]
     top = zeta > -0.5
     for half, (_, colour) in zip((top, ~top), _HALVES):
@@ -243,20 +250,8 @@ def species_panels(p: Profiles, diameters: NDArray, densities: NDArray,
     """The figure of :func:`species_figure`, returned rather than written."""
     a, rho = np.asarray(diameters, float), np.asarray(densities, float)
     n = a.size
-    sel = p.inside
-    zeta = p.zeta[sel]
-    dem = np.nan_to_num(p.c[:, sel])
-    styles = dict(zip(models, _STYLES))
     names = [f"{a[i] * 1e3:.3g} mm, {rho[i]:g} kg/m$^3$" for i in range(n)]
-    fig, axes = plt.subplots(2, 2, figsize=(10.5, 8.4), layout="constrained")
-    ax = axes[0, 0]
-    for i in range(n):
-        ax.plot(dem[i], zeta, "o", ms=3, color=f"C{i}", mfc="none")
-        for name, model in models.items():
-            ax.plot(model[i], zeta, styles[name], color=f"C{i}")
-    ax.set_xlabel("volume concentration $c_i$")
-    ax.set_ylabel(r"$z / \delta$")
-    ax.set_ylim(-1, 0)
+    fig, axes, zeta, dem, styles = _concentrations_panel(p, models)
     ax = axes[0, 1]
     top = zeta > -0.5
     x = np.arange(n)
