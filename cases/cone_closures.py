@@ -26,7 +26,7 @@ from typing import Any
 from fipy_seg.apps.casekit import (
     CONE,
     DIAMETERS,
-    TIME_SERIES,
+    FEED_STOP,
     closure_figure_title,
     cone_geometry,
     diameters_m,
@@ -37,7 +37,6 @@ from fipy_seg.apps.casekit import (
     mean_diameter_mm,
     output_parameters,
 )
-from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
 from fipy_seg.backends.fipy.parallel import is_root
 from fipy_seg.geometries import cone
@@ -46,11 +45,7 @@ from fipy_seg.results.result import LayerResult
 
 PARAMETERS = dict(
     **DIAMETERS, feed=fractions((1 / 3, 1 / 3, 1 / 3)),
-    stop_s=P(4.0, "s", "when the feed stops", bounds="(0, inf)"),
-    **{**TIME_SERIES, "t_end": P(12.0, "s", "end of the run with the feed stopping",
-                                 bounds="(0, inf)"),
-       "output_every": P(1.0, "s", "interval of the frames and of the bed's layers",
-                         bounds="(0, inf)")},
+    **FEED_STOP,
     **CONE, **grid_parameters("nr", cells=100, across=20),
     **output_parameters("views", segments=True),
 )

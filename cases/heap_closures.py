@@ -21,8 +21,8 @@ from typing import Any
 
 from fipy_seg.apps.casekit import (
     DIAMETERS,
+    FEED_STOP,
     HEAP,
-    TIME_SERIES,
     closure_figure_title,
     diameters_m,
     feed_stop_pair,
@@ -33,7 +33,6 @@ from fipy_seg.apps.casekit import (
     mean_diameter_mm,
     output_parameters,
 )
-from fipy_seg.apps.cases import Parameter as P
 from fipy_seg.apps.cases import main
 from fipy_seg.backends.fipy.parallel import is_root
 from fipy_seg.geometries import heap
@@ -42,11 +41,7 @@ from fipy_seg.results.result import LayerResult
 
 PARAMETERS = dict(
     **DIAMETERS, feed=fractions((1 / 3, 1 / 3, 1 / 3)),
-    stop_s=P(4.0, "s", "when the feed stops", bounds="(0, inf)"),
-    **{**TIME_SERIES, "t_end": P(12.0, "s", "end of the run with the feed stopping",
-                                 bounds="(0, inf)"),
-       "output_every": P(1.0, "s", "interval of the frames and of the bed's layers",
-                         bounds="(0, inf)")},
+    **FEED_STOP,
     **HEAP, **grid_parameters("nx", cells=100, across=20), **output_parameters("views"),
 )
 QUICK = dict(nx=50, nz=10, stop_s=2.0, t_end=6.0)

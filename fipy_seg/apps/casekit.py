@@ -232,6 +232,15 @@ TIME_SERIES = dict(
 a feed that changes in time; :func:`transient` completes them for :func:`heap_case`)."""
 
 
+FEED_STOP = dict(
+    stop_s=P(4.0, "s", "when the feed stops", bounds="(0, inf)"),
+    **{**TIME_SERIES, "t_end": P(12.0, "s", "end of the run with the feed stopping",
+                                 bounds="(0, inf)"),
+       "output_every": P(1.0, "s", "interval of the frames and of the bed's layers",
+                         bounds="(0, inf)")})
+"""The parameters of a feed that stops (the closure cases: :func:`feed_stop_pair`)."""
+
+
 def output_parameters(paraview: str, segments: bool = False) -> dict[str, P]:
     """The files a heap or cone case writes beyond its NPZ, CSV and figures: ``paraview``
     (default ``paraview``, one of :data:`PARAVIEW`) and, for a cone (``segments``), the
