@@ -123,10 +123,18 @@ def test_chute_flow_checks_its_units():
         ChuteFlow(depth=0.06, shear_rate=31.0, d0=2e-3, angle=95.0)
 
 
-def test_species_take_no_chute_closures():
-    with pytest.raises(ValueError, match="closures take size classes"):
-        ChuteProblem(SpeciesMixture([1.0, 1.5], [1.0, 4.0], [0.5, 0.5]),
-                     diffusion=ShearDiffusion(), flow=FLOW)
+def test_species_take_a_diffusion_closure_but_no_segregation_closure():
+    """Species of two densities with D = C gammadot dbar^2 on the Bagnold profile: g/d = 1 on
+    every face, so the linear profile's chute at the same Gamma (as for size classes)."""
+    pair = SpeciesMixture([1.0, 1.5], [1.0, 4.0], [0.3, 0.7])
+    closed = ChuteProblem(pair, diffusion=ShearDiffusion(), flow=FLOW, profile="bagnold",
+                          cells=100)
+    plain = steady(ChuteProblem(pair, Gamma=closed.Gamma, cells=100))
+    ours = steady(closed)
+    np.testing.assert_allclose(ours.phi, plain.phi, atol=2e-6)           # measured 1.4e-7
+    assert ours.species_law is not None and ours.diffusivity is not None
+    with pytest.raises(ValueError, match="segregation= closures take size classes"):
+        ChuteProblem(pair, segregation=ConstantB(), flow=FLOW)
 
 
 def test_a_diffusion_closure_that_vanishes_inside_the_layer_is_refused():

@@ -43,6 +43,7 @@ from fipy_seg.physics.closures import (
     DiffusionClosure,
     LocalState,
     SegregationClosure,
+    SpeciesLaw,
     as_diffusion,
     as_segregation,
 )
@@ -207,9 +208,11 @@ class _ChuteClosures:
 
 
 def _chute_closures(classes: SizeClasses, profile: ChuteProfile, flow: ChuteFlow | None,
-                    segregation: Any, diffusion: Any, B: Any, law: Any, Gamma: Any
-                    ) -> tuple[_ChuteClosures, np.ndarray, PercolationLaw, float]:
-    """(closures, S/d0, the size-only law [m], Gamma) of a chute given closures."""
+                    segregation: Any, diffusion: Any, B: Any, law: Any, Gamma: Any,
+                    species_law: SizeDensityLaw | None = None
+                    ) -> tuple[_ChuteClosures, Any, Any, float]:
+    """(closures, S/d0, the size-only law [m], Gamma) of a chute given closures; for
+    species (``species_law``, then only ``diffusion`` is a closure) S is that law."""
     if flow is None:
         raise ValueError("segregation= and diffusion= need flow=ChuteFlow(depth=..., "
                          "shear_rate=..., d0=...): the dimensional state they see")
@@ -218,8 +221,8 @@ def _chute_closures(classes: SizeClasses, profile: ChuteProfile, flow: ChuteFlow
     if segregation is not None and (B is not None or law is not None):
         raise ValueError("give segregation= (a closure) or B= / law= (eq. 2.3's prefactor, "
                          "a size-only law), not both")
-    closure = as_segregation(segregation if segregation is not None else law
-                             if law is not None else B)
+    closure = SpeciesLaw(species_law) if species_law is not None else as_segregation(
+        segregation if segregation is not None else law if law is not None else B)
     a = classes.diameters * flow.d0
     faces = np.linspace(-1.0, 0.0, 201)
     mean = flow.d0 * float(classes.diameters @ classes.fractions)
@@ -249,7 +252,7 @@ def _chute_closures(classes: SizeClasses, profile: ChuteProfile, flow: ChuteFlow
     else:
         gamma = 10.0 if Gamma is None else check.positive("Gamma", Gamma)
         d_ref = flow.d0 * flow.shear_rate * flow.depth / gamma
-    s = s_matrix(a, size_law) / flow.d0
+    s = species_law if species_law is not None else s_matrix(a, size_law) / flow.d0
     return (_ChuteClosures(flow, profile, classes, closure, diffusion, d_ref), s, size_law,
             gamma)
 
@@ -346,13 +349,17 @@ class ChuteProblem(Immutable):
             raise ValueError("flow is the state the closures see: give segregation= or "
                              "diffusion= with it")
         if isinstance(diameters, SpeciesMixture):
-            if closed:
+            if segregation is not None:
                 raise ValueError("a SpeciesMixture's segregation is its SizeDensityLaw (law=); "
-                                 "segregation= and diffusion= closures take size classes")
+                                 "segregation= closures take size classes")
             self.species: SpeciesMixture | None = diameters
             self.classes, self.law = prepare_species(diameters, fractions, B, law)
             # S(c): the schemes take the law where they take a constant S matrix
             self.s: np.ndarray | SizeDensityLaw = self.law
+            if diffusion is not None:
+                self.closures, _, _, Gamma = _chute_closures(
+                    self.classes, self.profile, flow, None, diffusion, None, None, Gamma,
+                    species_law=self.law)
         elif closed:
             self.species = None
             self.classes = mixture_classes(diameters, fractions)
