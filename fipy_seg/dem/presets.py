@@ -39,7 +39,7 @@ RECORDED_CLOSURES = [
     dict(closure="constant B", fitted_on="validation/dem/paper",
          B=0.09004219958049844, D_coefficient=0.06153695777550542),
     dict(closure="constant B", fitted_on="validation/dem/paper/friction_0.2",
-         B=0.0610506337671034, D_coefficient=0.052264319644615365),
+         B=0.07152044106303018, D_coefficient=0.05857964907173879),
     dict(closure="B(I) of the study",
          fitted_on="validation/dem/study (steady runs a26_stiff, a24, a26, a28)",
          I=[0.248, 0.262, 0.413, 0.656], B=[0.091, 0.091, 0.0634, 0.0385],
