@@ -9,6 +9,9 @@ finite volumes); "plain" is the chute without closures at the same Gamma (the sa
 the closures must not change it where they are constant).
 """
 
+import dataclasses
+import json
+
 import numpy as np
 import pytest
 from scipy.integrate import quad
@@ -22,6 +25,7 @@ from fipy_seg.physics.closures import (
     TrewhelaPressure,
 )
 from fipy_seg.physics.species import SpeciesMixture
+from fipy_seg.results.storage import ResultFileError, load_result, save_result
 
 FLOW = ChuteFlow(depth=0.062, shear_rate=31.0, d0=2e-3)     # the paper's chute (seed 3.2)
 MIXTURE = ([0.75, 1.0, 1.5], [0.3, 0.4, 0.3])
@@ -41,14 +45,99 @@ def test_constant_closures_are_the_plain_chute():
 
 
 def test_shear_diffusion_on_the_bagnold_profile_is_the_linear_chute():
-    """D = C gammadot dbar^2 follows the shear, so g / d = 1 on every face: the steady
-    balance is the linear profile's at the same Gamma, up to the quadrature of D_ref."""
+    """D = C gammadot dbar^2 follows the shear, so g / d = 1 on every face (D_ref exact,
+    :func:`test_d_ref_is_the_closed_form_layer_mean`): the steady balance is the linear
+    profile's at the same Gamma, to round-off."""
     closed = ChuteProblem(*MIXTURE, diffusion=ShearDiffusion(), flow=FLOW, profile="bagnold",
                           cells=100)
     plain = steady(ChuteProblem(*MIXTURE, Gamma=closed.Gamma, cells=100))
-    np.testing.assert_allclose(steady(closed).phi, plain.phi, atol=2e-6)  # measured 2.2e-7
-    assert closed.record["D_ref_m2_s"] == pytest.approx(
-        ShearDiffusion().C * FLOW.shear_rate * (FLOW.d0 * 1.075) ** 2, rel=1e-4)   # dbar
+    np.testing.assert_allclose(steady(closed).phi, plain.phi, rtol=0,
+                               atol=3e-15)                                # measured 2.8e-16
+
+
+# D = C gammadot dbar^2 at the mixture's mean diameter dbar = d0 sum_i f_i a_i = 1.075 d0
+D_SCALE = ShearDiffusion().C * FLOW.shear_rate * (FLOW.d0 * 1.075) ** 2     # [m^2/s]
+
+
+@pytest.mark.parametrize("profile", ["linear", "bagnold"])
+def test_d_ref_is_the_closed_form_layer_mean(profile):
+    """D_ref = int_{-1}^0 D dzeta for D = C gammadot_m g(zeta) dbar^2, so
+    D_ref = C gammadot_m dbar^2 int_{-1}^0 g dzeta. Linear profile: g = 1. Bagnold profile
+    (fipy_seg.physics.kinematics): u/u_s = 1 - (-zeta)^(3/2) and g = du/dzeta =
+    (3/2) sqrt(-zeta), so int_{-1}^0 g dzeta = u(0) - u(-1) = 1 (= (3/2)(2/3)): D_ref =
+    C gammadot_m dbar^2 for both. The 2000-point midpoint sum this replaced was 1.0e-6 high
+    on the Bagnold profile (the square root's singularity at the surface)."""
+    p = ChuteProblem(*MIXTURE, diffusion=ShearDiffusion(), flow=FLOW, profile=profile,
+                     cells=100)
+    # measured 0 (linear), 2.2e-16 (bagnold)
+    assert p.record["D_ref_m2_s"] == pytest.approx(D_SCALE, rel=3e-15, abs=0)
+    assert p.Gamma == pytest.approx(FLOW.d0 * FLOW.shear_rate * FLOW.depth / D_SCALE,
+                                    rel=3e-15, abs=0)
+
+
+def test_a_chute_result_holds_d_in_m2_s_and_writes_d_over_d_ref():
+    """Bagnold with D = C gammadot dbar^2: D = D_SCALE g(z) at the cell centres [m^2/s]
+    (written out from the profile, g = (3/2) sqrt(-z)), and the VTU array D_over_Dref is
+    D/D_ref = g, the only D array of the chute's cell data."""
+    p = ChuteProblem(*MIXTURE, diffusion=ShearDiffusion(), flow=FLOW, profile="bagnold",
+                     cells=32)
+    r = steady(p)
+    g = 1.5 * np.sqrt(-r.z)
+    np.testing.assert_allclose(r.diffusivity, D_SCALE * g, rtol=2e-15, atol=0)  # 2.2e-16
+    data = r.cell_data()
+    np.testing.assert_allclose(data["D_over_Dref"], g, rtol=2e-15, atol=0)      # 2.2e-16
+    assert "D_m2_s" not in data
+    np.testing.assert_allclose(p.diffusion_profile(r.z), g, rtol=2e-15, atol=0)  # 2.2e-16
+    with pytest.raises(ValueError, match=r"needs its reference D_ref"):
+        dataclasses.replace(r, parameters={k: v for k, v in r.parameters.items()
+                                           if k != "D_ref_m2_s"})
+
+
+def test_a_chute_saved_with_d_over_d_ref_loads_in_m2_s(tmp_path):
+    """Files of formats 1-3 held the chute's D/D_ref: loaded, D is in m^2/s (times the
+    record's D_ref), and without a D_ref in the record the file is refused by name; a file
+    of the current format loads as saved."""
+    r = steady(ChuteProblem(*MIXTURE, diffusion=ShearDiffusion(), flow=FLOW,
+                            profile="bagnold", cells=32))
+    path = save_result(r, tmp_path / "new.npz")
+    np.testing.assert_array_equal(load_result(path).diffusivity, r.diffusivity)
+
+    def old_file(name, keep_d_ref=True):
+        with np.load(path) as f:
+            arrays = dict(f)
+        meta = json.loads(str(arrays["meta_json"]))
+        meta["format"] = 2
+        if not keep_d_ref:
+            del meta["parameters"]["D_ref_m2_s"]
+        arrays["meta_json"] = np.array(json.dumps(meta))
+        arrays["diffusivity"] = r.diffusivity / r.parameters["D_ref_m2_s"]
+        np.savez(tmp_path / name, **arrays)
+        return tmp_path / name
+
+    np.testing.assert_allclose(load_result(old_file("old.npz")).diffusivity, r.diffusivity,
+                               rtol=2e-15, atol=0)                        # measured 2.2e-16
+    with pytest.raises(ResultFileError,
+                       match=r"format 2 holds its diffusivity as D/D_ref.*D_ref_m2_s"):
+        load_result(old_file("old_no_ref.npz", keep_d_ref=False))
+
+
+@pytest.mark.parametrize("profile", ["linear", "bagnold"])
+def test_closures_take_one_point(profile):
+    """ChuteProblem.shear and the D/D_ref profile at one z (a scalar, a 1-point array, the
+    base and the surface included) are their values at that z among many (the built-in
+    closures read no shear-rate gradient, the one field a lone point takes from a
+    partner), of z's shape; ChuteFlow.state of a scalar is a state of shape ()."""
+    p = ChuteProblem(*MIXTURE, diffusion=ShearDiffusion(), segregation=PRESSURE_LAW,
+                     flow=FLOW, profile=profile, cells=16)
+    z = np.array([-1.0, -0.7, -0.3, 0.0])
+    many_g, many_d = p.shear(z), p.diffusion_profile(z)
+    for k, zk in enumerate(z):
+        for one in (zk, np.array([zk])):
+            g, d = p.shear(one), p.diffusion_profile(one)
+            assert np.shape(g) == np.shape(d) == np.shape(one)
+            np.testing.assert_allclose(g, many_g[k], rtol=1e-15, atol=0)   # measured 0
+            np.testing.assert_allclose(d, many_d[k], rtol=1e-15, atol=0)   # measured 0
+    assert FLOW.state(-0.5, p.profile, FLOW.d0).shape == ()
 
 
 def pressure_profile(gamma: float, s: float, z: np.ndarray) -> np.ndarray:
@@ -131,7 +220,7 @@ def test_species_take_a_diffusion_closure_but_no_segregation_closure():
                           cells=100)
     plain = steady(ChuteProblem(pair, Gamma=closed.Gamma, cells=100))
     ours = steady(closed)
-    np.testing.assert_allclose(ours.phi, plain.phi, atol=2e-6)           # measured 1.4e-7
+    np.testing.assert_allclose(ours.phi, plain.phi, rtol=0, atol=7e-15)  # measured 6.7e-16
     assert ours.species_law is not None and ours.diffusivity is not None
     with pytest.raises(ValueError, match="segregation= closures take size classes"):
         ChuteProblem(pair, segregation=ConstantB(), flow=FLOW)

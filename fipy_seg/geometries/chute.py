@@ -31,7 +31,7 @@ functions above are conveniences that build it. The transients take adaptive TR-
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -164,10 +164,26 @@ class ChuteFlow:
         object.__setattr__(self, "angle", check.in_range("angle", self.angle, 0.0, 90.0,
                                                          "degrees", closed=(True, False)))
 
-    def state(self, zeta: np.ndarray, profile: ChuteProfile, mean_diameter: float
+    def state(self, zeta: ArrayLike, profile: ChuteProfile, mean_diameter: float
               ) -> LocalState:
-        """The state at points zeta = z/delta in [-1, 0] (at least two)."""
+        """The state at zeta = z/delta in [-1, 0]: one point (a scalar or a 1-point array)
+        or a strictly monotonic 1-D array, the state of zeta's shape.
+
+        d gammadot/dz is a difference between neighbouring points
+        (:meth:`~fipy_seg.physics.closures.LocalState.lithostatic`); a lone point takes it
+        against a partner :data:`LONE_POINT_STEP` deeper (higher at the base).
+        """
         zeta = np.asarray(zeta, float)
+        if zeta.size != 1:
+            return self._lithostatic(zeta, profile, mean_diameter)
+        z = float(zeta.item())
+        step = LONE_POINT_STEP if z - LONE_POINT_STEP >= -1.0 else -LONE_POINT_STEP
+        pair = self._lithostatic(np.array([z, z - step]), profile, mean_diameter)
+        return LocalState(**{f.name: _first_point(getattr(pair, f.name), zeta.shape)
+                             for f in fields(LocalState)})
+
+    def _lithostatic(self, zeta: np.ndarray, profile: ChuteProfile, mean_diameter: float
+                     ) -> LocalState:
         return LocalState.lithostatic(zeta * self.depth, 0.0,
                                       self.shear_rate * np.asarray(profile.shear(zeta), float)
                                       * np.ones_like(zeta),
@@ -175,36 +191,74 @@ class ChuteFlow:
                                       angle=self.angle, mean_diameter=mean_diameter)
 
 
-REFERENCE_POINTS = 2000
-"""Points (cell centres of equal cells) over which a diffusion closure's D is averaged into
-the chute's reference D_ref (the D of Gamma)."""
+LONE_POINT_STEP = 1e-6
+"""Distance in z/delta from a lone point of :meth:`ChuteFlow.state` to the partner its
+d gammadot/dz is taken against (only a closure that reads the shear-rate gradient sees it;
+none of the built-in closures a chute takes does)."""
+
+
+def _first_point(value: Any, shape: tuple[int, ...]) -> Any:
+    """A field of a two-point state at its first point, in ``shape``; a number as it is."""
+    return value[0].reshape(shape) if isinstance(value, np.ndarray) else value
+
+
+REFERENCE_NODES = 64
+"""Gauss-Legendre nodes of the layer mean that gives a diffusion closure's reference D_ref
+(the D of Gamma; :func:`_layer_mean`)."""
+
+
+def _layer_mean(f: Callable[[np.ndarray], Any]) -> float:
+    """The mean of f(zeta) over the layer, int_{-1}^{0} f dzeta, with zeta = -(1 + cos t)/2:
+    Gauss-Legendre in t over [0, pi] (:data:`REFERENCE_NODES` nodes, f called once on all of
+    them). The substitution clusters the nodes at both ends and makes the square-root
+    singularity of the Bagnold shear at the surface, sqrt(-zeta) = sin((pi - t)/2), smooth
+    in t, so the rule converges spectrally (2e-16 at 64 nodes on Bagnold)."""
+    nodes, weights = np.polynomial.legendre.leggauss(REFERENCE_NODES)
+    t = 0.5 * np.pi * (nodes + 1.0)
+    zeta = -0.5 * (1.0 + np.cos(t))
+    values = np.asarray(f(zeta), float)
+    return float(0.25 * np.pi * np.sum(weights * np.sin(t) * values))
 
 
 @dataclass(frozen=True)
 class _ChuteClosures:
-    """A chute's closures as functions of zeta = z/delta at the feed's composition: the
-    segregation closure's factor b(zeta) (None: 1) and D(zeta)/D_ref (None: 1)."""
+    """A chute's closures as functions of zeta = z/delta (a scalar or points, each result
+    of zeta's shape) at the feed's composition: the segregation closure's factor
+    :meth:`factor` b(zeta) (None: 1) and the diffusion closure's :meth:`diffusivity` D(zeta)
+    [m^2/s] and :meth:`relative_diffusivity` D(zeta)/D_ref (what the diffusion fluxes carry).
+
+    ``d_ref`` is D_ref [m^2/s], the D of Gamma; None (with a diffusion closure) computes it
+    as the layer mean of the closure's D (:func:`_layer_mean`)."""
 
     flow: ChuteFlow
     profile: ChuteProfile
     classes: SizeClasses
     segregation: SegregationClosure
     diffusion: DiffusionClosure | None
-    d_ref: float
+    d_ref: float | None = None
 
-    def _state(self, zeta: np.ndarray) -> LocalState:
+    def __post_init__(self) -> None:
+        if self.d_ref is None:
+            object.__setattr__(self, "d_ref", _layer_mean(self.diffusivity))
+
+    def _state(self, zeta: ArrayLike) -> LocalState:
         mean = self.flow.d0 * float(self.classes.diameters @ self.classes.fractions)
         return self.flow.state(zeta, self.profile, mean)
 
-    def factor(self, zeta: np.ndarray) -> np.ndarray:
+    def factor(self, zeta: ArrayLike) -> np.ndarray | None:
+        """b(zeta), the segregation closure's factor (None where it has none)."""
         a = self.classes.diameters * self.flow.d0
         return self.segregation.factored(self._state(zeta), a, self.classes.fractions,
                                          warn=False)[1]
 
-    def diffusivity(self, zeta: np.ndarray) -> np.ndarray:
+    def diffusivity(self, zeta: ArrayLike) -> np.ndarray:
+        """D(zeta) [m^2/s] of the diffusion closure."""
         a = self.classes.diameters * self.flow.d0
-        return self.diffusion.value(self._state(zeta), self.classes.fractions[:, None],
-                                    a) / self.d_ref
+        return self.diffusion.value(self._state(zeta), self.classes.fractions, a)
+
+    def relative_diffusivity(self, zeta: ArrayLike) -> np.ndarray:
+        """D(zeta)/D_ref of the diffusion closure."""
+        return self.diffusivity(zeta) / self.d_ref
 
 
 def _chute_closures(classes: SizeClasses, profile: ChuteProfile, flow: ChuteFlow | None,
@@ -229,21 +283,18 @@ def _chute_closures(classes: SizeClasses, profile: ChuteProfile, flow: ChuteFlow
     state = flow.state(faces, profile, mean)
     closure.check(state, a)
     size_law, _ = closure.factored(state, a, classes.fractions, warn=False)
-    centres = -1.0 + (np.arange(REFERENCE_POINTS) + 0.5) / REFERENCE_POINTS
     if diffusion is not None:
         if Gamma is not None:
             raise ValueError("Gamma is d0 gammadot delta / D: with diffusion= (a closure) it "
                              "follows from the closure's D; give one of the two")
         diffusion = as_diffusion(diffusion)
-        d_ref = float(np.mean(diffusion.value(flow.state(centres, profile, mean),
-                                              classes.fractions[:, None], a)))
-        if not d_ref > 0:
-            raise ValueError(f"the diffusion closure's D averages {d_ref!r} over the layer: "
-                             "it must be > 0 somewhere")
-        gamma = flow.d0 * flow.shear_rate * flow.depth / d_ref
-        inside = np.linspace(-1.0, 0.0, 201)[1:-1]
-        d_inside = diffusion.value(flow.state(inside, profile, mean),
-                                   classes.fractions[:, None], a)
+        closures = _ChuteClosures(flow, profile, classes, closure, diffusion)
+        if not closures.d_ref > 0:
+            raise ValueError(f"the diffusion closure's D averages {closures.d_ref!r} over the "
+                             "layer: it must be > 0 somewhere")
+        gamma = flow.d0 * flow.shear_rate * flow.depth / closures.d_ref
+        inside = faces[1:-1]
+        d_inside = closures.diffusivity(inside)
         if np.any(d_inside <= 0):
             raise ValueError(f"the diffusion closure {diffusion!r} vanishes inside the layer "
                              f"(at z/delta = {inside[np.argmax(d_inside <= 0)]:.3g}): with no "
@@ -251,10 +302,10 @@ def _chute_closures(classes: SizeClasses, profile: ChuteProfile, flow: ChuteFlow
                              "that shears the whole layer or another closure")
     else:
         gamma = 10.0 if Gamma is None else check.positive("Gamma", Gamma)
-        d_ref = flow.d0 * flow.shear_rate * flow.depth / gamma
+        closures = _ChuteClosures(flow, profile, classes, closure, None,
+                                  flow.d0 * flow.shear_rate * flow.depth / gamma)
     s = species_law if species_law is not None else s_matrix(a, size_law) / flow.d0
-    return (_ChuteClosures(flow, profile, classes, closure, diffusion, d_ref), s, size_law,
-            gamma)
+    return closures, s, size_law, gamma
 
 
 def _choose_method(method: str, n: int, law: PercolationLaw, fitted: bool) -> str:
@@ -388,20 +439,22 @@ class ChuteProblem(Immutable):
         self.cells = int(cells)
         self._freeze()
 
-    def shear(self, z: np.ndarray) -> np.ndarray:
-        """What multiplies Gamma S in the pair fluxes at z/delta: the profile's shear factor
-        g(z), times the segregation closure's factor b(z) where it has one."""
+    def shear(self, z: ArrayLike) -> np.ndarray:
+        """What multiplies Gamma S in the pair fluxes at z/delta (a scalar or points): the
+        profile's shear factor g(z), times the segregation closure's factor b(z) where it has
+        one."""
         g = np.asarray(self.profile.shear(z), float)
         factor = None if self.closures is None else self.closures.factor(np.asarray(z, float))
         return g if factor is None else g * factor
 
     @property
-    def diffusion_profile(self) -> Callable[[np.ndarray], np.ndarray] | None:
-        """D(z)/D_ref of the diffusion closure as a function of z/delta, or None where D is
-        the constant D_ref of Gamma."""
+    def diffusion_profile(self) -> Callable[[ArrayLike], np.ndarray] | None:
+        """D(z)/D_ref (dimensionless) of the diffusion closure as a function of z/delta, what
+        the diffusion fluxes carry on the faces, or None where D is the constant D_ref of
+        Gamma."""
         if self.closures is None or self.closures.diffusion is None:
             return None
-        return self.closures.diffusivity
+        return self.closures.relative_diffusivity
 
     @property
     def record(self) -> dict[str, Any]:
@@ -461,8 +514,8 @@ class ChuteProblem(Immutable):
         if self.closures is not None:
             z = grid.centres(0)
             closures["segregation_factor"] = self.closures.factor(z)
-            if self.diffusion_profile is not None:
-                closures["diffusivity"] = np.asarray(self.diffusion_profile(z), float)
+            if self.closures.diffusion is not None:
+                closures["diffusivity"] = np.asarray(self.closures.diffusivity(z), float)
         return ChuteResult(grid=grid, phi=phi, classes=self.classes, parameters=parameters,
                            diagnostics=diagnostics, **law, **closures)
 

@@ -208,12 +208,13 @@ class Result:
         with a diameter and a density (diameters may repeat), the law's diameters those of
         ``classes`` in the same order.
     segregation_factor, diffusivity : ndarray (cells,) or None
-        The closures at the cell centres (of a heap or cone at the nominal feed, rate 1),
-        in the grid's order: b >= 0, the factor of the segregation closure, S_ij = b s_ij
-        with s = ``s`` (None: b = 1 everywhere, as for ``ConstantB``; ``TabulatedB`` gives
-        b = B(I)), and D >= 0, in m^2/s, or for the chute in units of its reference
-        D_ref (the D of Gamma), None where D is that constant (or for results saved
-        before it was kept).
+        The closures at the cell centres (of a heap or cone at the nominal feed, rate 1;
+        of a chute at its overall composition), in the grid's order: b >= 0, the factor of
+        the segregation closure, S_ij = b s_ij with s = ``s`` (None: b = 1 everywhere, as
+        for ``ConstantB``; ``TabulatedB`` gives b = B(I)), and D >= 0 [m^2/s], the
+        diffusion closure's (None where D is a constant the result does not keep: a chute
+        without a diffusion closure, or a result saved before D was kept). A chute's D
+        needs its reference D_ref (``parameters["D_ref_m2_s"]``, the D of Gamma).
     """
 
     kind: ClassVar[str] = ""
@@ -341,8 +342,10 @@ class Result:
         or cone, the feed entering at its time; default :attr:`reference_fractions`), the
         mean velocity
         (``velocity_m_s``; chute ``velocity_over_us``) as 3-vectors in the x-y plane of the
-        mesh (y across the layer), and each class's percolation velocity across the layer,
-        positive upwards (``w_p_1mm_m_s``; chute ``w_p_a0.5_D_over_delta``), a scalar.
+        mesh (y across the layer), each class's percolation velocity across the layer,
+        positive upwards (``w_p_1mm_m_s``; chute ``w_p_a0.5_D_over_delta``), a scalar, and
+        where the result holds :attr:`diffusivity` the diffusivity (``D_m2_s``; chute
+        ``D_over_Dref``, D/D_ref).
 
         A mixture of species (:attr:`species_law`) adds each species' local mass fraction
         rho_i c_i / sum_k rho_k c_k (``m_<class>``: ``m_a1.5_rho2500``) and the
@@ -363,13 +366,17 @@ class Result:
         for i, name in enumerate(self.class_names):
             data[f"w_p_{name}{wp_unit}"] = wp[i]
         if self.diffusivity is not None:
-            data["D_m2_s" if metres else "D_over_Dref"] = self.diffusivity
+            data.update(self._diffusivity_arrays())
         if self.species_law is not None:
             rho = self.species_law.densities
             m = self.mass_fractions_of(flat)
             data.update({f"m_{name}": m[i] for i, name in enumerate(self.class_names)})
             data["rho_mean_kg_m3"] = rho @ flat
         return data
+
+    def _diffusivity_arrays(self) -> dict[str, NDArray]:
+        """:meth:`cell_data`'s arrays of the :attr:`diffusivity`."""
+        return {"D_m2_s": self.diffusivity}
 
     @property
     def percolation_shear(self) -> NDArray:
@@ -397,10 +404,25 @@ class ChuteResult(Result):
     """A chute concentration profile, phi (n, cells) over z/delta from -1 (base) to 0.
 
     Diameters are a/d0; velocities in u_s; with history, ``history_name`` is ``"t"`` (time in
-    delta^2/D) or ``"x"`` (distance down the chute in u_s delta^2/D).
+    delta^2/D) or ``"x"`` (distance down the chute in u_s delta^2/D). A result with a
+    :attr:`diffusivity` has its reference D_ref > 0 [m^2/s] in ``parameters["D_ref_m2_s"]``
+    (``ValueError`` if not).
     """
 
     kind: ClassVar[str] = "chute"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.diffusivity is not None:
+            d_ref = self.parameters.get("D_ref_m2_s")
+            if isinstance(d_ref, bool) or not isinstance(d_ref, (int, float)) or not (
+                    np.isfinite(d_ref) and d_ref > 0):
+                raise ValueError(f"a chute result with a diffusivity [m^2/s] needs its "
+                                 f"reference D_ref, parameters['D_ref_m2_s'] a finite number "
+                                 f"> 0 [m^2/s], got {d_ref!r:.60}")
+
+    def _diffusivity_arrays(self) -> dict[str, NDArray]:
+        return {"D_over_Dref": self.diffusivity / self.parameters["D_ref_m2_s"]}
 
     @property
     def z(self) -> NDArray:

@@ -1,8 +1,8 @@
 """Writing results to files: atomic writes, tables (CSV), and saved results (NPZ + JSON).
 
 A saved result is an NPZ holding the fields, the grid (:class:`~fipy_seg.results.grid.Grid`), the
-size classes, the S matrix, any history and bed, a heap's or cone's closures at the cell
-centres (segregation factor b, D), and ``meta_json`` (format, kind, parameters,
+size classes, the S matrix, any history and bed, the closures at the cell centres
+(segregation factor b, D [m^2/s]), and ``meta_json`` (format, kind, parameters,
 diagnostics, versions), plus the same JSON beside it for reading. A mixture of species
 (:attr:`~fipy_seg.results.result.Result.species_law`) adds each species' density and, in
 ``meta_json``, the coefficients of its size-and-density law. :func:`load_result` checks
@@ -10,7 +10,7 @@ every array against the format before it builds anything (shapes against the gri
 number of classes, finiteness, ranges, sums, ordering, an antisymmetric S) and names the
 file, the field and what was expected in one :class:`ResultFileError` (a ``ValueError``);
 files of the first layout (format 1: no grid) still load, their grid rebuilt from the
-parameters.
+parameters, and a chute of formats 1-3, which held D/D_ref, loads with D [m^2/s].
 """
 
 from __future__ import annotations
@@ -83,19 +83,29 @@ def write_deposit_csv(result: LayerResult, path: str | PathLike) -> Path:
 _OPTIONAL = ("history", "history_axis", "s")
 _BED = ("along", "time", "height", "thickness", "phi")
 
-FORMAT = 2
+FORMAT = 4
 """The layout :func:`save_result` writes (``meta_json["format"]``) for a size-only result."""
 
-SPECIES_FORMAT = 3
-"""The layout :func:`save_result` writes for a mixture of species: a reader of format 2 only
-refuses it instead of loading it without its densities."""
+SPECIES_FORMAT = 5
+"""The layout :func:`save_result` writes for a mixture of species: a reader of format 2 or 4
+only refuses it instead of loading it without its densities."""
 
 FORMATS = {1: "the first release's: no grid, no format key; the grid is rebuilt from the "
               "parameters",
            2: "the grid, the deposition rate and any bed saved with the fields",
            3: "format 2 for a mixture of species: each species' density (``densities``) and "
-              "the coefficients of its size-and-density law (``species_coefficients``)"}
+              "the coefficients of its size-and-density law (``species_coefficients``)",
+           4: "format 2 with a chute's diffusivity in m^2/s (formats 1-3 hold it as D/D_ref, "
+              "converted on loading)",
+           5: "format 3 with a chute's diffusivity in m^2/s"}
 """The layouts :func:`load_result` reads, by ``format`` number."""
+
+_SPECIES_FORMATS = (3, SPECIES_FORMAT)
+"""The formats of a mixture of species."""
+
+_CHUTE_D_OVER_DREF_FORMATS = (1, 2, 3)
+"""The formats whose chute ``diffusivity`` is D/D_ref: :func:`load_result` returns D
+[m^2/s], D/D_ref times the record's ``D_ref_m2_s``."""
 
 SPECIES_COEFFICIENTS: dict[str, type] = {cls.__name__: cls for cls in
                                          (Duan2021, LogRatioSuperposition)}
@@ -386,9 +396,11 @@ def load_result(path: str | PathLike) -> Result:
     edges increasing, bed thickness and a layer's per-cell segregation factor and D >= 0),
     sums over the classes (tolerances :data:`CONCENTRATION_TOLERANCE` and
     :data:`SAVED_FRACTION_TOLERANCE`), times in order and an antisymmetric S
-    (:data:`ANTISYMMETRY_TOLERANCE`). A mixture of species (format 3) holds densities
-    > 0, one per species, distinct (diameter, density) pairs in place of distinct
-    diameters, no S, and coefficients of a class of :data:`SPECIES_COEFFICIENTS`. Nothing is
+    (:data:`ANTISYMMETRY_TOLERANCE`). A mixture of species (format 3 or 5) holds
+    densities > 0, one per species, distinct (diameter, density) pairs in place of distinct
+    diameters, no S, and coefficients of a class of :data:`SPECIES_COEFFICIENTS`. A chute of
+    formats 1-3 held its diffusivity as D/D_ref: it is returned in m^2/s, times the
+    record's ``D_ref_m2_s`` (a :class:`ResultFileError` if the record has none). Nothing is
     unpickled.
 
     Parameters
@@ -428,7 +440,7 @@ def load_result(path: str | PathLike) -> Result:
 def _build(r: _Reader) -> Result:
     meta, fmt = _metadata(r)
     kind = meta["kind"]
-    species = fmt == SPECIES_FORMAT
+    species = fmt in _SPECIES_FORMATS
     classes = _classes(r, species)
     n = classes.n
     grid = _grid(r, kind, fmt, meta)
@@ -461,6 +473,8 @@ def _build(r: _Reader) -> Result:
         if "bed_length" in meta or any(r.has(f"bed_{k}") for k in _BED):
             extra["bed"] = _bed(r, meta, grid, n, tol)
     extra.update(_cell_closures(r, grid))
+    if kind == "chute" and fmt in _CHUTE_D_OVER_DREF_FORMATS and "diffusivity" in extra:
+        extra["diffusivity"] = extra["diffusivity"] * _chute_reference(r, meta, fmt)
     return RESULT_TYPES[kind](classes=classes, phi=phi, grid=grid,
                               parameters=meta["parameters"], diagnostics=meta["diagnostics"],
                               versions=meta["versions"], history_name=meta["history_name"],
@@ -644,7 +658,8 @@ def _s_matrix(r: _Reader, n: int) -> np.ndarray:
 
 _CELL_CLOSURES = {"segregation_factor": "the segregation closure's factor b at each cell "
                                          "centre (S = b s)",
-                  "diffusivity": "D at each cell centre ([m^2/s]; the chute's D/D_ref)"}
+                  "diffusivity": "D at each cell centre [m^2/s] (a chute's D/D_ref before "
+                                 "format 4)"}
 """What a result's per-cell closure arrays hold
 (:attr:`~fipy_seg.results.result.Result.CELL_CLOSURES`), for the messages."""
 
@@ -662,6 +677,16 @@ def _cell_closures(r: _Reader, grid: Grid) -> dict[str, np.ndarray]:
                          f"{value.min():.6g} at cell {int(value.argmin())}")
         out[name] = value
     return out
+
+
+def _chute_reference(r: _Reader, meta: dict[str, Any], fmt: int) -> float:
+    """D_ref [m^2/s] of a chute saved in a format whose ``diffusivity`` is D/D_ref."""
+    where = 'meta_json["parameters"]["D_ref_m2_s"]'
+    if "D_ref_m2_s" not in meta["parameters"]:
+        r.fail(where, f"a chute of format {fmt} holds its diffusivity as D/D_ref, and without "
+                      f"{where} it cannot be given in m^2/s")
+    return r.number(where, meta["parameters"]["D_ref_m2_s"], 0.0,
+                    "the chute's reference D_ref [m^2/s] (its diffusivity is D/D_ref)", True)
 
 
 def _history(r: _Reader, shape: tuple[int, ...], tol: float) -> dict[str, np.ndarray]:
