@@ -101,7 +101,7 @@ def test_the_size_and_density_records_are_reproduced(folder):
     assert abs(new["large_top_half"] - new["large_bottom_half"]) > 0.1
     # the model against it: the same numbers from the profiles alone (the recorded summary
     # was written from the frames; the comparison uses no sub-window block)
-    for entry in ("model_no_fitting", "model_calibrated"):
+    for entry in ("model_no_fitting", "model_calibrated", "model_calibrated_pair"):
         for key in ("Gamma", "D", "shear_rate", "factor", "L1_max", "L1_max_core",
                     "top_half_max"):
             assert new[entry][key] == pytest.approx(old[entry][key], rel=1e-9), (entry, key)
@@ -198,6 +198,49 @@ def test_calibration_recovers_the_factor_of_a_profile_made_by_the_model(
     assert not cal.at_bound
 
 
+def test_a_fitted_pair_is_the_law_of_its_two_numbers():
+    """FittedPair's S = d_s (A + B c_s) for every ratio, against the pair formula written
+    out (independent: Duan et al.'s eq. with A and B given), c_l,eq = 1 + A/B; bad numbers
+    named."""
+    from fipy_seg.dem.species_compare import FittedPair
+    from fipy_seg.physics.species import SizeDensityLaw, no_segregation_concentration
+
+    pair = FittedPair(0.1, -0.25, (1.0, 2.0), (1.0, 4.0))
+    c = np.random.default_rng(5).dirichlet([1.0, 1.0], 7).T
+    s = SizeDensityLaw([1.0, 1.5], [1.0, 4.0], pair).s_matrix(c)
+    np.testing.assert_allclose(s[1, 0], 1.0 * (0.1 - 0.25 * c[0]), rtol=1e-14, atol=1e-16)
+    np.testing.assert_allclose(s[0, 1], -s[1, 0], rtol=0, atol=0)
+    assert pair.no_segregation_concentration == pytest.approx(0.6, rel=1e-15)
+    assert float(no_segregation_concentration(1.5, 4.0, pair)) == pytest.approx(0.6, rel=1e-15)
+    with pytest.raises(ValueError, match="A must be a finite number"):
+        FittedPair(float("nan"), -0.25, (1.0, 2.0), (1.0, 4.0))
+
+
+@pytest.mark.parametrize("factor, no_segregation", [(2.0, 0.3), (0.7, 1.2)])
+def test_the_pair_calibration_recovers_a_profile_made_by_the_model(factor, no_segregation):
+    """Same-model check (not a validation): the "DEM" profile is the model's own with B = k
+    B_Duan and c_l,eq given (the large species rising from 0.30 at the base to 0.89 at the
+    surface, and a one-way law, sinking) on the synthetic layer; from a coarse scan (7 x 9)
+    the calibration finds k to 2e-4 relative and c_l,eq to 2e-4 (measured 1.1e-5 / 9e-6 and
+    2.2e-5 / 1.1e-5: Nelder-Mead's tolerance 1e-4) with a core L1 max below 2e-4 (measured
+    2.1e-5, 3.2e-6)."""
+    import dataclasses
+
+    from fipy_seg.dem.species_compare import FittedPair, calibrate_pair, model_on_slabs
+    from fipy_seg.physics.species import Duan2021
+
+    a, rho = np.array([2e-3, 3e-3]), np.array([2500.0, 10000.0])
+    b = factor * float(Duan2021()(np.array(1.5), np.array(4.0))[1])
+    made = model_on_slabs(_layer(), a, rho, FittedPair(b * (no_segregation - 1), b,
+                                                       (1.0, 2.0), (1.0, 4.0)))
+    assert abs(made[1, -1] - made[1, 0]) > 0.2                   # the layer separates
+    cal = calibrate_pair(dataclasses.replace(_layer(), c=made), a, rho, scan=(7, 9))
+    assert cal.factor == pytest.approx(factor, rel=2e-4)
+    assert cal.no_segregation_concentration == pytest.approx(no_segregation, abs=2e-4)
+    assert cal.L1_max_core < 2e-4
+    assert not cal.at_bound
+
+
 RECORDED_L1 = {"size": (0.985, 0.382, 0.138), "line": (1.019, 0.994, 0.05),
                "density": (0.549, 0.496, 0.441)}
 """(L1 max with no fitting, calibrated, fitted k) of each recorded regime
@@ -205,22 +248,37 @@ RECORDED_L1 = {"size": (0.985, 0.382, 0.138), "line": (1.019, 0.994, 0.05),
 Duan's coefficients predicts no segregation where the DEM's heavy large grains sink, and
 the calibration can only weaken the model's segregation (k at its lower bound 0.05)."""
 
+RECORDED_PAIR = {"size": (0.118, 0.856, 2.10, 0.454), "line": (0.120, 0.914, 1.03, 0.699),
+                 "density": (0.069, 0.692, 0.880, 0.899)}
+"""(L1 max over the core, over the whole layer, fitted k on Duan's B, fitted c_l,eq) with
+both coefficients calibrated to the core: within 0.3 in every regime over the core, where
+the whole layer's max is set by the slabs at the base (docs/density.md)."""
+
 
 @pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=[p.name for p in DENSITY_RECORDS])
 def test_the_recorded_summaries_hold_the_model_comparison(folder):
     sd = json.loads((folder / "summary.json").read_text())["size_and_density"]
     assert "model" not in sd                                   # no "not compared" string
-    plain, fitted = sd["model_no_fitting"], sd["model_calibrated"]
-    for entry in (plain, fitted):
+    plain, fitted, pair = (sd[k] for k in ("model_no_fitting", "model_calibrated",
+                                           "model_calibrated_pair"))
+    for entry in (plain, fitted, pair):
         assert math.isfinite(entry["L1_max"]) and 0 <= entry["L1_max"] <= 2
+        assert entry["L1_max_core"] <= entry["L1_max"]
         assert entry["d0"] == min(json.loads((folder / "run" / "setup.json").read_text())
                                   ["setup"]["diameters"])
     assert fitted["L1_max"] <= plain["L1_max"]
+    assert pair["L1_max_core"] <= min(plain["L1_max_core"], fitted["L1_max_core"])
     assert plain["factor"] == 1.0 and fitted["factor_bounds"] == [0.05, 20.0]
     expected = RECORDED_L1[folder.name]
     assert (plain["L1_max"], fitted["L1_max"], fitted["factor"]) == pytest.approx(
         expected, abs=1e-3)
     assert fitted["factor_at_bound"] == (folder.name == "line")
+    assert (pair["L1_max_core"], pair["L1_max"], pair["factor"],
+            pair["no_segregation_concentration"]) == pytest.approx(RECORDED_PAIR[folder.name],
+                                                                   abs=5e-3)
+    assert pair["no_segregation_concentration"] == pytest.approx(1 + pair["A"] / pair["B"],
+                                                                 rel=1e-12)
+    assert not pair["at_bound"]
 
 
 def test_the_species_figure_is_written(tmp_path):
@@ -235,7 +293,8 @@ def test_the_species_figure_is_written(tmp_path):
     with np.load(folder / "profiles.npz") as data:
         profiles = Profiles.from_arrays(data)
     entries, models = species_comparison(setup, profiles)
-    assert list(models) == ["no fitting (Duan et al. 2021)", "calibrated (k = 0.441 x Duan)"]
+    assert list(models) == ["no fitting (Duan et al. 2021)", "calibrated (k = 0.441 x Duan)",
+                            "A, B calibrated (c_l,eq = 0.899)"]
     assert all(m.shape == (2, int(profiles.inside.sum())) for m in models.values())
     sd = entries["size_and_density"]
     species_figure(profiles, setup.classes.diameters, setup.class_densities, models,

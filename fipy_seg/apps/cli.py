@@ -160,8 +160,12 @@ def _cmd_dem(args, rest) -> int:
         sd = summary["size_and_density"]
         print(f"  size ratio {sd['size_ratio']:.3g}, density ratio {sd['density_ratio']:.3g}: "
               f"measured: {sd['measured']} (top half {sd['large_top_half']:.3f}, bottom "
-              f"half {sd['large_bottom_half']:.3f}); Duan et al. (2021): {sd['predicted']}; "
-              f"files in {args.out}")
+              f"half {sd['large_bottom_half']:.3f}); Duan et al. (2021): {sd['predicted']}")
+        fits = ", ".join(f"{sd[key]['L1_max']:.3f} ({sd[key]['L1_max_core']:.3f}) {label}"
+                         for key, label in (("model_no_fitting", "no fitting"),
+                                            ("model_calibrated", "k calibrated"),
+                                            ("model_calibrated_pair", "A, B calibrated")))
+        print(f"  model vs DEM, L1 max (over the core): {fits}; files in {args.out}")
         return 0
     cal, before, after = (summary["calibration"], summary["model_no_fitting"],
                           summary["model_calibrated"])

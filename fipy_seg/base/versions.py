@@ -8,6 +8,7 @@ FiPy chose.
 from __future__ import annotations
 
 import sys
+from functools import cache
 from importlib import metadata
 
 PACKAGES = ("fipy", "numpy", "scipy", "meshio", "pyvista", "matplotlib")
@@ -15,7 +16,10 @@ NO_SUITE = "none (FiPy not used)"
 """The ``solver_suite`` a numpy-only solver records, whether or not FiPy is imported."""
 
 
+@cache
 def _version(package: str) -> str:
+    """The installed version; cached: reading a package's metadata costs milliseconds, a
+    result records it on every solve, and a process does not change what is installed."""
     try:
         return metadata.version(package)
     except metadata.PackageNotFoundError:

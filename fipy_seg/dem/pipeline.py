@@ -103,8 +103,9 @@ def species_comparison(setup: ChuteSetup, profiles: Profiles
     entries, model profiles on the DEM's slabs for the figure).
 
     The entries are those of :func:`analyse_species`; the models, the steady chute of the
-    two species with the DEM's kinematics, with no fitting and with one factor k on Duan's
-    coefficients fitted to the L1 max (:func:`fipy_seg.dem.species_compare.compare_species`).
+    two species with the DEM's kinematics, with no fitting, with one factor k on Duan's
+    coefficients fitted to the L1 max and with both coefficients fitted to the L1 max over
+    the core (:func:`fipy_seg.dem.species_compare.compare_species`).
     """
     from fipy_seg.dem.species_compare import compare_species
     from fipy_seg.physics.species import no_segregation_concentration
@@ -148,8 +149,9 @@ def analyse_species(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:
     (:func:`~fipy_seg.physics.species.no_segregation_concentration`) predicts at the
     layer's composition, and the model chute of the two species with the DEM's kinematics
     against the DEM (:mod:`fipy_seg.dem.species_compare`): ``model_no_fitting`` (Duan's
-    coefficients) and ``model_calibrated`` (one factor k on both, fitted to the L1 max),
-    each with its ``L1_max`` and the numbers that went in (:func:`species_comparison`).
+    coefficients), ``model_calibrated`` (one factor k on both, fitted to the L1 max) and
+    ``model_calibrated_pair`` (A and B fitted to the L1 max over the core), each with its
+    ``L1_max``, ``L1_max_core`` and the numbers that went in (:func:`species_comparison`).
 
     ``RuntimeError`` if the layer did not flow over the window."""
     return species_comparison(setup, profiles)[0]

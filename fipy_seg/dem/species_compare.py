@@ -23,8 +23,18 @@ DEM. S -> k S leaves the no-segregation concentration c_l,eq = 1 + A/B where it 
 steady profile depends on Gamma S alone, so k is the same as a factor on Gamma (one on
 1/D): the calibration fits how strongly the species separate, never which way.
 
+**Both coefficients calibrated** (:func:`calibrate_pair`): the pair's A and B fitted
+independently (:class:`FittedPair`), as a factor k on Duan's B and the no-segregation
+concentration c_l,eq = 1 + A/B, so that the fit also sets which way the species separate
+at each concentration; it minimises the L1 max over the layer's core (the slabs more than
+one large diameter from the base and the surface, :func:`fipy_seg.dem.compare.core`): within
+a grain of the rough base and of the surface the slab concentrations hold the packing's
+wall layering (the small grains settle into the base's hollows, where the large ones do not
+reach), which no continuum concentration follows and which otherwise sets the whole fit.
+
 The distance is the size-only comparison's (:func:`fipy_seg.dem.compare.distances`): the L1
-distance between distributions, max over the layer's slabs of sum_i |c_i - c_i,DEM|.
+distance between distributions, max over the layer's slabs of sum_i |c_i - c_i,DEM|, over
+the whole layer (``L1_max``) and over its core (``L1_max_core``); every entry reports both.
 
 Plain numpy and scipy: this module imports only the numpy chute solver and the DEM
 comparison's helpers.
@@ -37,7 +47,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar
+from scipy.optimize import minimize, minimize_scalar
 
 from fipy_seg.dem import compare
 from fipy_seg.dem.profiles import Profiles
@@ -61,6 +71,21 @@ range can stop; the minimisation is bounded by the scan's neighbours of its best
 
 FACTOR_TOLERANCE = 1e-4
 """Absolute tolerance of the bounded minimisation in ln k (1e-4 relative in k)."""
+
+NO_SEGREGATION_RANGE = (-0.5, 1.5)
+"""Range of the no-segregation concentration c_l,eq = 1 + A/B that :func:`calibrate_pair`
+scans: outside [0, 1] the pair separates one way at every concentration (the large species
+sinks everywhere above 1, rises everywhere below 0), so the range holds both one-way laws
+and every reversal."""
+
+PAIR_SCAN = (15, 17)
+"""Points of :func:`calibrate_pair`'s scan: factors on Duan's B evenly spaced in ln k over
+:data:`FACTOR_BOUNDS`, and no-segregation concentrations evenly spaced over
+:data:`NO_SEGREGATION_RANGE`; the best point starts a Nelder-Mead search in (ln k, c_l,eq)
+(the L1 max has plateaus and kinks, on which a gradient search stops)."""
+
+PAIR_TOLERANCE = 1e-4
+"""Nelder-Mead's tolerance on (ln k, c_l,eq) and on the L1 max."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +123,42 @@ class ScaledCoefficients:
     def __call__(self, size_ratio: NDArray, density_ratio: NDArray) -> tuple[NDArray, NDArray]:
         a, b = self.base(size_ratio, density_ratio)
         return self.factor * np.asarray(a, float), self.factor * np.asarray(b, float)
+
+
+@dataclass(frozen=True)
+class FittedPair:
+    """The coefficients (A, B) of Duan et al.'s bidisperse law given as numbers for one pair
+    (a law fitted to one mixture: the same A and B whatever the ratios), so that
+    S = d_s (A + B c_s) and c_l,eq = 1 + A/B.
+
+    Parameters
+    ----------
+    A, B : float
+        The pair's coefficients (dimensionless, finite).
+    size_range, density_range : (float, float)
+        The ratios the values hold for (those of the law they were fitted from).
+    """
+
+    A: float
+    B: float
+    size_range: tuple[float, float]
+    density_range: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        for name in ("A", "B"):
+            value = float(getattr(self, name))
+            if not np.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+
+    @property
+    def no_segregation_concentration(self) -> float:
+        """1 + A/B (NaN where B = 0); outside [0, 1] the pair separates one way only."""
+        return 1.0 + self.A / self.B if self.B != 0 else float("nan")
+
+    def __call__(self, size_ratio: NDArray, density_ratio: NDArray) -> tuple[NDArray, NDArray]:
+        shape = np.broadcast_shapes(np.shape(size_ratio), np.shape(density_ratio))
+        return np.full(shape, self.A), np.full(shape, self.B)
 
 
 def _species(p: Profiles, diameters: NDArray, densities: NDArray
@@ -207,10 +268,96 @@ def calibrate(p: Profiles, diameters: NDArray, densities: NDArray,
                               calls[0])
 
 
+@dataclass(frozen=True)
+class PairCalibration:
+    """Both coefficients of the pair fitted to the L1 max over the layer's core.
+
+    Attributes
+    ----------
+    coefficients : FittedPair
+        The fitted (A, B).
+    factor : float
+        k: the fitted B over Duan et al.'s.
+    no_segregation_concentration : float
+        The fitted c_l,eq = 1 + A/B.
+    L1_max_core : float
+        The L1 max over the core at the fit.
+    at_bound : bool
+        Whether k or c_l,eq lies at an end of the range scanned (within 1e-3 of it, in
+        ln k or in c_l,eq).
+    evaluations : int
+        Model profiles solved (scan and search).
+    """
+
+    coefficients: FittedPair
+    factor: float
+    no_segregation_concentration: float
+    L1_max_core: float
+    at_bound: bool
+    evaluations: int
+
+
+def calibrate_pair(p: Profiles, diameters: NDArray, densities: NDArray,
+                   base: PairCoefficients | None = None,
+                   bounds: tuple[float, float] = FACTOR_BOUNDS,
+                   no_segregation: tuple[float, float] = NO_SEGREGATION_RANGE,
+                   scan: tuple[int, int] = PAIR_SCAN) -> PairCalibration:
+    """Both of the pair's coefficients fitted to the DEM (module docstring), as
+    B = k B_base and A = B (c_l,eq - 1): a scan of ``scan`` points over ln k in ``bounds``
+    and c_l,eq in ``no_segregation`` (:data:`PAIR_SCAN`), then Nelder-Mead from its best
+    point, minimising the L1 max over the core (:func:`fipy_seg.dem.compare.distances`'
+    ``L1_max_core``). ``base``: Duan et al. (2021) by default (its B at the pair's ratios,
+    nonzero, sets the scale of k)."""
+    base = Duan2021() if base is None else base
+    lo, hi = (float(b) for b in bounds)
+    if not (0 < lo < hi and np.isfinite(hi)):
+        raise ValueError(f"bounds must be 0 < low < high, finite, got {bounds!r}")
+    c_lo, c_hi = (float(c) for c in no_segregation)
+    if not (np.isfinite(c_lo) and np.isfinite(c_hi) and c_lo < c_hi):
+        raise ValueError(f"no_segregation must be (low, high) with low < high, finite, got "
+                         f"{no_segregation!r}")
+    a = np.asarray(diameters, float)
+    mix, _ = _species(p, a, densities)
+    law = SizeDensityLaw.from_mixture(mix, base)
+    large = int(np.argmax(law.diameters)) if law.diameters[0] != law.diameters[1] \
+        else int(np.argmax(law.densities))
+    b_base = float(np.asarray(base(np.asarray(law.diameters[large] / law.diameters[1 - large]),
+                                   np.asarray(law.densities[large]
+                                              / law.densities[1 - large])))[1])
+    if b_base == 0:
+        raise ValueError("the base law's B vanishes at this pair's ratios: it sets no scale "
+                         "for the calibrated B")
+    calls = [0]
+
+    def pair(x: NDArray) -> FittedPair:
+        b = float(np.exp(x[0])) * b_base
+        return FittedPair(b * (float(x[1]) - 1.0), b, base.size_range, base.density_range)
+
+    def l1(x: NDArray) -> float:
+        calls[0] += 1
+        model = model_on_slabs(p, a, densities, pair(x))
+        return compare.distances(model, p, a)["L1_max_core"]
+
+    grid = [(lk, ce) for lk in np.linspace(np.log(lo), np.log(hi), max(int(scan[0]), 3))
+            for ce in np.linspace(c_lo, c_hi, max(int(scan[1]), 3))]
+    values = [l1(np.array(g)) for g in grid]
+    start = np.array(grid[int(np.argmin(values))])
+    result = minimize(l1, start, method="Nelder-Mead",
+                      options={"xatol": PAIR_TOLERANCE, "fatol": PAIR_TOLERANCE})
+    x = result.x if result.fun <= min(values) else start
+    x = np.array([np.clip(x[0], np.log(lo), np.log(hi)), np.clip(x[1], c_lo, c_hi)])
+    fitted = pair(x)
+    at_bound = bool(min(x[0] - np.log(lo), np.log(hi) - x[0]) < 1e-3
+                    or min(x[1] - c_lo, c_hi - x[1]) < 1e-3)
+    return PairCalibration(fitted, float(np.exp(x[0])), fitted.no_segregation_concentration,
+                           l1(x), at_bound, calls[0])
+
+
 def compare_species(p: Profiles, diameters: NDArray, densities: NDArray
                     ) -> tuple[dict[str, Any], dict[str, NDArray]]:
     """The model against the DEM with no fitting and calibrated: (summary entries
-    ``model_no_fitting`` and ``model_calibrated``, each the numbers that went in, the
+    ``model_no_fitting``, ``model_calibrated`` (:func:`calibrate`) and
+    ``model_calibrated_pair`` (:func:`calibrate_pair`), each the numbers that went in, the
     coefficients and the distances of :func:`fipy_seg.dem.compare.distances`; the model's
     concentrations on the DEM's slabs inside the layer for the figure, by name)."""
     a = np.asarray(diameters, float)
@@ -218,6 +365,8 @@ def compare_species(p: Profiles, diameters: NDArray, densities: NDArray
     plain = compare.on_dem_slabs(plain, p)
     cal = calibrate(p, a, densities)
     fitted = model_on_slabs(p, a, densities, ScaledCoefficients(Duan2021(), cal.factor))
+    pair = calibrate_pair(p, a, densities)
+    both = model_on_slabs(p, a, densities, pair.coefficients)
     entries = {
         "model_no_fitting": {**info, "coefficients": "Duan et al. (2021)", "factor": 1.0,
                              **compare.distances(plain, p, a)},
@@ -225,7 +374,18 @@ def compare_species(p: Profiles, diameters: NDArray, densities: NDArray
                                                      "the L1 max",
                              "factor": cal.factor, "factor_bounds": list(cal.bounds),
                              "factor_at_bound": cal.at_bound, "evaluations": cal.evaluations,
-                             **compare.distances(fitted, p, a)}}
+                             **compare.distances(fitted, p, a)},
+        "model_calibrated_pair": {**info, "coefficients": "A and B fitted to the core's L1 "
+                                                          "max",
+                                  "A": pair.coefficients.A, "B": pair.coefficients.B,
+                                  "factor": pair.factor,
+                                  "no_segregation_concentration":
+                                      pair.no_segregation_concentration,
+                                  "factor_bounds": list(FACTOR_BOUNDS),
+                                  "no_segregation_bounds": list(NO_SEGREGATION_RANGE),
+                                  "at_bound": pair.at_bound, "evaluations": pair.evaluations,
+                                  **compare.distances(both, p, a)}}
     models = {"no fitting (Duan et al. 2021)": plain,
-              f"calibrated (k = {cal.factor:.3g} x Duan)": fitted}
+              f"calibrated (k = {cal.factor:.3g} x Duan)": fitted,
+              f"A, B calibrated (c_l,eq = {pair.no_segregation_concentration:.3g})": both}
     return entries, models
