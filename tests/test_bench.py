@@ -2,6 +2,8 @@
 
 import csv
 
+import numpy as np
+
 import pytest
 
 from fipy_seg.apps import bench
@@ -61,3 +63,21 @@ def test_closure_rows_time_the_state_dependent_closure_beside_the_constant_one()
     assert measured[2]["error"] == pytest.approx(0.645, abs=0.01)
     table = bench.format_table(measured)
     assert "B(I) of the study" in table and "paper closure" in table
+
+
+@pytest.mark.parametrize("n, gamma, cells, measured", [(6, 50.0, 40, 1.4e-10),
+                                                       (10, 175.0, 100, 1.2e-9)])
+def test_the_reference_fixed_point_iteration_finds_the_direct_solvers_profile(
+        n, gamma, cells, measured):
+    """The chute target's reference solver (frozen pair-flux coefficients, each class
+    solved exactly per iteration) and the direct Newton solve are two solvers of the same
+    discrete equations: their profiles agree to the stopping tolerance's reach (measured
+    1.4e-10 and 1.2e-9; bound 10x)."""
+    from fipy_seg.geometries.chute import solve_steady
+
+    classes = bench._chute_classes(n)
+    phi, iterations = bench.fixed_point_chute(classes, gamma, cells)
+    direct = solve_steady(classes, None, Gamma=gamma, constraint="mass", cells=cells,
+                          method="direct")
+    assert np.abs(phi - direct.phi).max() < 10 * measured
+    assert 1 < iterations < 200                       # measured 21 and 58

@@ -22,8 +22,8 @@ Rows, by group:
   (:data:`TARGETS`): the heap steady with 3 classes and 50 and 100 bins, 60 s of flow of 20
   bins whose feed switches at 30 s from the log-normal to its mirror image (error: the
   deposit's largest difference from the steady solve of the second feed), and the
-  50-class chute against the direct solver of the same cells (``speedup``: its wall time
-  over the default solver's);
+  50-class chute against a reference fixed-point iteration on the same cells
+  (:func:`fixed_point_chute`; ``speedup``: its wall time over the default solver's);
 * ``fipy``: the FiPy engine on a short heap and cone transient, beside the numpy engine;
 * ``closure cost``: the figure-1 heap steady and a short transient with the DEM loop's
   state-dependent closures (:data:`CLOSURE`, ``TabulatedB`` and ``ShearDiffusion``) next to
@@ -154,24 +154,67 @@ def _l1(phi: np.ndarray, ref: np.ndarray) -> float:
     return float(np.abs(phi - coarse).sum(axis=0).max())
 
 
+FIXED_POINT_TOL = 1e-10
+"""The reference fixed-point iteration stops where the chute's Newton solve does: every
+equation's residual relative to the size of its terms below this (the default ``tol``)."""
+
+FIXED_POINT_ITERATIONS = 20000
+"""Iterations after which the reference fixed-point iteration gives up (ConvergenceError)."""
+
+
+def fixed_point_chute(classes: Any, gamma: float, cells: int) -> tuple[np.ndarray, int]:
+    """The reference solver of the ``chute target`` row: the steady periodic chute (mass
+    constraint, linear profile, the paper's law) on ``cells`` cells by fixed-point iteration
+    on the direct solver's discretisation (:class:`~fipy_seg.schemes.chute_cells.ZeroFluxSystem`,
+    exponentially fitted pair fluxes), from well mixed.
+
+    Each iteration freezes the pair-flux coefficients at the last iterate, J_i = A_L,i
+    phi_i,k + A_U,i phi_i,k+1 on the face above cell k; zero net flux with diffusion d/h then
+    fixes each class's ratio between neighbouring cells, phi_i,k+1 / phi_i,k = (A_L,i + d/h)
+    / (d/h - A_U,i) (positive: the fitted coefficients keep the scheme's M-matrix property),
+    and the mass constraint its level: every class solved exactly for frozen coefficients,
+    O(n^2 cells) per iteration, no linear system. Returns (phi (n, cells), iterations);
+    ConvergenceError after :data:`FIXED_POINT_ITERATIONS`."""
+    from fipy_seg.geometries.chute import ChuteProblem
+    from fipy_seg.linalg.newton import ConvergenceError
+    from fipy_seg.schemes.chute_cells import ZeroFluxSystem
+
+    problem = ChuteProblem(classes, None, Gamma=gamma, constraint="mass", cells=cells,
+                           method="direct")
+    system = ZeroFluxSystem(problem.s, problem.classes.fractions, problem.Gamma,
+                            problem.shear, np.ones_like, cells)
+    conductance = system.face_diffusivity / system.h
+    phi = np.repeat(problem.classes.fractions[:, None], cells, axis=1)
+    for iteration in range(1, FIXED_POINT_ITERATIONS + 1):
+        a_lower, a_upper = system.flux.coefficients(phi[:, :-1], phi[:, 1:])
+        log_ratio = np.log((a_lower + conductance) / (conductance - a_upper))
+        log_phi = np.concatenate([np.zeros((phi.shape[0], 1)), np.cumsum(log_ratio, axis=1)],
+                                 axis=1)
+        shape = np.exp(log_phi - log_phi.max(axis=1, keepdims=True))
+        phi = shape * (system.targets / (system.h * (shape @ system.weights)))[:, None]
+        if np.max(np.abs(system.residual(phi)) / system.scale(phi)) < FIXED_POINT_TOL:
+            return phi, iteration
+    raise ConvergenceError(f"the reference fixed-point iteration did not converge in "
+                           f"{FIXED_POINT_ITERATIONS} iterations (Gamma {gamma:g}, {cells} "
+                           "cells)")
+
+
 def chute_row(group: str, n: int, cells: int | None, method: str = "auto",
               gamma: float = 175.0, label: str = "", repeat: int = 1,
-              against_direct: bool = False) -> dict:
-    """The steady chute; ``against_direct``: also the direct solver on the same cells, its
-    wall time over this one's as ``speedup``."""
+              against_fixed_point: bool = False) -> dict:
+    """The steady chute; ``against_fixed_point``: also the reference fixed-point iteration
+    (:func:`fixed_point_chute`) on the same cells, its wall time over this one's as
+    ``speedup``."""
     from fipy_seg.geometries.chute import solve_steady
 
     c = _chute_classes(n)
-
-    def solve(cells: int | None, method: str):
-        return _timed(lambda: solve_steady(c, None, Gamma=gamma, constraint="mass",
-                                           cells=cells, method=method), repeat)
-
-    res, wall = solve(cells, method)
+    res, wall = _timed(lambda: solve_steady(c, None, Gamma=gamma, constraint="mass",
+                                            cells=cells, method=method), repeat)
     cells = res.z.size
     ref = solve_steady(c, None, Gamma=gamma, constraint="mass", cells=8 * cells, method=method)
     used = res.parameters["column_solver"]
-    speedup = solve(cells, "direct")[1] / wall if against_direct else ""
+    speedup = (_timed(lambda: fixed_point_chute(c, gamma, cells), repeat)[1] / wall
+               if against_fixed_point else "")
     return dict(group=group, solver=label or f"chute steady ({used})", n=n, cells=cells,
                 setting=f"Gamma {gamma:g}", wall_s=wall, steps="",
                 iterations=res.diagnostics["newton_iterations"], error=_l1(res.phi, ref.phi),
@@ -324,7 +367,7 @@ def plan(tiny: bool, fipy: bool) -> list[tuple[Callable, tuple, dict]]:
         rows += [(chute_row, ("chute classes", n, 200, method), {}) for n in (3, 10, 30, 100)]
         rows += [(chute_row, ("chute cells", 30, c, method), {}) for c in (100, 400, 800)]
     rows += [(chute_row, ("chute target", 50, None, "auto", 200.0),
-              {"label": "chute steady, 50 classes", "repeat": 3, "against_direct": True})]
+              {"label": "chute steady, 50 classes", "repeat": 3, "against_fixed_point": True})]
     rows += [(chute_transient_row, ("chute periodic to steady, 10 classes", 10, "periodic",
                                     "numpy"), {}),
              (chute_transient_row, ("chute march to steady, 10 classes", 10, "marching",
