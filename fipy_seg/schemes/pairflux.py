@@ -187,21 +187,6 @@ class PairFlux:
         return out
 
 
-def _readonly(a: NDArray) -> NDArray:
-    a.setflags(write=False)
-    return a
-
-
-def _frozen(state: dict[str, Any]) -> dict[str, Any]:
-    """A cached face state with its arrays read-only: the fluxes hand them out (the
-    coefficients), and a caller writing into one would change every later call's."""
-    for value in state.values():
-        for a in (value if isinstance(value, tuple) else (value,)):
-            if isinstance(a, np.ndarray):
-                a.setflags(write=False)
-    return state
-
-
 def _peclet(carried: NDArray, spacing: NDArray, diffusivity: float | NDArray) -> NDArray:
     """carried (h / D) per face (and pair): infinite where D = 0 and something is carried,
     0 where nothing is (never 0 / 0, which a vanishing D would give)."""
@@ -275,66 +260,96 @@ class ConcentrationPairFlux:
     def __init__(self, law: ConcentrationLaw, shear: NDArray, spacing: NDArray,
                  diffusivity: float | NDArray, fitted: bool = True) -> None:
         shear = self._pairs(law, shear)
-        bound = s_bound(law).reshape(self.m0.shape[:2] + (1,) * shear.ndim) * np.abs(shear)
+        bound = s_bound(law).reshape((self.n, self.n) + (1,) * shear.ndim) * np.abs(shear)
         if fitted:
             w = fitted_weight(_peclet(bound, spacing, diffusivity))
         else:
-            w = np.ones_like(self.m0)
+            w = np.ones((self.n, self.n) + shear.shape)
         self._weights(w)
 
     def _pairs(self, law: ConcentrationLaw, shear: NDArray) -> NDArray:
-        """m0, m1 = gammadot (s0, s1) on the faces, the pairs' smaller species, and which
-        pairs' smaller species is their first member; returns the shear as an array."""
+        """The pairs' smaller species and ``_s`` (4, n, n, 1...): s0, the slope h = s1 / 2
+        of S in the sum c_L + c_U of the pair's smaller species, and h where that species is
+        the pair's first member (else 0) and where it is the second; returns the shear as
+        an array."""
         s0, s1 = (np.asarray(x, float) for x in law.s_parts)
-        shear = np.asarray(shear, dtype=float)
-        trailing = (1,) * shear.ndim
+        self.shear = np.asarray(shear, dtype=float)
         self.n = s0.shape[0]
         self.small = np.asarray(law.small)
-        self.m0 = s0.reshape(s0.shape + trailing) * shear
-        self.m1 = s1.reshape(s1.shape + trailing) * shear
-        # [i, j]: whether small[i, j] is i itself (else j)
-        self._own = self.small == np.arange(self.n)[:, None]
-        return shear
+        own = self.small == np.arange(self.n)[:, None]
+        half = 0.5 * s1
+        # the split slope puts dG_ij/dc_small(ij) in its column of the Jacobian by products,
+        # not by gathers
+        self._s = np.array((s0, half, np.where(own, half, 0.0), np.where(own, 0.0, half))
+                           ).reshape((4, self.n, self.n) + (1,) * self.shear.ndim)
+        self._m: NDArray | None = None
+        return self.shear
+
+    def _terms(self) -> NDArray:
+        """gammadot (s0, h, h own, h other) on the faces (4, n, n, F), made on first use: a
+        layer's flux may only ever be cut into columns (:meth:`take`)."""
+        if self._m is None:
+            self._m = self._s * self.shear
+        return self._m
 
     def _weights(self, w: NDArray) -> None:
-        """The weights and the products of them that the coefficients take (alpha (1 -
-        alpha) = w (1 - w) whichever member rises)."""
-        self.w, self._w1 = w, 1.0 - w
-        self._w_w1, self._w2, self._w12 = w * (1.0 - w), w**2, (1.0 - w) ** 2
+        """``_w`` (5, n, n, F): the weights w, 1 - w and the products of them that the
+        coefficients take, w (1 - w) (= alpha (1 - alpha) whichever member rises), w^2 and
+        (1 - w)^2."""
+        self._w = np.array((w, 1.0 - w, w * (1.0 - w), w**2, (1.0 - w) ** 2))
         self._last: dict[str, Any] | None = None
 
-    def _state(self, lower: NDArray, upper: NDArray) -> dict[str, Any]:
-        """On the faces for concentrations (lower, upper): where m = gammadot_f S_ij,f > 0,
-        the pair products (k1, k2, k3), the coefficients (A_L, A_U), and (made on first
-        use) the slope terms. The last state is kept: a Newton step asks for it twice
-        (residual, then Jacobian)."""
+    def _state(self, lower: NDArray, upper: NDArray,
+               coefficients: tuple[NDArray, NDArray] | None = None) -> dict[str, Any]:
+        """The face state at concentrations (lower, upper) (:meth:`_face_state`), with its
+        coefficients (A_L, A_U) as "a". The last state is kept: a Newton step asks for it
+        twice (residual, then Jacobian); ``coefficients`` that are its "a" identify it
+        without comparing the concentrations."""
         last = self._last
-        if (last is not None and np.array_equal(last["lower"], lower)
-                and np.array_equal(last["upper"], upper)):
+        if last is not None and coefficients is not None and coefficients[0] is last["a"][0]:
             return last
-        mean_small = 0.5 * (lower + upper)[self.small]                  # (n, n, F)
-        m = self.m0 + self.m1 * mean_small
-        rising = m > 0
-        k = (m * self._w_w1, m * np.where(rising, self._w2, self._w12),
-             m * np.where(rising, self._w12, self._w2))
-        state = _frozen({"lower": lower.copy(), "upper": upper.copy(), "rising": rising,
-                         "k": k, "a": self._coefficients(k, lower, upper), "e": None})
+        sides = np.array((lower, upper), dtype=float)   # a copy: the caller's may change
+        # the same bits give the same state; comparing them is a fraction of array_equal's cost
+        key = sides.shape, sides.tobytes()
+        if last is not None and key == last["key"]:
+            return last
+        state = self._face_state(sides)
+        state["key"] = key
+        # handed out by coefficients() and linearize(): read-only, so that a caller writing
+        # into them cannot change a later call's
+        a = state["coefficients"]
+        a.setflags(write=False)
+        state["a"] = a[0], a[1]
         self._last = state
         return state
 
+    def _face_state(self, sides: NDArray) -> dict[str, Any]:
+        """On the faces for concentrations ``sides`` = (lower, upper), (2, n, F): where m =
+        gammadot_f S_ij,f > 0, the pair products (k1, k2, k3), the coefficients (A_L, A_U)
+        (2, n, F), and a place for the slope terms (made on first use)."""
+        lower, upper = sides
+        terms = self._terms()
+        m = terms[0] + terms[1] * (lower + upper).take(self.small, axis=0)
+        rising = m > 0
+        _, _, w_w1, w2, w12 = self._w
+        k = (m * w_w1, m * np.where(rising, w2, w12), m * np.where(rising, w12, w2))
+        return {"sides": sides, "rising": rising, "k": k,
+                "coefficients": self._coefficients(k, lower, upper), "e": None}
+
     @staticmethod
     def _coefficients(k: tuple[NDArray, NDArray, NDArray], lower: NDArray, upper: NDArray
-                      ) -> tuple[NDArray, NDArray]:
+                      ) -> NDArray:
+        """(A_L, A_U) (2, n, F) of the pair products ``k`` at (lower, upper)."""
         k1, k2, k3 = k
-        a_lower = (np.einsum("ij...,j...->i...", k1, lower)
-                   + np.einsum("ij...,j...->i...", k2, upper))
-        a_upper = (np.einsum("ij...,j...->i...", k3, lower)
-                   + np.einsum("ij...,j...->i...", k1, upper))
-        return a_lower, a_upper
+        return np.array((np.einsum("ij...,j...->i...", k1, lower)
+                         + np.einsum("ij...,j...->i...", k2, upper),
+                         np.einsum("ij...,j...->i...", k3, lower)
+                         + np.einsum("ij...,j...->i...", k1, upper)))
 
     def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
         """(A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i, S at (lower,
-        upper) (for a Picard step or a preconditioner: A depends on c_i through S)."""
+        upper) (for a Picard step or a preconditioner: A depends on c_i through S);
+        read-only."""
         return self._state(lower, upper)["a"]
 
     def flux(self, lower: NDArray, upper: NDArray) -> NDArray:
@@ -342,45 +357,57 @@ class ConcentrationPairFlux:
         a_lower, a_upper = self.coefficients(lower, upper)
         return lower * a_lower + upper * a_upper
 
-    def _slope_terms(self, state: dict[str, Any]) -> NDArray:
-        """E_ij = dG_ij / dc_small(ij) on either side of the face, (n, n, F): half of
-        gammadot s1_ij times the pair's product P_ij(alpha)."""
+    def _slope_terms(self, state: dict[str, Any]) -> tuple[NDArray, NDArray]:
+        """E_ij = dG_ij / dc_small(ij) on either side of the face, half of gammadot s1_ij
+        times the pair's product P_ij(alpha), as :meth:`_split_slope` gives them."""
         if state["e"] is None:
-            lower, upper = state["lower"], state["upper"]
-            alpha = np.where(state["rising"], self.w, self._w1)
+            lower, upper = state["sides"]
+            alpha = np.where(state["rising"], self._w[0], self._w[1])
             one = 1.0 - alpha
             rising = alpha * lower[:, None] + one * upper[:, None]       # member i
             other = one * lower[None, :] + alpha * upper[None, :]        # member j
-            state["e"] = _readonly(0.5 * self.m1 * rising * other)
+            state["e"] = self._split_slope(rising * other)
         return state["e"]
+
+    def _split_slope(self, products: NDArray) -> tuple[NDArray, NDArray]:
+        """The slope terms E_ij = gammadot h_ij ``products``_ij by their column small(ij) of
+        the Jacobian: where that is j, in place (n, n, F); where it is i, summed over j
+        onto the diagonal (n, F)."""
+        terms = self._terms()
+        return terms[3] * products, np.einsum("ij...,ij...->i...", terms[2], products)
 
     def jacobian(self, lower: NDArray, upper: NDArray,
                  coefficients: tuple[NDArray, NDArray] | None = None
                  ) -> tuple[NDArray, NDArray]:
-        """Exact dJ_i/d lower_j and dJ_i/d upper_j, each shape (n, n, F) (``coefficients``
-        is accepted for :class:`PairFlux`'s signature; they are recomputed with S)."""
-        state = self._state(lower, upper)
-        k1, k2, k3 = state["k"]
-        d_lower = lower[:, None] * k1 + upper[:, None] * k3
-        d_upper = lower[:, None] * k2 + upper[:, None] * k1
-        self._add_diagonal_and_slope(state, d_lower, d_upper)
-        return d_lower, d_upper
+        """Exact dJ_i/d lower_j and dJ_i/d upper_j, each shape (n, n, F).
 
-    def _add_diagonal_and_slope(self, state: dict[str, Any], d_lower: NDArray,
-                                d_upper: NDArray) -> None:
-        """To the pair products' derivatives (n, n, F), add each class's own coefficients
-        on the diagonal and the slope terms E_ij in column small(ij) (the diagonal where
-        that is i, else column j), on both sides of the face."""
-        idx = np.arange(self.n)
-        a_lower, a_upper = state["a"]
-        d_lower[idx, idx] += a_lower
-        d_upper[idx, idx] += a_upper
-        e = self._slope_terms(state)
-        own = np.where(self._own.reshape(self._own.shape + (1,) * (e.ndim - 2)), e, 0.0)
-        extra = e - own
-        extra[idx, idx] += own.sum(axis=1)
-        d_lower += extra
-        d_upper += extra
+        Every product, the coefficients (A_L, A_U) among them, comes from the face state at
+        (lower, upper): the cached one if it is the last, else made anew. ``coefficients``
+        (:class:`PairFlux`'s argument), if given, must be (A_L, A_U) at (lower, upper); their
+        values are not used, but when they are the arrays this flux handed out for its last
+        state they identify that state without comparing the concentrations.
+        """
+        d = self._jacobian(self._state(lower, upper, coefficients))
+        return d[0], d[1]
+
+    def _jacobian(self, state: dict[str, Any]) -> NDArray:
+        """(dJ/d lower, dJ/d upper) (2, n, n, F) of a face state: the pair products'
+        derivatives with each class's own coefficients on the diagonal and the slope terms
+        E_ij in column small(ij), on both sides of the face."""
+        d = self._pair_derivatives(state)
+        in_place, on_diagonal = self._slope_terms(state)
+        d += in_place
+        diagonal = np.einsum("tii...->ti...", d)                        # a view into d
+        diagonal += state["coefficients"]
+        diagonal += on_diagonal
+        return d
+
+    def _pair_derivatives(self, state: dict[str, Any]) -> NDArray:
+        """The derivatives of the pair products in the other classes (S held), (2, n, n,
+        F)."""
+        lower, upper = state["sides"][:, :, None]
+        k1, k2, k3 = state["k"]
+        return np.array((lower * k1 + upper * k3, lower * k2 + upper * k1))
 
     def jvp(self, lower: NDArray, upper: NDArray, d_lower: NDArray, d_upper: NDArray
             ) -> NDArray:
@@ -392,24 +419,22 @@ class ConcentrationPairFlux:
         """The exact Jacobian-vector product at (lower, upper) as a function of (d_lower,
         d_upper), and the coefficients (A_L, A_U) of :meth:`coefficients`."""
         state = self._state(lower, upper)
-        a_lower, a_upper = state["a"]
-        lower, upper, k = state["lower"], state["upper"], state["k"]
+        jacobian: list[NDArray] = []    # made on the first product, used by every one
 
         def jvp(d_lower: NDArray, d_upper: NDArray) -> NDArray:
-            b_lower, b_upper = self._coefficients(k, d_lower, d_upper)
-            slope = np.einsum("ij...,ij...->i...", self._slope_terms(state),
-                              (d_lower + d_upper)[self.small])
-            return (d_lower * a_lower + d_upper * a_upper + lower * b_lower + upper * b_upper
-                    + slope)
-        return jvp, a_lower, a_upper
+            if not jacobian:
+                jacobian.append(self._jacobian(state))
+            return np.einsum("tij...,tj...->i...", jacobian[0], np.array((d_lower, d_upper)))
+        return jvp, *state["a"]
 
     def take(self, index) -> "ConcentrationPairFlux":
         """The flux on a subset of the faces: ``index`` applies to the face axes."""
-        out = object.__new__(ConcentrationPairFlux)
+        out = object.__new__(type(self))
         out.__dict__.update(self.__dict__)
-        pick = (slice(None), slice(None)) + index
-        out.m0, out.m1 = self.m0[pick], self.m1[pick]
-        out._weights(self.w[pick])
+        out.shear, out._m, out._last = self.shear[index], None, None
+        pairs = self._w.ndim - self.shear.ndim          # the weights' axes before the faces'
+        # contiguous: a column's products run several times faster than on strided views
+        out._w = np.ascontiguousarray(self._w[(slice(None),) * pairs + index])
         return out
 
 
@@ -438,68 +463,39 @@ class SharedWeightConcentrationFlux(ConcentrationPairFlux):
         self._weights(np.broadcast_to(np.asarray(weight, float), shear.shape))
 
     def _weights(self, w: NDArray) -> None:
-        self.w, self._w1 = w, 1.0 - w
+        """``_w`` (2, 2, F): the weights as the matrix ((w, 1 - w), (1 - w, w)), which takes
+        the two sides of a face to (p, q), and (X, Y) to (A_L, A_U)."""
+        self._w = np.array(((w, 1.0 - w), (1.0 - w, w)))
         self._last: dict[str, Any] | None = None
 
-    def _state(self, lower: NDArray, upper: NDArray) -> dict[str, Any]:
-        last = self._last
-        if (last is not None and np.array_equal(last["lower"], lower)
-                and np.array_equal(last["upper"], upper)):
-            return last
-        m = self.m0 + self.m1 * (0.5 * (lower + upper)[self.small])
-        up = np.maximum(m, 0.0)
-        down = m - up
-        w, w1 = self.w, self._w1
-        p, q = w * lower + w1 * upper, w1 * lower + w * upper
-        x = np.einsum("ij...,j...->i...", up, q)
-        y = np.einsum("ij...,j...->i...", down, p)
-        state = _frozen({"lower": lower.copy(), "upper": upper.copy(), "rising": m > 0,
-                         "up": up, "down": down, "p": p, "q": q, "x": x, "y": y,
-                         "a": (w * x + w1 * y, w1 * x + w * y), "e": None})
-        self._last = state
-        return state
+    def _face_state(self, sides: NDArray) -> dict[str, Any]:
+        """On the faces for concentrations ``sides`` = (lower, upper), (2, n, F): (m+, m-)
+        (2, n, n, F), (q, p) (2, n, F), the coefficients (A_L, A_U) (2, n, F), and a place
+        for the slope terms (made on first use)."""
+        terms = self._terms()
+        m = terms[0] + terms[1] * (sides[0] + sides[1]).take(self.small, axis=0)
+        parts = np.empty((2,) + m.shape)
+        np.maximum(m, 0.0, out=parts[0])
+        np.minimum(m, 0.0, out=parts[1])
+        qp = np.einsum("ts...,s...->t...", self._w[::-1], sides)
+        # (A_L, A_U) = ((w, 1 - w), (1 - w, w)) (X, Y) in one call: the calls cost, not the
+        # products
+        return {"sides": sides, "parts": parts, "qp": qp, "e": None,
+                "coefficients": np.einsum("ts...,sij...,sj...->ti...", self._w, parts, qp)}
 
-    def _slope_terms(self, state: dict[str, Any]) -> NDArray:
+    def _slope_terms(self, state: dict[str, Any]) -> tuple[NDArray, NDArray]:
         if state["e"] is None:
-            pq = state["p"][:, None] * state["q"][None, :]               # p_i q_j
-            state["e"] = _readonly(0.5 * self.m1 * np.where(state["rising"], pq,
-                                                            pq.swapaxes(0, 1)))
+            q, p = state["qp"]
+            pq = p[:, None] * q[None, :]                                   # p_i q_j
+            # the rising member's face value is p: that of i where m > 0, else of j
+            state["e"] = self._split_slope(np.where(state["parts"][0] > 0, pq,
+                                                    pq.swapaxes(0, 1)))
         return state["e"]
 
-    def jacobian(self, lower: NDArray, upper: NDArray,
-                 coefficients: tuple[NDArray, NDArray] | None = None
-                 ) -> tuple[NDArray, NDArray]:
-        """Exact dJ_i/d lower_j and dJ_i/d upper_j, each shape (n, n, F)."""
-        state = self._state(lower, upper)
-        w, w1 = self.w, self._w1
-        p_up = state["p"][:, None] * state["up"]                          # p_i m+_ij
-        q_down = state["q"][:, None] * state["down"]                      # q_i m-_ij
-        d_lower, d_upper = w1 * p_up + w * q_down, w * p_up + w1 * q_down
-        self._add_diagonal_and_slope(state, d_lower, d_upper)
-        return d_lower, d_upper
-
-    def linearize(self, lower: NDArray, upper: NDArray
-                  ) -> tuple[Callable[[NDArray, NDArray], NDArray], NDArray, NDArray]:
-        state = self._state(lower, upper)
-        w, w1 = self.w, self._w1
-        p, q, x, y = state["p"], state["q"], state["x"], state["y"]
-
-        def jvp(d_lower: NDArray, d_upper: NDArray) -> NDArray:
-            dp, dq = w * d_lower + w1 * d_upper, w1 * d_lower + w * d_upper
-            return (dp * x + dq * y + p * np.einsum("ij...,j...->i...", state["up"], dq)
-                    + q * np.einsum("ij...,j...->i...", state["down"], dp)
-                    + np.einsum("ij...,ij...->i...", self._slope_terms(state),
-                                (d_lower + d_upper)[self.small]))
-        return jvp, *state["a"]
-
-    def take(self, index) -> "SharedWeightConcentrationFlux":
-        out = object.__new__(SharedWeightConcentrationFlux)
-        out.__dict__.update(self.__dict__)
-        pick = (slice(None), slice(None)) + index
-        # contiguous: a column's products run several times faster than on strided views
-        out.m0, out.m1 = np.ascontiguousarray(self.m0[pick]), np.ascontiguousarray(self.m1[pick])
-        out._weights(np.ascontiguousarray(self.w[index]))
-        return out
+    def _pair_derivatives(self, state: dict[str, Any]) -> NDArray:
+        # (1 - w) p_i m+_ij + w q_i m-_ij below, w p_i m+_ij + (1 - w) q_i m-_ij above
+        return np.einsum("ts...,si...,sij...->tij...", self._w[::-1], state["qp"][::-1],
+                         state["parts"])
 
 
 class SharedWeightLogFlux:
