@@ -81,3 +81,12 @@ def test_the_reference_fixed_point_iteration_finds_the_direct_solvers_profile(
                           method="direct")
     assert np.abs(phi - direct.phi).max() < 10 * measured
     assert 1 < iterations < 200                       # measured 21 and 58
+
+
+def test_the_reference_fixed_point_iteration_stops_where_it_has_no_next_iterate():
+    """Each class scaled on its own overshoots at a strong Peclet number (10 classes, Gamma
+    1000): the iteration says so at once instead of iterating on NaN."""
+    from fipy_seg.linalg.newton import ConvergenceError
+
+    with pytest.raises(ConvergenceError, match="no next iterate at iteration"):
+        bench.fixed_point_chute(bench._chute_classes(10), 1000.0, 100)

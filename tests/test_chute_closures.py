@@ -69,10 +69,10 @@ def test_d_ref_is_the_closed_form_layer_mean(profile):
     on the Bagnold profile (the square root's singularity at the surface)."""
     p = ChuteProblem(*MIXTURE, diffusion=ShearDiffusion(), flow=FLOW, profile=profile,
                      cells=100)
-    # measured 0 (linear), 2.2e-16 (bagnold)
-    assert p.record["D_ref_m2_s"] == pytest.approx(D_SCALE, rel=3e-15, abs=0)
+    # measured 1.3e-15 (linear), 1.6e-15 (bagnold): the rounding of the 64-node sum
+    assert p.record["D_ref_m2_s"] == pytest.approx(D_SCALE, rel=1e-14, abs=0)
     assert p.Gamma == pytest.approx(FLOW.d0 * FLOW.shear_rate * FLOW.depth / D_SCALE,
-                                    rel=3e-15, abs=0)
+                                    rel=1e-14, abs=0)
 
 
 def test_a_chute_result_holds_d_in_m2_s_and_writes_d_over_d_ref():

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fipy_seg.dem import compare
 from fipy_seg.dem.deck import ChuteSetup, contact_tables, setup_deck
 from fipy_seg.dem.presets import preset
 
@@ -77,9 +78,19 @@ def test_the_size_and_density_records_are_reproduced(folder):
     """Each recorded size-and-density chute: its set-up deck is what the package writes for
     its setup.json, and today's analysis of its profiles.npz gives its summary (to 1e-12):
     the large species' top- and bottom-half shares, the no-segregation concentration and
-    the measured direction of segregation."""
-    from fipy_seg.dem.pipeline import analyse_species
+    the measured direction of segregation; the model at the recorded fits gives the recorded
+    distances (to 1e-9), the one-factor fit finds its recorded k again, and the recorded
+    two-coefficient fit is a minimum of the core's L1 max (its fit, 40 s a record, is
+    tested on a profile the model made, below)."""
+    from fipy_seg.dem.pipeline import species_shares
     from fipy_seg.dem.profiles import Profiles
+    from fipy_seg.dem.species_compare import (
+        FittedPair,
+        calibrate,
+        model_on_slabs,
+        recorded_fits,
+        species_models,
+    )
 
     setup = ChuteSetup.from_dict(json.loads((folder / "run" / "setup.json").read_text())
                                  ["setup"])
@@ -89,7 +100,7 @@ def test_the_size_and_density_records_are_reproduced(folder):
     summary = json.loads((folder / "summary.json").read_text())
     with np.load(folder / "profiles.npz") as data:
         profiles = Profiles.from_arrays(data, frames=summary["frames_averaged"])
-    new, old = analyse_species(setup, profiles)["size_and_density"], summary["size_and_density"]
+    new, old = species_shares(setup, profiles)["size_and_density"], summary["size_and_density"]
     for key in ("large_top_half", "large_bottom_half", "large_fraction", "size_ratio",
                 "density_ratio"):
         assert new[key] == pytest.approx(old[key], rel=1e-12)
@@ -101,10 +112,23 @@ def test_the_size_and_density_records_are_reproduced(folder):
     assert abs(new["large_top_half"] - new["large_bottom_half"]) > 0.1
     # the model against it: the same numbers from the profiles alone (the recorded summary
     # was written from the frames; the comparison uses no sub-window block)
+    a, rho = setup.classes.diameters, setup.class_densities
+    factor, pair = recorded_fits(old)
+    models = species_models(profiles, a, rho, factor, pair)[0]
     for entry in ("model_no_fitting", "model_calibrated", "model_calibrated_pair"):
         for key in ("Gamma", "D", "shear_rate", "factor", "L1_max", "L1_max_core",
                     "top_half_max"):
-            assert new[entry][key] == pytest.approx(old[entry][key], rel=1e-9), (entry, key)
+            assert models[entry][key] == pytest.approx(old[entry][key], rel=1e-9), (entry, key)
+    assert calibrate(profiles, a, rho).factor == pytest.approx(factor.factor, rel=1e-9)
+    # no neighbour of the two-coefficient fit (B 1 % either way, c_l,eq 0.01 either way)
+    # lies lower, by more than Nelder-Mead's tolerance 1e-4
+    A, B = pair.coefficients.A, pair.coefficients.B
+    c_eq = pair.no_segregation_concentration
+    for b, ce in ((1.01 * B, c_eq), (0.99 * B, c_eq), (B, c_eq + 0.01), (B, c_eq - 0.01)):
+        probe = model_on_slabs(profiles, a, rho, FittedPair(b * (ce - 1), b, (1.0, 2.0),
+                                                            (1.0, 4.0)))
+        assert compare.distances(probe, profiles, a)["L1_max_core"] > \
+            old["model_calibrated_pair"]["L1_max_core"] - 1e-4
 
 
 @pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=[p.name for p in DENSITY_RECORDS])
@@ -221,8 +245,8 @@ def test_the_pair_calibration_recovers_a_profile_made_by_the_model(factor, no_se
     """Same-model check (not a validation): the "DEM" profile is the model's own with B = k
     B_Duan and c_l,eq given (the large species rising from 0.30 at the base to 0.89 at the
     surface, and a one-way law, sinking) on the synthetic layer; from a coarse scan (7 x 9)
-    the calibration finds k to 2e-4 relative and c_l,eq to 2e-4 (measured 1.1e-5 / 9e-6 and
-    2.2e-5 / 1.1e-5: Nelder-Mead's tolerance 1e-4) with a core L1 max below 2e-4 (measured
+    the calibration finds k to 1e-4 relative and c_l,eq to 1e-4 (Nelder-Mead's tolerance;
+    measured 1.1e-5 / 9e-6 and 2.2e-5 / 1.1e-5) with a core L1 max below 2e-4 (measured
     2.1e-5, 3.2e-6)."""
     import dataclasses
 
@@ -235,9 +259,9 @@ def test_the_pair_calibration_recovers_a_profile_made_by_the_model(factor, no_se
                                                        (1.0, 2.0), (1.0, 4.0)))
     assert abs(made[1, -1] - made[1, 0]) > 0.2                   # the layer separates
     cal = calibrate_pair(dataclasses.replace(_layer(), c=made), a, rho, scan=(7, 9))
-    assert cal.factor == pytest.approx(factor, rel=2e-4)
-    assert cal.no_segregation_concentration == pytest.approx(no_segregation, abs=2e-4)
-    assert cal.L1_max_core < 2e-4
+    assert cal.factor == pytest.approx(factor, rel=1e-4)
+    assert cal.no_segregation_concentration == pytest.approx(no_segregation, abs=1e-4)
+    assert cal.measure == "L1_max_core" and cal.distance < 2e-4
     assert not cal.at_bound
 
 
@@ -284,15 +308,19 @@ def test_the_recorded_summaries_hold_the_model_comparison(folder):
 def test_the_species_figure_is_written(tmp_path):
     """The record's figure from its profiles: four panels, the large species last."""
     from fipy_seg.dem.figures import species_figure
-    from fipy_seg.dem.pipeline import species_comparison
+    from fipy_seg.dem.pipeline import species_shares
     from fipy_seg.dem.profiles import Profiles
+    from fipy_seg.dem.species_compare import recorded_fits, species_models
 
     folder = ROOT / "validation" / "dem" / "density" / "density"
     setup = ChuteSetup.from_dict(json.loads((folder / "run" / "setup.json").read_text())
                                  ["setup"])
     with np.load(folder / "profiles.npz") as data:
         profiles = Profiles.from_arrays(data)
-    entries, models = species_comparison(setup, profiles)
+    entries = species_shares(setup, profiles)
+    recorded = json.loads((folder / "summary.json").read_text())["size_and_density"]
+    _, models = species_models(profiles, setup.classes.diameters, setup.class_densities,
+                               *recorded_fits(recorded))
     assert list(models) == ["no fitting (Duan et al. 2021)", "calibrated (k = 0.441 x Duan)",
                             "A, B calibrated (c_l,eq = 0.899)"]
     assert all(m.shape == (2, int(profiles.inside.sum())) for m in models.values())

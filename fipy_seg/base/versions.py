@@ -16,14 +16,20 @@ NO_SUITE = "none (FiPy not used)"
 """The ``solver_suite`` a numpy-only solver records, whether or not FiPy is imported."""
 
 
-@cache
 def _version(package: str) -> str:
-    """The installed version; cached: reading a package's metadata costs milliseconds, a
-    result records it on every solve, and a process does not change what is installed."""
+    """The installed version, or "not installed" (asked again next time: a package may be
+    installed while the process runs)."""
     try:
-        return metadata.version(package)
+        return _installed(package)
     except metadata.PackageNotFoundError:
         return "not installed"
+
+
+@cache
+def _installed(package: str) -> str:
+    """A found package's version, read once: reading the metadata costs milliseconds and a
+    result records it on every solve (the DEM calibrations solve hundreds)."""
+    return metadata.version(package)
 
 
 def solver_suite() -> str:

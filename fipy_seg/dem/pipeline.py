@@ -102,12 +102,25 @@ def species_comparison(setup: ChuteSetup, profiles: Profiles
     """What a bidisperse size-and-density run shows, against Duan et al. (2021): (summary
     entries, model profiles on the DEM's slabs for the figure).
 
-    The entries are those of :func:`analyse_species`; the models, the steady chute of the
-    two species with the DEM's kinematics, with no fitting, with one factor k on Duan's
-    coefficients fitted to the L1 max and with both coefficients fitted to the L1 max over
-    the core (:func:`fipy_seg.dem.species_compare.compare_species`).
+    The entries are those of :func:`analyse_species`: :func:`species_shares` and the
+    models, the steady chute of the two species with the DEM's kinematics, with no
+    fitting, with one factor k on Duan's coefficients fitted to the L1 max and with both
+    coefficients fitted to the L1 max over the core
+    (:func:`fipy_seg.dem.species_compare.compare_species`).
     """
     from fipy_seg.dem.species_compare import compare_species
+
+    entries = species_shares(setup, profiles)
+    models, arrays = compare_species(profiles, setup.classes.diameters, setup.class_densities)
+    entries["size_and_density"].update(models)
+    return entries, arrays
+
+
+def species_shares(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:
+    """The measured part of :func:`species_comparison`'s entries: kinematics, and under
+    ``size_and_density`` the ratios, the large species' shares of the layer and of its top
+    and bottom halves, the direction measured and the direction the no-segregation
+    condition of Duan et al. (2021) predicts."""
     from fipy_seg.physics.species import no_segregation_concentration
 
     if setup.n != 2:
@@ -127,19 +140,16 @@ def species_comparison(setup: ChuteSetup, profiles: Profiles
         direction = ("no segregation (on the line)" if abs(share - c_eq) < ON_THE_LINE
                      else "large species rises" if share > c_eq else "large species sinks")
         predicted = f"{direction} (c_l = {share:.3g} against c_l,eq = {c_eq:.3g})"
-    models, arrays = compare_species(profiles, a, rho)
-    entries = {**_measured(setup, profiles, surface),
-               "kinematics": _core_state(setup, profiles),
-               "size_and_density": {
-                   "densities_kg_m3": rho.tolist(), "size_ratio": float(a[large] / a[small]),
-                   "density_ratio": float(rho[large] / rho[small]), "large_species": large,
-                   "large_fraction": share, "no_segregation_concentration": None
-                   if np.isnan(c_eq) else c_eq, "predicted": predicted,
-                   "large_top_half": float(top), "large_bottom_half": float(bottom),
-                   "measured": "large species rises" if top > bottom
-                   else "large species sinks",
-                   **models}}
-    return entries, arrays
+    return {**_measured(setup, profiles, surface),
+            "kinematics": _core_state(setup, profiles),
+            "size_and_density": {
+                "densities_kg_m3": rho.tolist(), "size_ratio": float(a[large] / a[small]),
+                "density_ratio": float(rho[large] / rho[small]), "large_species": large,
+                "large_fraction": share, "no_segregation_concentration": None
+                if np.isnan(c_eq) else c_eq, "predicted": predicted,
+                "large_top_half": float(top), "large_bottom_half": float(bottom),
+                "measured": "large species rises" if top > bottom
+                else "large species sinks"}}
 
 
 def analyse_species(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:

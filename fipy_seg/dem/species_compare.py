@@ -24,7 +24,7 @@ steady profile depends on Gamma S alone, so k is the same as a factor on Gamma (
 1/D): the calibration fits how strongly the species separate, never which way.
 
 **Both coefficients calibrated** (:func:`calibrate_pair`): the pair's A and B fitted
-independently (:class:`FittedPair`), as a factor k on Duan's B and the no-segregation
+independently (:class:`FittedPair`), as B of either sign and the no-segregation
 concentration c_l,eq = 1 + A/B, so that the fit also sets which way the species separate
 at each concentration; it minimises the L1 max over the layer's core (the slabs more than
 one large diameter from the base and the surface, :func:`fipy_seg.dem.compare.core`): within
@@ -49,6 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize, minimize_scalar
 
+from fipy_seg.base import checks as check
 from fipy_seg.dem import compare
 from fipy_seg.dem.profiles import Profiles
 from fipy_seg.geometries.chute import ChuteProblem, steady
@@ -74,15 +75,21 @@ FACTOR_TOLERANCE = 1e-4
 
 NO_SEGREGATION_RANGE = (-0.5, 1.5)
 """Range of the no-segregation concentration c_l,eq = 1 + A/B that :func:`calibrate_pair`
-scans: outside [0, 1] the pair separates one way at every concentration (the large species
-sinks everywhere above 1, rises everywhere below 0), so the range holds both one-way laws
-and every reversal."""
+scans: inside (0, 1) the direction reverses there, outside it the pair separates one way at
+every concentration (which way, with the sign of B), so with both signs of B scanned the
+range holds both one-way laws and both kinds of reversal."""
 
 PAIR_SCAN = (15, 17)
-"""Points of :func:`calibrate_pair`'s scan: factors on Duan's B evenly spaced in ln k over
-:data:`FACTOR_BOUNDS`, and no-segregation concentrations evenly spaced over
-:data:`NO_SEGREGATION_RANGE`; the best point starts a Nelder-Mead search in (ln k, c_l,eq)
-(the L1 max has plateaus and kinks, on which a gradient search stops)."""
+"""Points of :func:`calibrate_pair`'s scan, for each sign of B: strengths k = |B| / scale
+evenly spaced in ln k over :data:`FACTOR_BOUNDS`, and no-segregation concentrations evenly
+spaced over :data:`NO_SEGREGATION_RANGE`; the best point starts a Nelder-Mead search in
+(ln k, c_l,eq) within those bounds, at its sign (the L1 max has plateaus and kinks, on
+which a gradient search stops)."""
+
+PAIR_STARTS = 4
+"""Nelder-Mead searches :func:`calibrate_pair` runs, from the scan's best points: the L1 max
+over (ln k, c_l,eq) has several basins (on the recorded `size` chute a search from the
+best point alone stopped at 0.18 where another basin holds 0.12)."""
 
 PAIR_TOLERANCE = 1e-4
 """Nelder-Mead's tolerance on (ln k, c_l,eq) and on the L1 max."""
@@ -270,21 +277,25 @@ def calibrate(p: Profiles, diameters: NDArray, densities: NDArray,
 
 @dataclass(frozen=True)
 class PairCalibration:
-    """Both coefficients of the pair fitted to the L1 max over the layer's core.
+    """Both coefficients of the pair fitted to a distance from the DEM (by default the L1
+    max over the layer's core).
 
     Attributes
     ----------
     coefficients : FittedPair
         The fitted (A, B).
     factor : float
-        k: the fitted B over Duan et al.'s.
+        The fitted B over the base law's at the pair's ratios (negative where the fit turns
+        its sign; NaN where the base's B is 0).
     no_segregation_concentration : float
         The fitted c_l,eq = 1 + A/B.
-    L1_max_core : float
-        The L1 max over the core at the fit.
+    measure : str
+        The distance minimised (a key of :func:`fipy_seg.dem.compare.distances`).
+    distance : float
+        Its value at the fit.
     at_bound : bool
-        Whether k or c_l,eq lies at an end of the range scanned (within 1e-3 of it, in
-        ln k or in c_l,eq).
+        Whether the strength |B| / scale or c_l,eq lies at an end of the range scanned
+        (within 1e-3 of it, in ln k or in c_l,eq).
     evaluations : int
         Model profiles solved (scan and search).
     """
@@ -292,7 +303,8 @@ class PairCalibration:
     coefficients: FittedPair
     factor: float
     no_segregation_concentration: float
-    L1_max_core: float
+    measure: str
+    distance: float
     at_bound: bool
     evaluations: int
 
@@ -301,14 +313,19 @@ def calibrate_pair(p: Profiles, diameters: NDArray, densities: NDArray,
                    base: PairCoefficients | None = None,
                    bounds: tuple[float, float] = FACTOR_BOUNDS,
                    no_segregation: tuple[float, float] = NO_SEGREGATION_RANGE,
-                   scan: tuple[int, int] = PAIR_SCAN) -> PairCalibration:
-    """Both of the pair's coefficients fitted to the DEM (module docstring), as
-    B = k B_base and A = B (c_l,eq - 1): a scan of ``scan`` points over ln k in ``bounds``
-    and c_l,eq in ``no_segregation`` (:data:`PAIR_SCAN`), then Nelder-Mead from its best
-    point, minimising the L1 max over the core (:func:`fipy_seg.dem.compare.distances`'
-    ``L1_max_core``). ``base``: Duan et al. (2021) by default (its B at the pair's ratios,
-    nonzero, sets the scale of k)."""
+                   scan: tuple[int, int] = PAIR_SCAN, measure: str = "L1_max_core"
+                   ) -> PairCalibration:
+    """Both of the pair's coefficients fitted to the DEM (module docstring), as B = +-k
+    scale and A = B (c_l,eq - 1), with scale = max(|A_base|, |B_base|) of ``base`` (Duan et
+    al. 2021 by default) at the pair's ratios: for each sign of B a scan of ``scan`` points
+    over ln k in ``bounds`` and c_l,eq in ``no_segregation`` (:data:`PAIR_SCAN`), then
+    Nelder-Mead within those bounds from the best :data:`PAIR_STARTS` points, minimising
+    ``measure``, one of
+    :func:`fipy_seg.dem.compare.distances`' numbers: by default the L1 max over the core
+    (``L1_max_core``; ``"L1_max"``: over the whole layer); the best point found is the
+    fit."""
     base = Duan2021() if base is None else base
+    check.choice("measure", measure, ("L1_max_core", "L1_max"))
     lo, hi = (float(b) for b in bounds)
     if not (0 < lo < hi and np.isfinite(hi)):
         raise ValueError(f"bounds must be 0 < low < high, finite, got {bounds!r}")
@@ -321,51 +338,70 @@ def calibrate_pair(p: Profiles, diameters: NDArray, densities: NDArray,
     law = SizeDensityLaw.from_mixture(mix, base)
     large = int(np.argmax(law.diameters)) if law.diameters[0] != law.diameters[1] \
         else int(np.argmax(law.densities))
-    b_base = float(np.asarray(base(np.asarray(law.diameters[large] / law.diameters[1 - large]),
-                                   np.asarray(law.densities[large]
-                                              / law.densities[1 - large])))[1])
-    if b_base == 0:
-        raise ValueError("the base law's B vanishes at this pair's ratios: it sets no scale "
-                         "for the calibrated B")
+    a_base, b_base = (float(v) for v in base(
+        np.asarray(law.diameters[large] / law.diameters[1 - large]),
+        np.asarray(law.densities[large] / law.densities[1 - large])))
+    scale = max(abs(a_base), abs(b_base))
+    if scale == 0:
+        raise ValueError("the base law's A and B both vanish at this pair's ratios: they set "
+                         "no scale for the calibrated coefficients")
     calls = [0]
+    box = [(np.log(lo), np.log(hi)), (c_lo, c_hi)]
 
-    def pair(x: NDArray) -> FittedPair:
-        b = float(np.exp(x[0])) * b_base
+    def pair(x: NDArray, sign: float) -> FittedPair:
+        b = sign * float(np.exp(x[0])) * scale
         return FittedPair(b * (float(x[1]) - 1.0), b, base.size_range, base.density_range)
 
-    def l1(x: NDArray) -> float:
+    def l1(x: NDArray, sign: float) -> float:
         calls[0] += 1
-        model = model_on_slabs(p, a, densities, pair(x))
-        return compare.distances(model, p, a)["L1_max_core"]
+        model = model_on_slabs(p, a, densities, pair(x, sign))
+        return compare.distances(model, p, a)[measure]
 
-    grid = [(lk, ce) for lk in np.linspace(np.log(lo), np.log(hi), max(int(scan[0]), 3))
-            for ce in np.linspace(c_lo, c_hi, max(int(scan[1]), 3))]
-    values = [l1(np.array(g)) for g in grid]
-    start = np.array(grid[int(np.argmin(values))])
-    result = minimize(l1, start, method="Nelder-Mead",
-                      options={"xatol": PAIR_TOLERANCE, "fatol": PAIR_TOLERANCE})
-    x = result.x if result.fun <= min(values) else start
-    x = np.array([np.clip(x[0], np.log(lo), np.log(hi)), np.clip(x[1], c_lo, c_hi)])
-    fitted = pair(x)
-    at_bound = bool(min(x[0] - np.log(lo), np.log(hi) - x[0]) < 1e-3
+    grid = [(sign, np.array([lk, ce])) for sign in (-1.0, 1.0)
+            for lk in np.linspace(*box[0], max(int(scan[0]), 3))
+            for ce in np.linspace(*box[1], max(int(scan[1]), 3))]
+    values = [l1(x, sign) for sign, x in grid]
+    best = (np.inf, 0.0, grid[0][1])
+    for k in np.argsort(values)[:PAIR_STARTS]:
+        sign, x = grid[k]
+        result = minimize(l1, x, args=(sign,), method="Nelder-Mead", bounds=box,
+                          options={"xatol": PAIR_TOLERANCE, "fatol": PAIR_TOLERANCE})
+        found = ((result.fun, np.clip(result.x, [b[0] for b in box], [b[1] for b in box]))
+                 if result.fun < values[k] else (values[k], x))
+        if found[0] < best[0]:
+            best = (found[0], sign, found[1])
+    _, sign, x = best
+    fitted = pair(x, sign)
+    at_bound = bool(min(x[0] - box[0][0], box[0][1] - x[0]) < 1e-3
                     or min(x[1] - c_lo, c_hi - x[1]) < 1e-3)
-    return PairCalibration(fitted, float(np.exp(x[0])), fitted.no_segregation_concentration,
-                           l1(x), at_bound, calls[0])
+    return PairCalibration(fitted, fitted.B / b_base if b_base else float("nan"),
+                           fitted.no_segregation_concentration, measure, l1(x, sign),
+                           at_bound, calls[0])
 
 
 def compare_species(p: Profiles, diameters: NDArray, densities: NDArray
                     ) -> tuple[dict[str, Any], dict[str, NDArray]]:
-    """The model against the DEM with no fitting and calibrated: (summary entries
-    ``model_no_fitting``, ``model_calibrated`` (:func:`calibrate`) and
-    ``model_calibrated_pair`` (:func:`calibrate_pair`), each the numbers that went in, the
-    coefficients and the distances of :func:`fipy_seg.dem.compare.distances`; the model's
-    concentrations on the DEM's slabs inside the layer for the figure, by name)."""
+    """The model against the DEM with no fitting and calibrated: both fits
+    (:func:`calibrate`, :func:`calibrate_pair`), then :func:`species_models` at them."""
+    a = np.asarray(diameters, float)
+    return species_models(p, a, densities, calibrate(p, a, densities),
+                          calibrate_pair(p, a, densities))
+
+
+def species_models(p: Profiles, diameters: NDArray, densities: NDArray,
+                   calibration: SpeciesCalibration, pair: PairCalibration
+                   ) -> tuple[dict[str, Any], dict[str, NDArray]]:
+    """The model against the DEM with no fitting and at the fits ``calibration`` and
+    ``pair``: (summary entries ``model_no_fitting``, ``model_calibrated`` and
+    ``model_calibrated_pair``, each the numbers that went in, the coefficients and the
+    distances of :func:`fipy_seg.dem.compare.distances`; the model's concentrations on the
+    DEM's slabs inside the layer for the figure, by name). Three model profiles: a record's
+    fits can be checked against its profiles without fitting again."""
     a = np.asarray(diameters, float)
     plain, info = model_profile(p, a, densities)
     plain = compare.on_dem_slabs(plain, p)
-    cal = calibrate(p, a, densities)
+    cal = calibration
     fitted = model_on_slabs(p, a, densities, ScaledCoefficients(Duan2021(), cal.factor))
-    pair = calibrate_pair(p, a, densities)
     both = model_on_slabs(p, a, densities, pair.coefficients)
     entries = {
         "model_no_fitting": {**info, "coefficients": "Duan et al. (2021)", "factor": 1.0,
@@ -375,8 +411,7 @@ def compare_species(p: Profiles, diameters: NDArray, densities: NDArray
                              "factor": cal.factor, "factor_bounds": list(cal.bounds),
                              "factor_at_bound": cal.at_bound, "evaluations": cal.evaluations,
                              **compare.distances(fitted, p, a)},
-        "model_calibrated_pair": {**info, "coefficients": "A and B fitted to the core's L1 "
-                                                          "max",
+        "model_calibrated_pair": {**info, "coefficients": f"A and B fitted to {pair.measure}",
                                   "A": pair.coefficients.A, "B": pair.coefficients.B,
                                   "factor": pair.factor,
                                   "no_segregation_concentration":
@@ -389,3 +424,16 @@ def compare_species(p: Profiles, diameters: NDArray, densities: NDArray
               f"calibrated (k = {cal.factor:.3g} x Duan)": fitted,
               f"A, B calibrated (c_l,eq = {pair.no_segregation_concentration:.3g})": both}
     return entries, models
+
+
+def recorded_fits(entries: dict[str, Any]) -> tuple[SpeciesCalibration, PairCalibration]:
+    """The fits of a record's ``size_and_density`` entries (:func:`species_models`'), for
+    :func:`species_models` again."""
+    k, pair = entries["model_calibrated"], entries["model_calibrated_pair"]
+    base = Duan2021()
+    fitted = FittedPair(pair["A"], pair["B"], base.size_range, base.density_range)
+    return (SpeciesCalibration(k["factor"], k["L1_max"], k["factor_at_bound"],
+                               tuple(k["factor_bounds"]), k["evaluations"]),
+            PairCalibration(fitted, pair["factor"], fitted.no_segregation_concentration,
+                            "L1_max_core", pair["L1_max_core"], pair["at_bound"],
+                            pair["evaluations"]))

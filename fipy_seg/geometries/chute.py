@@ -212,7 +212,9 @@ def _layer_mean(f: Callable[[np.ndarray], Any]) -> float:
     Gauss-Legendre in t over [0, pi] (:data:`REFERENCE_NODES` nodes, f called once on all of
     them). The substitution clusters the nodes at both ends and makes the square-root
     singularity of the Bagnold shear at the surface, sqrt(-zeta) = sin((pi - t)/2), smooth
-    in t, so the rule converges spectrally (2e-16 at 64 nodes on Bagnold)."""
+    in t, so the rule converges spectrally on smooth profiles (1.6e-15 at 64 nodes on
+    Bagnold); a kinked profile of the user's (tabulated, plug flow) gets about 1e-4, which
+    cancels in a steady profile (Gamma and D/D_ref carry the same D_ref)."""
     nodes, weights = np.polynomial.legendre.leggauss(REFERENCE_NODES)
     t = 0.5 * np.pi * (nodes + 1.0)
     zeta = -0.5 * (1.0 + np.cos(t))
