@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, fields
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -215,11 +216,20 @@ def _layer_mean(f: Callable[[np.ndarray], Any]) -> float:
     in t, so the rule converges spectrally on smooth profiles (1.6e-15 at 64 nodes on
     Bagnold); a kinked profile of the user's (tabulated, plug flow) gets about 1e-4, which
     cancels in a steady profile (Gamma and D/D_ref carry the same D_ref)."""
+    zeta, weights = _layer_rule()
+    return float(np.sum(weights * np.asarray(f(zeta), float)))
+
+
+@cache
+def _layer_rule() -> tuple[np.ndarray, np.ndarray]:
+    """The nodes zeta and weights of :func:`_layer_mean` (computed once: numpy finds the
+    Gauss-Legendre nodes as eigenvalues, 10 ms)."""
     nodes, weights = np.polynomial.legendre.leggauss(REFERENCE_NODES)
     t = 0.5 * np.pi * (nodes + 1.0)
-    zeta = -0.5 * (1.0 + np.cos(t))
-    values = np.asarray(f(zeta), float)
-    return float(0.25 * np.pi * np.sum(weights * np.sin(t) * values))
+    zeta, w = -0.5 * (1.0 + np.cos(t)), 0.25 * np.pi * weights * np.sin(t)
+    zeta.setflags(write=False)
+    w.setflags(write=False)
+    return zeta, w
 
 
 @dataclass(frozen=True)
