@@ -122,7 +122,7 @@ def test_the_size_and_density_records_are_reproduced(folder):
     assert calibrate(profiles, a, rho).factor == pytest.approx(factor.factor, rel=1e-9)
     # no neighbour of the two-coefficient fit (B 1 % either way, c_l,eq 0.01 either way)
     # lies lower, by more than Nelder-Mead's tolerance 1e-4
-    A, B = pair.coefficients.A, pair.coefficients.B
+    B = pair.coefficients.B
     c_eq = pair.no_segregation_concentration
     for b, ce in ((1.01 * B, c_eq), (0.99 * B, c_eq), (B, c_eq + 0.01), (B, c_eq - 0.01)):
         probe = model_on_slabs(profiles, a, rho, FittedPair(b * (ce - 1), b, (1.0, 2.0),

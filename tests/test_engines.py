@@ -46,6 +46,31 @@ def test_the_fipy_terms_have_the_numpy_residual(make):
     assert np.abs(numpy - fipy).max() <= 1e-13 * np.abs(numpy).max()
 
 
+@pytest.mark.fipy
+@pytest.mark.parametrize("make, bound", [
+    (lambda: heap.HeapProblem(A, FEED, **FIGURE1_HEAP, nx=24, nz=6), 6),
+    (lambda: cone.ConeProblem(A, FEED, **CONE, nr=24, nz=6), 10)], ids=["heap", "cone"])
+def test_a_fed_layer_stage_converges_in_a_few_newton_sweeps(make, bound):
+    """The face values along the layer are in the implicit system, so each FiPy sweep is a
+    full Newton step: a stage of 1e-3 s from the feed everywhere (graded 46 x 23 heap,
+    57 x 45 cone) converges quadratically, in 3 and 5 sweeps (measured; with the earlier
+    deferred correction 17, and no convergence in 60), to the numpy engine's stage solution
+    (measured 3e-16 and 7e-15 apart)."""
+    p = make()
+    fipy = _fipy_system(p, MarchSettings())
+    numpy = LayerTransient(p, 1e-12)
+    old = np.broadcast_to(np.asarray(FEED)[:, None, None], fipy.mass.shape)
+    sigma = 1e3
+    changes = []
+    change = fipy.problem.max_change
+    fipy.problem.max_change = lambda before: changes.append(change(before)) or changes[-1]
+    c = fipy.stage(sigma, sigma * fipy.mass * old, old, 0.0)
+    assert len(changes) == fipy.sweeps <= bound
+    assert all(b <= a**2 for a, b in zip(changes[:-1], changes[1:]) if a > 1e-7)
+    expected = numpy.stage(sigma, sigma * numpy.mass * old, old, 0.0)
+    assert np.abs(c - expected).max() <= 1e-12
+
+
 LOCAL = dict(diffusion=ShearDiffusion(),
              segregation=TabulatedB([0.26, 0.41, 0.66], [0.091, 0.063, 0.039]))
 """Closures that follow the flow: D and b differ from face to face."""

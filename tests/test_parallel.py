@@ -139,8 +139,9 @@ def test_graded_cone_on_two_ranks_sweeps_as_the_serial_run(tmp_path):
         assert int(p["ranks"]) == 2 and int(s["ranks"]) == 1
         assert p["phi"].shape == s["phi"].shape and p["phi"].shape[1:] != (8, 40)
         assert int(p["steps"]) == int(s["steps"])
-        # GMRES against LU: a stage may take one Newton sweep more or less (measured 518
-        # against 514 sweeps)
+        # GMRES against LU: a stage may take one Newton sweep more or less (measured 100
+        # against 100 sweeps; 518 against 514 while the face values along the layer were a
+        # deferred correction)
         assert abs(int(p["sweeps"]) - int(s["sweeps"])) <= 0.02 * int(s["sweeps"])
         assert float(p["sum_error"]) < 2 * float(s["sum_error"]) + 1e-12
         # sweeps stop at a change of 1e-10 per step: deposits part by up to 6e-8 over 41 steps

@@ -29,14 +29,21 @@ The discretisation is the numpy solvers' own, so both reach the same discrete so
   (coefficient (L_ij - U_ij) d / 2), with the constant part an explicit source: each
   FiPy sweep is one Newton step of the coupled system, solved as one sparse matrix (a
   handful of FiPy terms whatever the number of classes);
-* on the other faces, upwind convection (carried as central convection plus a diffusion
-  |u| d / 2, which is upwinding exactly, so that every term of the system is one of the
-  two vector terms) plus a deferred correction to the positive, sum-preserving linear upwind
-  face values of :func:`fipy_seg.schemes.flowing_layer.outflow_faces` (``along="linear"``),
-  or upwinding alone (``along="upwind"``); no streamwise diffusion.
+* on the faces along the layer (normal to x), the flux u A face_i of the positive,
+  sum-preserving linear upwind face values of
+  :func:`fipy_seg.schemes.flowing_layer.outflow_faces` (``along="linear"``), which depend
+  on the upwind cell and the next cell upstream and, through their normalisation, on every
+  class; the first column's faces, and every face with ``along="upwind"``, take the upwind
+  value. FiPy's face terms couple only the two cells of a face, so the Newton linearisation
+  of these fluxes, d(face) = a d - b sum(dF d) in the upwind and the far cell
+  (:func:`fipy_seg.schemes.flowing_layer.face_derivative`), is one
+  :class:`~fipy_seg.backends.fipy.compat.CellBlockTerm`: the (i, j) blocks of the two
+  cells' rows in the upwind and far cells' columns, the constant part
+  J(c*) - dJ(c*) c* an explicit source. Streamwise diffusion, where asked for, is the
+  diffusion term on these faces.
 
-A stage iterates the sweeps until the largest change of any concentration falls below a
-tolerance (the deferred correction converges with them).
+So each sweep is a full Newton step, and a stage iterates the sweeps until the largest change
+of any concentration falls below a tolerance.
 
 Under MPI (FiPy's PETSc or Trilinos suite, ``mpirun -np N``) FiPy partitions the mesh; every
 cell and face array here is then over the rank's local cells and faces (ghosts included),
@@ -53,11 +60,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fipy_seg.backends.fipy.compat import (
+    CellBlockTerm,
     VectorCentralConvectionTerm,
-    cell_distances,
     face_areas,
     global_overlapping_cells,
     local_owned_cells,
+    residual_vector,
 )
 from fipy_seg.backends.fipy.suite import fp
 from fipy_seg.schemes.flowing_layer import outflow_faces
@@ -185,18 +193,18 @@ class SegregationProblem:
         self._diff = fp.FaceVariable(mesh=mesh, elementshape=(n, n), value=0.0)
         self._explicit = fp.CellVariable(mesh=mesh, elementshape=(n,), value=0.0)
         self._source = np.zeros((n, cells))
-        self._correction = np.zeros((n, cells))
         self._normal_z = np.zeros(self.zf.ids.size)   # mean flow through the z faces
         self._areas = face_areas(mesh)
-        self._distance = cell_distances(mesh)
         self._eye = np.eye(n)
         self._along = AxisFaces.of(mesh, 0) if self._layer else None
-        self._linear = self._layer and along == "linear"
-        if self._linear:
+        if self._layer:
+            # the faces of the linear upwind values (a cell upstream of the upwind one; any
+            # other face along the layer is upwinded) and their extrapolation factors
             w = np.ones(cells) if widths is None else np.asarray(widths, float)
-            far = self._along.far_lower
-            self._g = np.where(far >= 0, w[self._along.lower]
-                               / (w[self._along.lower] + w[np.maximum(far, 0)]), 0.0)
+            up, far = self._along.lower, self._along.far_lower
+            self._extrapolated = np.nonzero(far >= 0)[0] if along == "linear" else far[:0]
+            k = self._extrapolated
+            self._g = w[up[k]] / (w[up[k]] + w[far[k]])
         self.solver = default_solver(mesh) if solver is None else solver
         diagonal = self._eye[:, :, None] * np.ones(cells)
         lhs = (fp.TransientTerm(coeff=fp.CellVariable(mesh=mesh, elementshape=(n, n),
@@ -206,6 +214,10 @@ class SegregationProblem:
         if sink is not None:
             self._sink = fp.CellVariable(mesh=mesh, elementshape=(n, n), value=diagonal * sink)
             lhs = lhs + fp.ImplicitSourceTerm(coeff=self._sink, var=self.var)
+        if self._layer:
+            # a row couples to its cell, the one upstream and the one upstream of that
+            self._flow = CellBlockTerm(self.var, cells_per_row=3)
+            lhs = lhs + self._flow
         self.equation = lhs == (fp.DiffusionTerm(coeff=[self._diff], var=self.var)
                                 + self._explicit)
         if self._layer:
@@ -240,9 +252,6 @@ class SegregationProblem:
         shared weights with it)."""
         velocity = np.asarray(velocity, dtype=float)
         self._normal_z = velocity[-1, self.zf.ids].copy()
-        along = velocity.copy()
-        along[-1, self.zf.ids] = 0.0
-        self._along_velocity = along
         self._velocity = velocity
         if update:
             self.update_coefficients()
@@ -295,9 +304,9 @@ class SegregationProblem:
         """The coupled system linearised about the current concentrations (module
         docstring): per pair of classes (i, j) the face velocity L_ij + U_ij and diffusion
         (L_ij - U_ij) d / 2 of class j in class i's equation on the z faces; on the
-        diagonal D, the mean flow through the z faces and the flow along the layer
-        (upwinded); -J(c*), the inlet source and the deferred correction as explicit
-        sources."""
+        diagonal D and the mean flow through the z faces; the flow along the layer
+        (:meth:`_update_along`); the constant parts of the linearisations and the inlet
+        source as explicit sources."""
         phi = self.values
         n, zf, d = self.n, self.zf, self.zf.distance
         lower, upper = phi[:, zf.lower], phi[:, zf.upper]
@@ -312,18 +321,10 @@ class SegregationProblem:
         diff = np.zeros((n, n, self.mesh.numberOfFaces))
         conv[-1][:, :, zf.ids] = velocity
         diff[:, :, zf.ids] = extra
-        if self._layer:
-            # upwinding along the layer: central convection plus diffusion |u| d / 2
-            along = self._along_velocity
-            normal = np.abs((along * np.asarray(self.mesh.faceNormals)).sum(axis=0))
-            conv[:, idx, idx, :] += along[:, None, :]
-            diff[idx, idx, :] += 0.5 * normal * self._distance
-            diff[idx[:, None], idx[:, None], zf.ids] += self.diffusivity
-            if self.streamwise is not None:
-                # the streamwise part of div(D grad c): D on the faces between columns
-                diff[idx[:, None], idx[:, None], self._along.ids] += self.streamwise
-        else:
-            diff[idx[:, None], idx[:, None], zf.ids] += self.diffusivity
+        diff[idx[:, None], idx[:, None], zf.ids] += self.diffusivity
+        if self._layer and self.streamwise is not None:
+            # the streamwise part of div(D grad c): D on the faces between columns
+            diff[idx[:, None], idx[:, None], self._along.ids] += self.streamwise
         self._conv.setValue(conv)
         self._diff.setValue(diff)
         # J(c) ~ dJ(c*) c + J(c*) - dJ(c*) c*: the constant part through each z face
@@ -335,25 +336,38 @@ class SegregationProblem:
         newton = np.zeros_like(phi)
         np.add.at(newton, (slice(None), zf.lower), carried)
         np.add.at(newton, (slice(None), zf.upper), -carried)
+        if self._layer:
+            self._update_along(phi, newton)
         newton /= np.asarray(self.mesh.cellVolumes)
-        if self._linear:
-            self._update_correction(phi)
-        self._explicit.setValue(newton + self._source + self._correction)
+        self._explicit.setValue(newton + self._source)
 
-    def _update_correction(self, phi: NDArray) -> None:
-        """Deferred correction: (face value - upwind value) times the flux along the layer,
-        as an explicit source per class."""
-        faces = self._along
-        up, far = faces.lower, faces.far_lower
-        has_far = far >= 0
-        face = phi[:, up].copy()
-        face[:, has_far] = outflow_faces(phi[:, up[has_far]], phi[:, far[has_far]],
-                                         self._g[has_far])[0]
-        flux = self._velocity[0, faces.ids] * self._areas[faces.ids] * (face - phi[:, up])
-        correction = np.zeros_like(phi)
-        np.add.at(correction, (slice(None), faces.lower), -flux)
-        np.add.at(correction, (slice(None), faces.upper), flux)
-        self._correction = correction / np.asarray(self.mesh.cellVolumes)
+    def _update_along(self, phi: NDArray, newton: NDArray) -> None:
+        """The flux Q face(c_up, c_far) through each face along the layer (Q = u A) linearised
+        about phi (module docstring): the blocks Q d(face)/d(c_up) and Q d(face)/d(c_far)
+        into the upwind cell's row and, negated, the downwind cell's, columns the upwind and
+        the far cell, and the constant part J(c*) - dJ(c*) c* taken from ``newton`` (the
+        explicit sources per cell, volume-integrated) of the upwind cell and given to the
+        downwind one. Upwinded faces: Q times the identity, no constant part."""
+        faces, k = self._along, self._extrapolated
+        up, far = faces.lower, faces.far_lower[k]
+        q = self._velocity[0, faces.ids] * self._areas[faces.ids]
+        d_up = self._eye[:, :, None] * q
+        # d(face) = a d - b sum(dF d), a = dF / N, b = F / N^2 (face = F / N, N = sum F)
+        face, f, dfc, dfp = outflow_faces(phi[:, up[k]], phi[:, far], self._g)
+        total = f.sum(axis=0)
+        b = f / total**2
+        d_up[:, :, k] = q[k] * (self._eye[:, :, None] * (dfc / total)[:, None]
+                                - b[:, None] * dfc[None])
+        d_far = q[k] * (self._eye[:, :, None] * (dfp / total)[:, None] - b[:, None] * dfp[None])
+        # the constant part: J(c*) to round-off (dJ(c*) c* = 0, the face values being
+        # homogeneous of degree 0 in (c_up, c_far))
+        constant = (q[k] * face - np.einsum("ijf,jf->if", d_up[:, :, k], phi[:, up[k]])
+                    - np.einsum("ijf,jf->if", d_far, phi[:, far]))
+        np.add.at(newton, (slice(None), up[k]), -constant)
+        np.add.at(newton, (slice(None), faces.upper[k]), constant)
+        self._flow.set(np.concatenate([d_up, -d_up, d_far, -d_far], axis=-1),
+                       np.concatenate([up, faces.upper, up[k], faces.upper[k]]),
+                       np.concatenate([up, up, far, far]))
 
     def residual(self) -> NDArray:
         """The steady residual R(c) of the current concentrations over all cells (n, global
@@ -364,8 +378,7 @@ class SegregationProblem:
         self.update_coefficients()
         self.var.updateOld()
         with np.errstate(invalid="ignore", divide="ignore"):
-            vector = np.asarray(self.equation.justResidualVector(var=self.var, dt=1.0,
-                                                                 solver=self.solver))
+            vector = residual_vector(self.equation, self.var, 1.0, self.solver)
         # the vector is PETSc's local form: the owned cells' entries first, class by class
         # (in serial every cell), then the ghosts'
         owned = local_owned_cells(self.mesh)
