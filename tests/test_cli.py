@@ -156,3 +156,15 @@ def test_export_writes_every_view_of_a_layer_result(tmp_path):
     assert written == {"cone.vtu", "cone_layer_x10.vtu", "cone_bed.vtu", "cone_lab.vtu",
                        "cone_bed3d.vtu", "cone_layer3d.vtu", "cone_lab_series.pvd",
                        "cone_lab_series_NNNN.vtu"}
+
+
+def test_the_parallel_python_is_looked_for_in_the_checkout():
+    """mpi_python's last candidate is the checkout's .venv-mpi (scripts/setup-mpi.sh): it
+    looked inside fipy_seg/ once the module had moved into fipy_seg/apps/, so the scaling
+    command found no parallel Python unless FIPY_SEG_MPI_PYTHON named one."""
+    from pathlib import Path
+
+    from fipy_seg.apps.mpirun import checkout_venv_python
+
+    root = Path(__file__).resolve().parents[1]
+    assert checkout_venv_python() == root / ".venv-mpi" / "bin" / "python"

@@ -31,6 +31,12 @@ def _has_stack(python: str) -> bool:
         return False
 
 
+def checkout_venv_python() -> Path:
+    """``.venv-mpi/bin/python`` of the checkout this package runs from (an editable
+    install: fipy_seg/apps/ is two folders below the checkout)."""
+    return Path(__file__).resolve().parents[2] / DEFAULT_VENV / "bin" / "python"
+
+
 def mpi_python(python: str | os.PathLike | None = None) -> str:
     """The Python to run under mpirun: ``python`` if given, else ``$FIPY_SEG_MPI_PYTHON``,
     else this interpreter, else ``.venv-mpi/bin/python`` of the checkout; the first that
@@ -38,10 +44,8 @@ def mpi_python(python: str | os.PathLike | None = None) -> str:
     if python is not None:
         candidates = [str(python)]
     else:
-        checkout = Path(__file__).resolve().parent.parent
         candidates = [c for c in (os.environ.get(MPI_PYTHON_ENV), sys.executable,
-                                  str(checkout / DEFAULT_VENV / "bin" / "python"))
-                      if c and Path(c).exists()]
+                                  str(checkout_venv_python())) if c and Path(c).exists()]
     for candidate in candidates:
         if _has_stack(candidate):
             return candidate
