@@ -335,12 +335,9 @@ def calibrate_pair(p: Profiles, diameters: NDArray, densities: NDArray,
                          f"{no_segregation!r}")
     a = np.asarray(diameters, float)
     mix, _ = _species(p, a, densities)
+    # the pair's ratios, large over small, as the law orders them
     law = SizeDensityLaw.from_mixture(mix, base)
-    large = int(np.argmax(law.diameters)) if law.diameters[0] != law.diameters[1] \
-        else int(np.argmax(law.densities))
-    a_base, b_base = (float(v) for v in base(
-        np.asarray(law.diameters[large] / law.diameters[1 - large]),
-        np.asarray(law.densities[large] / law.densities[1 - large])))
+    a_base, b_base = (float(v) for v in base(law.size_ratios[0, 1], law.density_ratios[0, 1]))
     scale = max(abs(a_base), abs(b_base))
     if scale == 0:
         raise ValueError("the base law's A and B both vanish at this pair's ratios: they set "

@@ -240,6 +240,15 @@ def face_derivative(f: NDArray, df: NDArray, d: NDArray) -> NDArray:
     return df * d / total - f * (df * d).sum(axis=0) / total**2
 
 
+def face_jacobian(f: NDArray, df: NDArray) -> NDArray:
+    """The matrix of :func:`face_derivative`, d face_k / d c_m = delta_km df_k / N - F_k
+    df_m / N^2, shape (n, n) + the faces' shape, for F and dF (n, ...) of
+    :func:`outflow_faces`."""
+    total = f.sum(axis=0)
+    eye = np.eye(f.shape[0]).reshape((f.shape[0],) * 2 + (1,) * (f.ndim - 1))
+    return eye * (df / total)[:, None] - (f / total**2)[:, None] * df[None]
+
+
 @dataclass
 class _Products:
     """What a residual of some columns computes at cells c and the Newton step from the

@@ -68,7 +68,7 @@ from fipy_seg.backends.fipy.compat import (
     residual_vector,
 )
 from fipy_seg.backends.fipy.suite import fp
-from fipy_seg.schemes.flowing_layer import outflow_faces
+from fipy_seg.schemes.flowing_layer import face_jacobian, outflow_faces
 from fipy_seg.schemes.pairflux import pair_flux, s_bound, shared_weight
 
 ALONG_SCHEMES = ("linear", "upwind")
@@ -352,13 +352,9 @@ class SegregationProblem:
         up, far = faces.lower, faces.far_lower[k]
         q = self._velocity[0, faces.ids] * self._areas[faces.ids]
         d_up = self._eye[:, :, None] * q
-        # d(face) = a d - b sum(dF d), a = dF / N, b = F / N^2 (face = F / N, N = sum F)
         face, f, dfc, dfp = outflow_faces(phi[:, up[k]], phi[:, far], self._g)
-        total = f.sum(axis=0)
-        b = f / total**2
-        d_up[:, :, k] = q[k] * (self._eye[:, :, None] * (dfc / total)[:, None]
-                                - b[:, None] * dfc[None])
-        d_far = q[k] * (self._eye[:, :, None] * (dfp / total)[:, None] - b[:, None] * dfp[None])
+        d_up[:, :, k] = q[k] * face_jacobian(f, dfc)
+        d_far = q[k] * face_jacobian(f, dfp)
         # the constant part: J(c*) to round-off (dJ(c*) c* = 0, the face values being
         # homogeneous of degree 0 in (c_up, c_far))
         constant = (q[k] * face - np.einsum("ijf,jf->if", d_up[:, :, k], phi[:, up[k]])
