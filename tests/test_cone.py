@@ -220,15 +220,16 @@ FEED = [0.2, 0.3, 0.5]
 
 def test_the_paper_closures_give_the_numbers_of_the_release_before_them():
     """The README's cone on 24 x 6 cells (graded: 57 x 45) against the release before the
-    closures (recorded to 17 digits; measured 0 apart); a uniform B(I) = 0.26 (a factor on
-    each face's shear rate instead of S's prefactor) is ConstantB to the round-off this
-    graded grid amplifies: measured 3.3e-12, where B one ulp above 0.26 moves the field by
-    6.7e-12 (the reference for the tolerance)."""
+    closures (recorded to 17 digits; measured 0 apart until the pair flux's face values were
+    compiled, 2.2e-12 since: the same sums in another order); a uniform B(I) = 0.26 (a
+    factor on each face's shear rate instead of S's prefactor) is ConstantB to the round-off
+    this graded grid amplifies: measured 6.9e-12, where B one ulp above 0.26 moves the field
+    by 6.7e-12 (the reference for both tolerances)."""
     before = [[0.20677629335584624, 0.39130271991147775, 4.7286209992824875e-07],
               [0.3034774088196221, 0.3501533057739119, 0.0014466152388418914],
               [0.4897462978288238, 0.25854397431455856, 0.9985529118990578]]
     r = cone.solve_steady(A, FEED, **GEOM, nr=24, nz=6)
-    np.testing.assert_allclose(r.phi[:, 0, [0, 20, -1]], before, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.phi[:, 0, [0, 20, -1]], before, rtol=0, atol=1e-11)
     flat = cone.solve_steady(A, FEED, **GEOM, nr=24, nz=6,
                              segregation=TabulatedB([1e-4, 100.0], [0.26, 0.26]))
     np.testing.assert_allclose(flat.phi, r.phi, rtol=0, atol=2e-11)

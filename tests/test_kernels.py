@@ -13,7 +13,7 @@ from fipy_seg.geometries.heap import HeapProblem
 from fipy_seg.linalg.newton import ConvergenceError, newton
 from fipy_seg.linalg.tridiagonal import Tridiagonals
 from fipy_seg.schemes.flowing_layer import MarchReport, _KrylovColumns
-from fipy_seg.schemes.pairflux import CUMSUM_LOOP_FROM, class_cumsum
+
 
 D5 = np.linspace(1e-3, 3e-3, 5)
 F5 = np.array([0.1, 0.3, 0.2, 0.25, 0.15])
@@ -28,10 +28,12 @@ def _systems(shape, seed, dominant):
 
 @pytest.mark.parametrize("dominant", [True, False])
 def test_stacked_tridiagonals_equal_one_solve_per_system(dominant):
-    """One dgttrf of all systems stacked, solved at once and group by group, against
-    scipy's banded solve of each system alone (independent; the same LAPACK elimination):
-    measured 0 of max |x|, diagonally dominant and with 85 rows interchanged by the
-    pivoting (which never crosses from one system into the next)."""
+    """One dgttrf of all systems stacked, solved at once (dgttrs) and as a chain without
+    coupling (the compiled loop), against scipy's banded solve of each system alone
+    (independent; the same LAPACK elimination): measured 0 (at once) and 8.5e-17, 4.0e-17 of
+    max |x| (the chain multiplies by the diagonal's reciprocal), diagonally dominant and with
+    85 rows interchanged by the pivoting (which never crosses from one system into the
+    next)."""
     shape = (4, 9, 6)                                     # (classes, cells, columns)
     lower, main, upper = _systems(shape, 7, dominant)
     b = np.random.default_rng(8).normal(size=shape)
@@ -44,18 +46,32 @@ def test_stacked_tridiagonals_equal_one_solve_per_system(dominant):
     t = Tridiagonals(lower, main, upper)
     scale = np.abs(expect).max()
     np.testing.assert_allclose(t.solve(b), expect, rtol=0, atol=1e-15 * scale)
+    chain = t.solve_chain(*np.zeros((2,) + shape), np.moveaxis(b, -1, 0))
+    np.testing.assert_allclose(np.moveaxis(chain, 0, -1), expect, rtol=0, atol=1e-15 * scale)
+
+
+@pytest.mark.parametrize("dominant", [True, False])
+def test_chain_of_tridiagonals_is_the_block_forward_substitution(dominant):
+    """The compiled chain (each group's right-hand side plus element-wise products with the
+    two groups solved before it, then LAPACK's factors applied) against the same recurrence
+    with scipy's banded solve of each system alone (independent of the compiled loop):
+    measured 1.9e-16 (dominant) and 6.2e-16 (pivoting) of max |x|."""
+    shape = (4, 9, 6)
+    lower, main, upper = _systems(shape, 7, dominant)
+    rng = np.random.default_rng(9)
+    b, first, second = rng.normal(size=(3,) + shape)
+    expect = np.zeros(shape)
     for m in range(shape[2]):
-        np.testing.assert_allclose(t.solve_group(m, b[..., m].copy(), overwrite=True),
-                                   expect[..., m], rtol=0, atol=1e-15 * scale)
-
-
-def test_class_cumsum_is_numpys_cumsum_to_the_bit():
-    """The class-by-class loop (long face axes) and np.cumsum (short ones) are the same
-    sums in the same order: equal to the bit (measured 0)."""
-    rng = np.random.default_rng(1)
-    for faces in (CUMSUM_LOOP_FROM - 1, 3 * CUMSUM_LOOP_FROM):
-        x = rng.normal(size=(4, 7, faces))
-        assert np.array_equal(class_cumsum(x), np.cumsum(x, axis=1))
+        r = b[..., m] + (first[..., m] * expect[..., m - 1] if m else 0.0)
+        r = r + (second[..., m] * expect[..., m - 2] if m > 1 else 0.0)
+        for k in range(shape[0]):
+            band = np.zeros((3, shape[1]))
+            band[0, 1:], band[1], band[2, :-1] = upper[k, :, m], main[k, :, m], lower[k, :, m]
+            expect[k, :, m] = solve_banded((1, 1), band, r[k])
+    got = np.moveaxis(Tridiagonals(lower, main, upper).solve_chain(
+        *(np.moveaxis(a, -1, 0) for a in (first, second, b))), 0, -1)
+    err = np.abs(got - expect).max() / np.abs(expect).max()
+    assert err < 5e-15
 
 
 def _scheme(method="krylov", B=0.26, nx=24, nz=8):

@@ -58,7 +58,7 @@ Newton converges only when every cell's residual, relative to the fluxes through
 below ``rtol``; otherwise :class:`~fipy_seg.linalg.newton.ConvergenceError` says where and by
 how much.
 
-Plain numpy/scipy: this module never imports FiPy.
+Plain numpy/scipy, with numba for the Krylov path's loops: this module never imports FiPy.
 """
 
 from __future__ import annotations
@@ -67,6 +67,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
@@ -323,7 +324,6 @@ class _KrylovColumns:
         self.g = scheme.g[cols]
         self.own = self.qout * self.rank1 * (1.0 + self.g)
         self._coupling: list[NDArray] | None = None
-        self._work: list[NDArray] = []
 
     def solve(self, b: NDArray, rtol: float) -> tuple[NDArray, int]:
         """x (shaped like c) with |J x - b| <= rtol |b| by GMRES, and GMRES's iterations.
@@ -343,32 +343,10 @@ class _KrylovColumns:
     def matvec(self, x: NDArray) -> NDArray:
         """J x for x flat in the order of c."""
         d = x.reshape(self.shape)
-        if not self._work:
-            # products write into these (fresh arrays of a whole layer cost more to
-            # allocate than to fill)
-            self._work.extend(np.empty(self.shape) for _ in range(2))
-        dface, tmp = self._work
-        # d(face) = a_c d - rank1 sum(dfc d) [+ a_p d_up - rank1 sum(dfp d_up)]
-        np.multiply(self.a_c, d, out=dface)
-        dface -= np.multiply(self.rank1, np.multiply(self.dfc, d, out=tmp).sum(axis=0), out=tmp)
-        if self.coupled:                        # the first column's a_p and dfp are 0
-            up, t = d[..., :-1], tmp[..., 1:]
-            dface[..., 1:] += np.multiply(self.a_p[..., 1:], up, out=t)
-            upstream = np.multiply(self.dfp[..., 1:], up, out=t).sum(axis=0)
-            dface[..., 1:] -= np.multiply(self.rank1[..., 1:], upstream, out=t)
-        out = self.qout * dface
-        if self.coupled:
-            out[..., 1:] -= np.multiply(self.qin[:, 1:], dface[..., :-1], out=tmp[..., 1:])
-        out[:, 0] += self.base * d[:, 0]
-        lo, up = d[:, :-1], d[:, 1:]
-        gz = self.flux_jvp(lo, up)
-        gz *= self.area
-        t = tmp[:, :-1]
-        gz += np.multiply(self.lin_lower, lo, out=t)
-        gz += np.multiply(self.lin_upper, up, out=t)
-        out[:, :-1] += gz
-        out[:, 1:] -= gz
-        out += np.multiply(self.shift, d, out=tmp)
+        out = np.empty(self.shape)
+        _layer_product(d, self.flux_jvp(d[:, :-1], d[:, 1:]), self.a_c, self.rank1, self.dfc,
+                       self.a_p, self.dfp, self.qout, self.qin, self.base, self.area,
+                       self.lin_lower, self.lin_upper, self.shift, self.coupled, out)
         return out.ravel()
 
     def precondition(self, x: NDArray) -> NDArray:
@@ -379,10 +357,9 @@ class _KrylovColumns:
             return self.classes.solve(b + self.own * s).ravel()
         # every face's normalisation term, -rank1 sum(dF), with sum(dF) = (1 + g) s - g s_up
         # where no class is repaired; moved to the right-hand side of each column it enters
-        normalisation = self.rank1 * ((1.0 + self.g) * s - self.g * LayerScheme.upstream(s))
-        rhs = b + self.qout * normalisation
-        rhs[..., 1:] -= self.qin[:, 1:] * normalisation[..., :-1]
-        return np.moveaxis(self._forward(np.moveaxis(rhs, -1, 0)), 0, -1).ravel()
+        rhs = np.empty((self.shape[-1],) + self.shape[:-1])
+        _normalised_rhs(b, s, self.rank1, self.g, self.qout, self.qin, rhs)
+        return np.moveaxis(self._forward(rhs), 0, -1).ravel()
 
     def _forward(self, rhs: NDArray) -> NDArray:
         """Block forward substitution along the layer, column-major arrays (m, n, nz):
@@ -397,17 +374,67 @@ class _KrylovColumns:
             second[..., 1:] = self.qin[:, 1:] * self.a_p[..., :-1]
             self._coupling = [np.ascontiguousarray(np.moveaxis(-first, -1, 0)),
                               np.ascontiguousarray(np.moveaxis(second, -1, 0))]
-        first, second = self._coupling
-        out = np.ascontiguousarray(rhs)       # each column's right-hand side, then solution
-        tmp = np.empty(out.shape[1:])
-        for i in range(out.shape[0]):
-            b = out[i]
-            if i:
-                b += np.multiply(first[i], out[i - 1], out=tmp)
-            if i > 1:
-                b += np.multiply(second[i], out[i - 2], out=tmp)
-            out[i] = self.classes.solve_group(i, b, overwrite=True)
-        return out
+        return self.classes.solve_chain(*self._coupling, rhs)
+
+
+@njit(cache=True)
+def _normalised_rhs(b, s, rank1, g, qout, qin, out):
+    """The forward substitution's right-hand side, column-major (m, n, nz), from b (n, nz,
+    m): b + qout N - qin N_up with the normalisation N = rank1 ((1 + g) s - g s_up) of
+    each outflow face (N_up that of the column upstream; the first column has none)."""
+    n, nz, m = b.shape
+    for k in range(n):
+        for j in range(nz):
+            before = 0.0
+            for i in range(m):
+                up = s[j, i - 1] if i > 0 else s[j, i]
+                face = rank1[k, j, i] * ((1.0 + g[i]) * s[j, i] - g[i] * up)
+                value = b[k, j, i] + qout[j, i] * face
+                if i > 0:
+                    value -= qin[j, i] * before
+                out[i, k, j] = value
+                before = face
+
+
+@njit(cache=True)
+def _layer_product(d, flux_jvp, a_c, rank1, dfc, a_p, dfp, qout, qin, base, area, lin_lower,
+                   lin_upper, shift, coupled, out):
+    """:meth:`_KrylovColumns.matvec` given the percolation flux's product ``flux_jvp``
+    (n, nz - 1, m), into ``out`` (n, nz, m): the change of each outflow face value,
+
+        d(face) = a_c d - rank1 sum_k(dfc d) [+ a_p d_up - rank1 sum_k(dfp d_up)],
+
+    carried out of its column and [into the next], the base's outflow, the flux across
+    the layer (percolation plus the linear part) and the shift sigma V d: one pass each,
+    where numpy took two dozen whole-layer arrays."""
+    n, nz, m = d.shape
+    own, upstream = np.zeros((nz, m)), np.zeros((nz, m))
+    for k in range(n):
+        for j in range(nz):
+            for i in range(m):
+                own[j, i] += dfc[k, j, i] * d[k, j, i]
+                if coupled and i > 0:
+                    upstream[j, i] += dfp[k, j, i] * d[k, j, i - 1]
+    for k in range(n):
+        for j in range(nz):
+            before = 0.0                                  # d(face) of column i - 1
+            for i in range(m):
+                face = a_c[k, j, i] * d[k, j, i] - rank1[k, j, i] * own[j, i]
+                if coupled and i > 0:
+                    face += a_p[k, j, i] * d[k, j, i - 1] - rank1[k, j, i] * upstream[j, i]
+                value = qout[j, i] * face + shift[j, i] * d[k, j, i]
+                if coupled and i > 0:
+                    value -= qin[j, i] * before
+                if j == 0:
+                    value += base[i] * d[k, 0, i]
+                out[k, j, i] = value
+                before = face
+        for j in range(nz - 1):
+            for i in range(m):
+                g = (area[i] * flux_jvp[k, j, i] + lin_lower[j, i] * d[k, j, i]
+                     + lin_upper[j, i] * d[k, j + 1, i])
+                out[k, j, i] += g
+                out[k, j + 1, i] -= g
 
 
 @dataclass

@@ -22,7 +22,7 @@ Algebraically J_i = phi_i,L A_L,i + phi_i,U A_U,i with coefficients that depend 
 classes only, so each class's equation is linear in its own concentration given the others:
 the form a FiPy convection and diffusion term can carry (see :mod:`fipy_seg.backends.fipy.terms`).
 
-Plain numpy: this module never imports FiPy.
+Plain numpy, with numba for the log-ratio flux's product: this module never imports FiPy.
 """
 
 from __future__ import annotations
@@ -31,26 +31,8 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
-
-
-CUMSUM_LOOP_FROM = 128
-"""Faces per class from which :func:`class_cumsum` adds class by class instead of calling
-``np.cumsum``: along a leading axis ``np.cumsum`` runs one short strided sum per face (4-20x
-slower than n whole-array additions on a layer of 9000 faces; on a column's 40 faces the one
-call is 3-8x faster than the loop)."""
-
-
-def class_cumsum(x: NDArray, out: NDArray | None = None) -> NDArray:
-    """Cumulative sums along axis 1 (the classes of an array (m, n, faces...)), each class
-    added to the sum of those before it in order: the same numbers as ``np.cumsum``."""
-    if x[0, 0].size < CUMSUM_LOOP_FROM:
-        return np.cumsum(x, axis=1, out=out)
-    out = np.empty_like(x) if out is None else out
-    out[:, 0] = x[:, 0]
-    for k in range(1, x.shape[1]):
-        np.add(out[:, k - 1], x[:, k], out=out[:, k])
-    return out
 
 
 def fitted_weight(peclet: NDArray) -> NDArray:
@@ -538,64 +520,29 @@ class SharedWeightLogFlux:
                                       * np.abs(np.log(a[:, None] / a[None, :]))))
         self.w = (shared_weight(s_max, self.shear, spacing, diffusivity) if weight is None
                   else np.asarray(weight, float))
-        self.w1 = 1 - self.w
         self.sorted = bool(np.all(self.order == np.arange(a.size)))
 
-    def _triangles(self, x: NDArray, y: NDArray, work: NDArray | None = None
-                   ) -> tuple[NDArray, NDArray]:
-        """((S_< x)_i, (S_> y)_i) over sorted classes, x and y shape (n, F): sums over
-        j < i and j > i, from one cumulative sum. ``work`` (2, 4, n, F), if given, holds the
-        sums and the results (views of it, valid until its next use): on a whole layer the
-        allocation of fresh arrays costs more than the arithmetic."""
-        if work is None:
-            work = np.empty((2, 4) + x.shape)
-        both, sums = work
-        np.multiply(self.a, x, out=both[0])
-        np.multiply(self.ell, both[0], out=both[1])
-        both[2] = y
-        np.multiply(self.ell, y, out=both[3])
-        class_cumsum(both, out=sums)
-        np.subtract(sums[:2], both[:2], out=both[:2])            # exclusive prefix sums
-        np.subtract(sums[2:, -1:], sums[2:], out=both[2:])       # exclusive suffix sums
-        low, high = both[0], both[2]
-        low *= self.ell
-        low -= both[1]
-        low *= self.B
-        high *= self.ell
-        high -= both[3]
-        high *= self.B * self.a
-        return low, high
-
-    def _pq(self, lower: NDArray, upper: NDArray, work: NDArray | None = None
-            ) -> tuple[NDArray, NDArray]:
-        """(p, q) (class docstring); ``work`` (3, n, F), if given, holds them (views)."""
-        if work is None:
-            work = np.empty((3,) + lower.shape)
-        p, q, tmp = work
-        np.multiply(self.w, lower, out=p)
-        p += np.multiply(self.w1, upper, out=tmp)
-        np.multiply(self.w1, lower, out=q)
-        q += np.multiply(self.w, upper, out=tmp)
-        return p, q
-
-    def _face_products(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, ...]:
-        """(p, q, S_< q, S_> p, A_L, A_U) over the sorted classes."""
+    def _faces(self, lower: NDArray, upper: NDArray) -> NDArray:
+        """(gammadot p, gammadot q, gammadot S_< q, gammadot S_> p, A_L, A_U) over the sorted
+        classes, one array (6, n, F) with the face axes flat (:func:`_log_flux_faces`)."""
         if not self.sorted:
             lower, upper = lower[self.order], upper[self.order]
-        p, q = self._pq(lower, upper)
-        sp_q, sp_p = self._triangles(q, p)
-        w, w1 = self.w, self.w1
-        a_lower = self.shear * (w * sp_q + w1 * sp_p)
-        a_upper = self.shear * (w1 * sp_q + w * sp_p)
-        return p, q, sp_q, sp_p, a_lower, a_upper
+        n, faces = lower.shape[0], lower[0].shape
+        out = np.empty((6, n, int(np.prod(faces))))
+        flat = [np.ascontiguousarray(np.broadcast_to(x, faces)).reshape(-1)
+                for x in (self.w, self.shear)]
+        _log_flux_faces(self.a.reshape(-1), self.ell.reshape(-1), self.B, *flat,
+                        np.reshape(lower, (n, -1)), np.reshape(upper, (n, -1)), out)
+        return out
 
-    def _unsorted(self, x: NDArray) -> NDArray:
+    def _unsorted(self, x: NDArray, faces: tuple[int, ...]) -> NDArray:
+        x = x.reshape((x.shape[0],) + faces)
         return x if self.sorted else x[self.inverse]
 
     def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
         """(A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i (input order)."""
-        a_lower, a_upper = self._face_products(lower, upper)[4:]
-        return self._unsorted(a_lower), self._unsorted(a_upper)
+        out, faces = self._faces(lower, upper), lower[0].shape
+        return self._unsorted(out[4], faces), self._unsorted(out[5], faces)
 
     def flux(self, lower: NDArray, upper: NDArray) -> NDArray:
         a_lower, a_upper = self.coefficients(lower, upper)
@@ -612,32 +559,92 @@ class SharedWeightLogFlux:
         (the products that do not depend on the direction computed once), and the
         coefficients (A_L, A_U) of :meth:`coefficients`, which share those products."""
         o, sorted_ = self.order, self.sorted
-        p, q, sp_q, sp_p, a_lower, a_upper = self._face_products(lower, upper)
-        sp_q, sp_p = self.shear * sp_q, self.shear * sp_p
-        shear_p, shear_q = self.shear * p, self.shear * q
-
-        work: list[NDArray] = []        # made on the first product, used by every one
+        out, faces = self._faces(lower, upper), lower[0].shape
+        n = out.shape[1]
+        w = np.ascontiguousarray(np.broadcast_to(self.w, faces)).reshape(-1)
+        a, ell = self.a.reshape(-1), self.ell.reshape(-1)
 
         def jvp(d_lower: NDArray, d_upper: NDArray) -> NDArray:
             if not sorted_:
                 d_lower, d_upper = d_lower[o], d_upper[o]
-            if not work:
-                work.extend([np.empty((3,) + p.shape), np.empty((2, 4) + p.shape)])
-            dp, dq = self._pq(d_lower, d_upper, work[0])
-            low, high = self._triangles(dq, dp, work[1])
-            out = dp * sp_q
-            out += np.multiply(shear_p, low, out=low)
-            out += np.multiply(dq, sp_p, out=dq)
-            out += np.multiply(shear_q, high, out=high)
-            return self._unsorted(out)
-        return jvp, self._unsorted(a_lower), self._unsorted(a_upper)
+            dj = np.empty((n, out.shape[2]))
+            _log_flux_jvp(a, ell, self.B, w, np.reshape(d_lower, (n, -1)),
+                          np.reshape(d_upper, (n, -1)), out, dj)
+            return self._unsorted(dj, faces)
+        return jvp, self._unsorted(out[4], faces), self._unsorted(out[5], faces)
 
     def take(self, index) -> "SharedWeightLogFlux":
         """The flux on a subset of the faces: ``index`` applies to the face axes."""
         out = object.__new__(SharedWeightLogFlux)
         out.__dict__.update(self.__dict__)
-        out.shear, out.w, out.w1 = self.shear[index], self.w[index], self.w1[index]
+        out.shear, out.w = self.shear[index], self.w[index]
         trailing = (1,) * out.shear.ndim
         out.a = self.a.reshape((-1,) + trailing)
         out.ell = self.ell.reshape((-1,) + trailing)
         return out
+
+
+@njit(cache=True)
+def _blend(w, lower, upper):
+    """The face weights' two blends of a face's lower and upper values, (p, q) =
+    (w lower + (1 - w) upper, (1 - w) lower + w upper)."""
+    return w * lower + (1.0 - w) * upper, (1.0 - w) * lower + w * upper
+
+
+@njit(cache=True)
+def _log_flux_faces(a, ell, B, w, shear, lower, upper, out):
+    """:meth:`SharedWeightLogFlux._faces` over sorted classes, arrays (n, F): with
+    p = w c_L + (1 - w) c_U and q = (1 - w) c_L + w c_U, into ``out`` (6, n, F)
+
+        gammadot p, gammadot q, gammadot (S_< q), gammadot (S_> p),
+        A_L = w gammadot (S_< q) + (1 - w) gammadot (S_> p),
+        A_U = (1 - w) gammadot (S_< q) + w gammadot (S_> p),
+
+    the triangles' prefix and suffix sums (class docstring) carried class by class: one
+    pass up the classes, one down."""
+    n, faces = lower.shape
+    up, up_log = np.zeros(faces), np.zeros(faces)         # sum_{j<i} a_j q_j, and ln a_j
+    for i in range(n):
+        for f in range(faces):
+            p, q = _blend(w[f], lower[i, f], upper[i, f])
+            out[0, i, f] = shear[f] * p
+            out[1, i, f] = shear[f] * q
+            out[2, i, f] = shear[f] * B * (ell[i] * up[f] - up_log[f])
+            up[f] += a[i] * q
+            up_log[f] += ell[i] * a[i] * q
+    down, down_log = np.zeros(faces), np.zeros(faces)     # sum_{j>i} p_j, and ln a_j p_j
+    for i in range(n - 1, -1, -1):
+        for f in range(faces):
+            p = _blend(w[f], lower[i, f], upper[i, f])[0]
+            sp = shear[f] * B * a[i] * (ell[i] * down[f] - down_log[f])
+            out[3, i, f] = sp
+            out[4, i, f] = w[f] * out[2, i, f] + (1.0 - w[f]) * sp
+            out[5, i, f] = (1.0 - w[f]) * out[2, i, f] + w[f] * sp
+            down[f] += p
+            down_log[f] += ell[i] * p
+
+
+@njit(cache=True)
+def _log_flux_jvp(a, ell, B, w, d_lower, d_upper, faces, out):
+    """:meth:`SharedWeightLogFlux.linearize`'s product over sorted classes, arrays (n, F),
+    at the products ``faces`` of :func:`_log_flux_faces`: with dp = w dL + (1 - w) dU,
+    dq = (1 - w) dL + w dU,
+
+        dJ_i = dp_i gammadot (S_< q)_i + gammadot p_i (S_< dq)_i
+               + dq_i gammadot (S_> p)_i + gammadot q_i (S_> dp)_i."""
+    n, count = d_lower.shape
+    up, up_log = np.zeros(count), np.zeros(count)         # sum_{j<i} a_j dq_j, and ln a_j
+    for i in range(n):
+        for f in range(count):
+            dp, dq = _blend(w[f], d_lower[i, f], d_upper[i, f])
+            low = B * (ell[i] * up[f] - up_log[f])
+            out[i, f] = dp * faces[2, i, f] + faces[0, i, f] * low + dq * faces[3, i, f]
+            up[f] += a[i] * dq
+            up_log[f] += ell[i] * a[i] * dq
+    down, down_log = np.zeros(count), np.zeros(count)     # sum_{j>i} dp_j, and ln a_j dp_j
+    for i in range(n - 1, -1, -1):
+        for f in range(count):
+            dp = _blend(w[f], d_lower[i, f], d_upper[i, f])[0]
+            out[i, f] += faces[1, i, f] * (B * a[i] * (ell[i] * down[f] - down_log[f]))
+            down[f] += dp
+            down_log[f] += ell[i] * dp
