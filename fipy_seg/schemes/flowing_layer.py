@@ -215,23 +215,45 @@ def outflow_faces(c: NDArray, previous: NDArray, g: float | NDArray
     F_k = c_k + g (c_k - p_k) where that is at least c_k / 2, else c_k^2 / (4 g (p_k - c_k))
     (equal value and slope at the switch, positive); face_k = F_k / sum_m F_m. Returns
     (face, F, dF/dc, dF/dp); the derivatives of the face values follow by the quotient rule
-    (:func:`face_derivative`).
+    (:func:`face_derivative`). One compiled pass (:func:`_outflow_faces`): in numpy the
+    repaired faces' branches cost a dozen whole-layer arrays.
     """
-    deficit = g * (previous - c)
-    repair = deficit > 0.5 * c
-    if not repair.any():
-        # the linear extrapolation everywhere (resolved fields): 1 + g and -g its derivatives
-        f = c - deficit
-        df_dc, df_dp = np.empty((2,) + c.shape)
-        df_dc[...] = 1.0 + g
-        df_dp[...] = -g
-        return f / f.sum(axis=0), f, df_dc, df_dp
-    # x = c / deficit lies in [0, 2) where repaired: written in x, nothing under- or overflows
-    x = np.where(repair, c / np.where(repair, deficit, 1.0), 0.0)
-    f = np.where(repair, 0.25 * c * x, c - deficit)
-    df_dc = np.where(repair, 0.25 * x * (2.0 + g * x), 1.0 + g)
-    df_dp = np.where(repair, -0.25 * g * x * x, -g)
-    return f / f.sum(axis=0), f, df_dc, df_dp
+    c = np.asarray(c, dtype=float)
+    n = c.shape[0]
+    cells = c.reshape(n, -1)
+    factor = np.asarray(g, dtype=float)
+    if factor.size != cells.shape[1]:
+        factor = np.broadcast_to(factor, c.shape[1:])
+    out = np.empty((4,) + c.shape)
+    _outflow_faces(cells, np.asarray(previous, dtype=float).reshape(n, -1),
+                   factor.reshape(-1), out.reshape(4, n, -1))
+    return out[0], out[1], out[2], out[3]
+
+
+@njit(cache=True, error_model="numpy")
+def _outflow_faces(c, previous, g, out):
+    """:func:`outflow_faces` on arrays (n, F) and g (F,), into ``out`` (4, n, F): face, F,
+    dF/dc, dF/dp. Where the deficit g (p - c) exceeds c / 2 the repair is written in
+    x = c / deficit, in [0, 2), so nothing under- or overflows; the classes are summed in
+    order, as numpy sums an array's leading axis."""
+    n, faces = c.shape
+    total = np.zeros(faces)
+    for k in range(n):
+        for f in range(faces):
+            deficit = g[f] * (previous[k, f] - c[k, f])
+            if deficit > 0.5 * c[k, f]:
+                x = c[k, f] / deficit
+                out[1, k, f] = 0.25 * c[k, f] * x
+                out[2, k, f] = 0.25 * x * (2.0 + g[f] * x)
+                out[3, k, f] = -0.25 * g[f] * x * x
+            else:
+                out[1, k, f] = c[k, f] - deficit
+                out[2, k, f] = 1.0 + g[f]
+                out[3, k, f] = -g[f]
+            total[f] += out[1, k, f]
+    for k in range(n):
+        for f in range(faces):
+            out[0, k, f] = out[1, k, f] / total[f]
 
 
 def face_derivative(f: NDArray, df: NDArray, d: NDArray) -> NDArray:
