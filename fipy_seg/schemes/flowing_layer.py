@@ -230,6 +230,36 @@ def outflow_faces(c: NDArray, previous: NDArray, g: float | NDArray
     return out[0], out[1], out[2], out[3]
 
 
+
+@njit(cache=True)
+def _cell_balance(c, face, inflow, pair, qout, qin, base, area, lin_lower, lin_upper,
+                  sigma, volume, rhs, has_rhs, out):
+    """:meth:`LayerScheme._residual` given the pair flux ``pair`` (n, nz - 1, m), into
+    ``out`` (n, nz, m): the outflow less the inflow, the base's outflow, the flux across
+    the layer G = area pair + lin_lower c_L + lin_upper c_U out of the cell below each face
+    and into the one above, sigma V c, less ``rhs`` where ``has_rhs``; added in numpy's
+    order, so the numbers are the same to the bit."""
+    n, nz, m = c.shape
+    for k in range(n):
+        for j in range(nz):
+            for i in range(m):
+                value = qout[j, i] * face[k, j, i] - qin[j, i] * inflow[k, j, i]
+                if j == 0:
+                    value += base[i] * c[k, 0, i]
+                if j < nz - 1:
+                    value += (area[i] * pair[k, j, i] + lin_lower[j, i] * c[k, j, i]
+                              + lin_upper[j, i] * c[k, j + 1, i])
+                if j > 0:
+                    value -= (area[i] * pair[k, j - 1, i] + lin_lower[j - 1, i] * c[k, j - 1, i]
+                              + lin_upper[j - 1, i] * c[k, j, i])
+                out[k, j, i] = value
+            if sigma != 0.0:
+                for i in range(m):
+                    out[k, j, i] += sigma * volume[j, i] * c[k, j, i]
+            if has_rhs:
+                for i in range(m):
+                    out[k, j, i] -= rhs[k, j, i]
+
 @njit(cache=True, error_model="numpy")
 def _outflow_faces(c, previous, g, out):
     """:func:`outflow_faces` on arrays (n, F) and g (F,), into ``out`` (4, n, F): face, F,
@@ -592,21 +622,16 @@ class LayerScheme:
         nz, m)) and inflow face values ``inflow`` (n, nz, m); ``flux`` is the percolation
         flux of those columns' faces."""
         c, face = products.c, products.faces[0]
-        r = self.qout[:, cols] * face - self.qin[:, cols] * inflow
-        r[:, 0] += self.base[cols] * c[:, 0]
         lower, upper = c[:, :-1], c[:, 1:]
         if products.flux is None:
             pair = flux.flux(lower, upper)
         else:
             pair = lower * products.flux[1] + upper * products.flux[2]
-        gz = (self.area[cols] * pair + self.lin_lower[:, cols] * lower
-              + self.lin_upper[:, cols] * upper)
-        r[:, :-1] += gz
-        r[:, 1:] -= gz
-        if sigma:
-            r += sigma * self.volume[:, cols] * c
-        if rhs is not None:
-            r -= rhs
+        r = np.empty(c.shape)
+        _cell_balance(c, face, inflow, pair, self.qout[:, cols], self.qin[:, cols],
+                      self.base[cols], self.area[cols], self.lin_lower[:, cols],
+                      self.lin_upper[:, cols], sigma, self.volume[:, cols],
+                      c if rhs is None else rhs, rhs is not None, r)
         return r
 
     def _layer_residual(self, products: _Products, feed: NDArray, sigma: float,
