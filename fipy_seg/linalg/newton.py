@@ -23,11 +23,11 @@ class ConvergenceError(RuntimeError):
     """A nonlinear or linear solve did not reach its tolerance."""
 
 
-def _norm(x: NDArray) -> float:
-    """The 2-norm without overflow: scaled residuals of classes that have all but vanished
-    can reach 1e200, whose squares overflow."""
+def _measure(x: NDArray) -> tuple[float, float]:
+    """max |x| and the 2-norm without overflow: scaled residuals of classes that have all
+    but vanished can reach 1e200, whose squares overflow."""
     big = float(np.abs(x).max(initial=0.0))
-    return big * float(np.linalg.norm(x / big)) if 0.0 < big < np.inf else big
+    return big, (big * float(np.linalg.norm(x / big)) if 0.0 < big < np.inf else big)
 
 
 def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDArray], NDArray],
@@ -43,9 +43,8 @@ def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDAr
     size = scale if callable(scale) else (lambda _: scale)  # noqa: E731
     x = np.array(x0, dtype=float)
     r = residual(x)
-    norm = _norm(r / size(x))
+    err, norm = _measure(r / size(x))
     for it in range(max_iter + 1):
-        err = float(np.abs(r / size(x)).max())
         if err <= rtol and (also is None or also(x)):
             return x, it, err
         if it == max_iter or not np.isfinite(err):
@@ -55,7 +54,7 @@ def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDAr
         while True:
             trial = np.maximum(x + lam * dx, 0.1 * x)
             r_t = residual(trial)
-            norm_t = _norm(r_t / size(trial))
+            err_t, norm_t = _measure(r_t / size(trial))
             if norm_t < norm or lam < 1e-3:
                 break
             lam *= 0.5
@@ -66,7 +65,7 @@ def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDAr
             # Newton steps and 400 residuals, before its time step was retried shorter)
             raise ConvergenceError(f"{what}: Newton stalled at the scaled residual {err:.3g} "
                                    f"after {it + 1} iterations (no step lowers it)")
-        x, r, norm = trial, r_t, norm_t
+        x, r, err, norm = trial, r_t, err_t, norm_t
     raise ConvergenceError(f"{what}: Newton did not reach the scaled residual {rtol:g} in "
                            f"{max_iter} iterations (residual {err:.3g})")
 

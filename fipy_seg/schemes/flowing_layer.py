@@ -222,7 +222,9 @@ def outflow_faces(c: NDArray, previous: NDArray, g: float | NDArray
     n = c.shape[0]
     cells = c.reshape(n, -1)
     factor = np.asarray(g, dtype=float)
-    if factor.size != cells.shape[1]:
+    if factor.size == 1:
+        factor = np.full(cells.shape[1], float(factor.reshape(())))
+    elif factor.size != cells.shape[1]:
         factor = np.broadcast_to(factor, c.shape[1:])
     out = np.empty((4,) + c.shape)
     _outflow_faces(cells, np.asarray(previous, dtype=float).reshape(n, -1),
@@ -232,13 +234,14 @@ def outflow_faces(c: NDArray, previous: NDArray, g: float | NDArray
 
 
 @njit(cache=True)
-def _cell_balance(c, face, inflow, pair, qout, qin, base, area, lin_lower, lin_upper,
-                  sigma, volume, rhs, has_rhs, out):
-    """:meth:`LayerScheme._residual` given the pair flux ``pair`` (n, nz - 1, m), into
-    ``out`` (n, nz, m): the outflow less the inflow, the base's outflow, the flux across
-    the layer G = area pair + lin_lower c_L + lin_upper c_U out of the cell below each face
-    and into the one above, sigma V c, less ``rhs`` where ``has_rhs``; added in numpy's
-    order, so the numbers are the same to the bit."""
+def _cell_balance(c, face, inflow, a_lower, a_upper, qout, qin, base, area, lin_lower,
+                  lin_upper, sigma, volume, rhs, has_rhs, out):
+    """:meth:`LayerScheme._residual` given the percolation flux's coefficients (A_L, A_U)
+    (n, nz - 1, m), into ``out`` (n, nz, m): the outflow less the inflow, the base's
+    outflow, the flux across the layer G = area J + lin_lower c_L + lin_upper c_U (J =
+    c_L A_L + c_U A_U) out of the cell below each face and into the one above, sigma V c,
+    less ``rhs`` where ``has_rhs``; added in numpy's order, so the numbers are the same to
+    the bit."""
     n, nz, m = c.shape
     for k in range(n):
         for j in range(nz):
@@ -247,10 +250,13 @@ def _cell_balance(c, face, inflow, pair, qout, qin, base, area, lin_lower, lin_u
                 if j == 0:
                     value += base[i] * c[k, 0, i]
                 if j < nz - 1:
-                    value += (area[i] * pair[k, j, i] + lin_lower[j, i] * c[k, j, i]
+                    pair = c[k, j, i] * a_lower[k, j, i] + c[k, j + 1, i] * a_upper[k, j, i]
+                    value += (area[i] * pair + lin_lower[j, i] * c[k, j, i]
                               + lin_upper[j, i] * c[k, j + 1, i])
                 if j > 0:
-                    value -= (area[i] * pair[k, j - 1, i] + lin_lower[j - 1, i] * c[k, j - 1, i]
+                    pair = (c[k, j - 1, i] * a_lower[k, j - 1, i]
+                            + c[k, j, i] * a_upper[k, j - 1, i])
+                    value -= (area[i] * pair + lin_lower[j - 1, i] * c[k, j - 1, i]
                               + lin_upper[j - 1, i] * c[k, j, i])
                 out[k, j, i] = value
             if sigma != 0.0:
@@ -622,13 +628,12 @@ class LayerScheme:
         nz, m)) and inflow face values ``inflow`` (n, nz, m); ``flux`` is the percolation
         flux of those columns' faces."""
         c, face = products.c, products.faces[0]
-        lower, upper = c[:, :-1], c[:, 1:]
         if products.flux is None:
-            pair = flux.flux(lower, upper)
+            a_lower, a_upper = flux.coefficients(c[:, :-1], c[:, 1:])
         else:
-            pair = lower * products.flux[1] + upper * products.flux[2]
+            a_lower, a_upper = products.flux[1:]
         r = np.empty(c.shape)
-        _cell_balance(c, face, inflow, pair, self.qout[:, cols], self.qin[:, cols],
+        _cell_balance(c, face, inflow, a_lower, a_upper, self.qout[:, cols], self.qin[:, cols],
                       self.base[cols], self.area[cols], self.lin_lower[:, cols],
                       self.lin_upper[:, cols], sigma, self.volume[:, cols],
                       c if rhs is None else rhs, rhs is not None, r)
@@ -673,28 +678,18 @@ class LayerScheme:
     # -- linear algebra of the columns (direct) ----------------------------------------
     def _blocks(self, products: _Products, cols: slice, sigma: float,
                 flux: PairFlux | ConcentrationPairFlux) -> NDArray:
-        """Each column's own Jacobian in band storage (m, rows, n nz); ``flux``: the
-        percolation flux of those columns (the one their residual used)."""
-        n, c = self.n, products.c
+        """Each column's own Jacobian in band storage (m, rows, n nz) (:func:`_column_bands`);
+        ``flux``: the percolation flux of those columns (the one their residual used)."""
+        c = products.c
         _, f, dfc, _ = products.faces
         d_lower, d_upper = flux.jacobian(c[:, :-1], c[:, 1:],
                                          products.flux[1:])                # (n, n, nz-1, m)
-        d_lower *= self.area[cols]
-        d_upper *= self.area[cols]
-        idx = np.arange(n)
-        d_lower[idx, idx] += self.lin_lower[:, cols]
-        d_upper[idx, idx] += self.lin_upper[:, cols]
-        qout = self.qout[:, cols]
-        total = f.sum(axis=0)
-        # block tridiagonal: the diagonal blocks collect the cell's two faces, its outflow
-        # face (a diagonal and a rank-1 part), the base outflow and the transient term
-        block = -np.einsum("kjc,mjc->kmjc", qout * f / total**2, dfc)     # (n, n, nz, m)
-        diag = sigma * self.volume[:, cols] + qout * dfc / total + self.kx_cell[:, cols]
-        diag[:, 0] += self.base[cols]
-        block[idx, idx] += diag
-        block[:, :, :-1] += d_lower
-        block[:, :, 1:] -= d_upper
-        return self._band.assemble(block, d_upper, -d_lower)
+        band = np.zeros((c.shape[-1], self._band.height, self._band.size))
+        _column_bands(d_lower, d_upper, self.area[cols], self.lin_lower[:, cols],
+                      self.lin_upper[:, cols], self.qout[:, cols], f, dfc, sigma,
+                      self.volume[:, cols], self.kx_cell[:, cols], self.base[cols],
+                      self._band.kl + self._band.ku, band)
+        return band
 
     def _direct_solver(self, products: _Products, cols: slice, sigma: float,
                        flux: PairFlux | ConcentrationPairFlux
@@ -862,37 +857,62 @@ class LayerScheme:
         return d
 
 
+@njit(cache=True)
+def _column_bands(d_lower, d_upper, area, lin_lower, lin_upper, qout, f, dfc, sigma, volume,
+                  kx_cell, base, diagonal, out):
+    """Each column's block-tridiagonal Jacobian into ``out`` (m, rows, n nz), zero on entry,
+    in LAPACK's band storage (entry (r, q) at row ``diagonal`` + r - q, ``diagonal`` = kl +
+    ku; class k of cell j is unknown j n + k).
+
+    The diagonal block of cell j collects its outflow face (d face_k / d c_m, a diagonal
+    and a rank-1 part: :func:`face_jacobian`), the base outflow, sigma V and the streamwise
+    conductances, and the flux across its two z faces, G = area J + lin_lower c_L +
+    lin_upper c_U (``d_lower``, ``d_upper``: dJ/dc_L and dJ/dc_U, (n, n, nz - 1, m)): out
+    of the cell below each face, into the one above. Added in the order of the numpy
+    assembly this replaced, so the numbers are the same to the bit."""
+    n, nz, m = f.shape
+    for i in range(m):
+        for j in range(nz):
+            total = 0.0
+            for k in range(n):
+                total += f[k, j, i]
+            for k in range(n):
+                row = j * n + k
+                rank1 = qout[j, i] * f[k, j, i] / (total * total)
+                for q in range(n):
+                    value = -(rank1 * dfc[q, j, i])
+                    if q == k:
+                        own = (sigma * volume[j, i] + qout[j, i] * dfc[k, j, i] / total
+                               + kx_cell[j, i])
+                        if j == 0:
+                            own += base[i]
+                        value += own
+                    if j < nz - 1:
+                        below = d_lower[k, q, j, i] * area[i]
+                        above = d_upper[k, q, j, i] * area[i]
+                        if q == k:
+                            below += lin_lower[j, i]
+                            above += lin_upper[j, i]
+                        value += below
+                        # the face above: its upper cell's column, and the row of that cell
+                        out[i, diagonal - n + k - q, row + n - k + q] = above
+                        out[i, diagonal + n + k - q, row - k + q] = -below
+                    if j > 0:
+                        above = d_upper[k, q, j - 1, i] * area[i]
+                        if q == k:
+                            above += lin_upper[j - 1, i]
+                        value -= above
+                    out[i, diagonal + k - q, row - k + q] = value
+
+
 class _Band:
-    """Band storage of a column's block-tridiagonal Jacobian (LAPACK ``gbtrf`` layout): the
-    positions of its diagonal, upper and lower n x n blocks (class k of cell j is unknown
-    j n + k)."""
+    """Band storage of a column's block-tridiagonal Jacobian (LAPACK ``gbtrf`` layout,
+    :func:`_column_bands` fills it)."""
 
     def __init__(self, n: int, nz: int) -> None:
         self.size = n * nz
         self.kl = self.ku = 2 * n - 1
         self.height = 2 * self.kl + self.ku + 1
-        k = np.arange(n)
-
-        def positions(row_cell: NDArray, col_cell: NDArray) -> NDArray:
-            # (n, n, cells) -> flat band index of entry (row_cell n + k, col_cell n + m)
-            rows = row_cell[None, None, :] * n + k[:, None, None]
-            cols = col_cell[None, None, :] * n + k[None, :, None]
-            return (self.kl + self.ku + rows - cols) * self.size + cols
-
-        cells = np.arange(nz)
-        self.diagonal = positions(cells, cells).ravel()
-        self.upper = positions(cells[:-1], cells[1:]).ravel()
-        self.lower = positions(cells[1:], cells[:-1]).ravel()
-
-    def assemble(self, diagonal: NDArray, upper: NDArray, lower: NDArray) -> NDArray:
-        """Band matrices (m, height, size) from the diagonal blocks (n, n, nz, m) and the
-        blocks above and below them (n, n, nz - 1, m)."""
-        m = diagonal.shape[-1]
-        band = np.zeros((m, self.height * self.size))
-        band[:, self.diagonal] = diagonal.reshape(-1, m).T
-        band[:, self.upper] = upper.reshape(-1, m).T
-        band[:, self.lower] = lower.reshape(-1, m).T
-        return band.reshape(m, self.height, self.size)
 
     def factor(self, band: NDArray):
         lub, piv, info = lapack.dgbtrf(band, self.kl, self.ku)

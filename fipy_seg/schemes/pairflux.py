@@ -109,10 +109,13 @@ class PairFlux:
             w = np.ones_like(m)
         # alpha_ij: weight of class i's lower-cell value in the pair (i, j).
         alpha = np.where(s_full > 0, w, 1.0 - w)
-        self.k1 = m * alpha * (1.0 - alpha)
-        self.k2 = m * alpha**2
-        self.k3 = m * (1.0 - alpha) ** 2
-        self.n = s.shape[0]
+        self.n = n = s.shape[0]
+        # the pair products k1 = m alpha (1 - alpha), k2 = m alpha^2, k3 = m (1 - alpha)^2 of
+        # the coefficients (:func:`pair_coefficients`), the face axes flat: the compiled
+        # sums read them without a copy
+        self.face_shape = m.shape[2:]
+        self.k = np.array((m * alpha * (1.0 - alpha), m * alpha**2, m * (1.0 - alpha) ** 2)
+                          ).reshape(3, n, n, -1)
 
     def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
         """Coefficients (A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i.
@@ -120,11 +123,8 @@ class PairFlux:
         ``lower`` and ``upper`` (shape (n, F)) are the concentrations in the cells below and
         above each face. A_L,i and A_U,i depend on the other classes only (S_ii = 0).
         """
-        a_lower = (np.einsum("ij...,j...->i...", self.k1, lower)
-                   + np.einsum("ij...,j...->i...", self.k2, upper))
-        a_upper = (np.einsum("ij...,j...->i...", self.k3, lower)
-                   + np.einsum("ij...,j...->i...", self.k1, upper))
-        return a_lower, a_upper
+        a = pair_coefficients(self.k, lower, upper)
+        return a[0], a[1]
 
     def flux(self, lower: NDArray, upper: NDArray) -> NDArray:
         """Percolation flux J_i through each face, shape (n, F), positive upwards."""
@@ -137,12 +137,13 @@ class PairFlux:
         """Derivatives dJ_i/d lower_j and dJ_i/d upper_j, each shape (n, n, F);
         ``coefficients``: (A_L, A_U) at (lower, upper) if already computed."""
         a_lower, a_upper = coefficients or self.coefficients(lower, upper)
-        d_lower = lower[:, None] * self.k1 + upper[:, None] * self.k3
-        d_upper = lower[:, None] * self.k2 + upper[:, None] * self.k1
-        idx = np.arange(self.n)
-        d_lower[idx, idx] += a_lower
-        d_upper[idx, idx] += a_upper
-        return d_lower, d_upper
+        lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+        n, shape = self.n, lower.shape
+        d = np.empty((2, n, n) + shape[1:])
+        _pair_jacobian(self.k, lower.reshape(n, -1), upper.reshape(n, -1),
+                       np.asarray(a_lower, float).reshape(n, -1),
+                       np.asarray(a_upper, float).reshape(n, -1), d.reshape(2, n, n, -1))
+        return d[0], d[1]
 
     def jvp(self, lower: NDArray, upper: NDArray, d_lower: NDArray, d_upper: NDArray
             ) -> NDArray:
@@ -164,9 +165,59 @@ class PairFlux:
         """The flux on a subset of the faces: ``index`` applies to the face axes."""
         out = object.__new__(PairFlux)
         out.n = self.n
-        out.k1, out.k2, out.k3 = (k[(slice(None), slice(None)) + index]
-                                  for k in (self.k1, self.k2, self.k3))
+        k = self.k.reshape((3, self.n, self.n) + self.face_shape)[(slice(None),) * 3 + index]
+        out.face_shape = k.shape[3:]
+        out.k = np.ascontiguousarray(k).reshape(3, self.n, self.n, -1)
         return out
+
+
+def pair_coefficients(k: NDArray | tuple[NDArray, NDArray, NDArray], lower: NDArray,
+                      upper: NDArray) -> NDArray:
+    """(A_L, A_U) (2, n, F...) of the pair products k = (k1, k2, k3) (each (n, n, F...),
+    or one array (3, n, n, F) with the face axes flat) at concentrations (lower, upper)
+    (n, F...): A_L,i = sum_j k1_ij lower_j + k2_ij upper_j,
+    A_U,i = sum_j k3_ij lower_j + k1_ij upper_j. One compiled pass (:func:`_pair_sums`):
+    for one column of a few classes the four einsums it replaces cost 20 us of calls."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    n = lower.shape[0]
+    out = np.empty((2,) + lower.shape)
+    _pair_sums(np.asarray(k, float).reshape(3, n, n, -1), lower.reshape(n, -1),
+               upper.reshape(n, -1), out.reshape(2, n, -1))
+    return out
+
+
+@njit(cache=True)
+def _pair_sums(k, lower, upper, out):
+    """:func:`pair_coefficients` on arrays k (3, n, n, F) and (n, F), into ``out`` (2, n, F);
+    each of the four sums over j in order, as numpy's einsum adds them."""
+    n, faces = lower.shape
+    for i in range(n):
+        for f in range(faces):
+            s1 = s2 = s3 = s4 = 0.0
+            for j in range(n):
+                s1 += k[0, i, j, f] * lower[j, f]
+                s2 += k[1, i, j, f] * upper[j, f]
+                s3 += k[2, i, j, f] * lower[j, f]
+                s4 += k[0, i, j, f] * upper[j, f]
+            out[0, i, f] = s1 + s2
+            out[1, i, f] = s3 + s4
+
+
+@njit(cache=True)
+def _pair_jacobian(k, lower, upper, a_lower, a_upper, out):
+    """:meth:`PairFlux.jacobian` on arrays k (3, n, n, F) and (n, F), into ``out`` (2, n, n,
+    F):
+    dJ_i/dlower_j = lower_i k1_ij + upper_i k3_ij, dJ_i/dupper_j = lower_i k2_ij + upper_i
+    k1_ij, with A_L,i and A_U,i added on the diagonal."""
+    n, faces = lower.shape
+    for i in range(n):
+        for j in range(n):
+            for f in range(faces):
+                out[0, i, j, f] = lower[i, f] * k[0, i, j, f] + upper[i, f] * k[2, i, j, f]
+                out[1, i, j, f] = lower[i, f] * k[1, i, j, f] + upper[i, f] * k[0, i, j, f]
+        for f in range(faces):
+            out[0, i, i, f] += a_lower[i, f]
+            out[1, i, i, f] += a_upper[i, f]
 
 
 def _peclet(carried: NDArray, spacing: NDArray, diffusivity: float | NDArray) -> NDArray:
@@ -322,11 +373,7 @@ class ConcentrationPairFlux:
     def _coefficients(k: tuple[NDArray, NDArray, NDArray], lower: NDArray, upper: NDArray
                       ) -> NDArray:
         """(A_L, A_U) (2, n, F) of the pair products ``k`` at (lower, upper)."""
-        k1, k2, k3 = k
-        return np.array((np.einsum("ij...,j...->i...", k1, lower)
-                         + np.einsum("ij...,j...->i...", k2, upper),
-                         np.einsum("ij...,j...->i...", k3, lower)
-                         + np.einsum("ij...,j...->i...", k1, upper)))
+        return pair_coefficients(k, lower, upper)
 
     def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
         """(A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i, S at (lower,
