@@ -8,7 +8,7 @@ convergence only when the residual, divided by a scale the caller gives (the mag
 terms that make it up), is at most ``rtol`` in every equation, and otherwise raises
 :class:`ConvergenceError` with the numbers.
 
-Plain numpy: this module never imports FiPy.
+Plain numpy, with numba for GMRES's small Hessenberg updates: this module never imports FiPy.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 
@@ -107,16 +108,44 @@ def gmres(matvec: Callable[[NDArray], NDArray], precondition: Callable[[NDArray]
             w -= coef @ basis[: j + 1]
             hess[: j + 1, j] += coef
         h_next = float(np.linalg.norm(w))
-        for k in range(j):                       # earlier rotations on the new column
-            a, c = hess[k, j], hess[k + 1, j]
-            hess[k, j], hess[k + 1, j] = cs[k] * a + sn[k] * c, -sn[k] * a + cs[k] * c
-        r = float(np.hypot(hess[j, j], h_next))
-        cs[j], sn[j] = (hess[j, j] / r, h_next / r) if r else (1.0, 0.0)
-        hess[j, j] = r
-        g[j + 1], g[j] = -sn[j] * g[j], cs[j] * g[j]
+        _rotate(hess, cs, sn, g, j, h_next)
         if abs(g[j + 1]) <= rtol * beta or h_next == 0.0:
-            y = np.linalg.solve(np.triu(hess[: j + 1, : j + 1]), g[: j + 1])
-            return y @ solved[: j + 1], j + 1
+            return _back_substitute(hess, g, j + 1) @ solved[: j + 1], j + 1
         basis[j + 1] = w / h_next
     raise ConvergenceError(f"GMRES did not reach rtol {rtol:g} in {max_iter} iterations "
                            f"(residual {abs(g[max_iter]) / beta:.3g})")
+
+
+@njit(cache=True)
+def _rotate(hess, cs, sn, g, j, h_next):
+    """Column j of the Hessenberg matrix ``hess``: the earlier Givens rotations (cs, sn)
+    applied to it, then the rotation that zeroes its subdiagonal ``h_next``, applied to it
+    and to the least-squares right-hand side ``g`` (whose entry j + 1 is then the residual
+    norm). Compiled: a Python loop over the rotations and a dozen scalar numpy calls per
+    iteration cost more than a column's preconditioner."""
+    for k in range(j):
+        a, c = hess[k, j], hess[k + 1, j]
+        hess[k, j] = cs[k] * a + sn[k] * c
+        hess[k + 1, j] = -sn[k] * a + cs[k] * c
+    r = np.hypot(hess[j, j], h_next)
+    if r != 0.0:
+        cs[j], sn[j] = hess[j, j] / r, h_next / r
+    else:
+        cs[j], sn[j] = 1.0, 0.0
+    hess[j, j] = r
+    first = g[j]
+    g[j + 1] = -sn[j] * first
+    g[j] = cs[j] * first
+
+
+@njit(cache=True)
+def _back_substitute(hess, g, k):
+    """y with triu(hess[:k, :k]) y = g[:k] (the rotated Hessenberg matrix is upper
+    triangular)."""
+    y = np.empty(k)
+    for i in range(k - 1, -1, -1):
+        total = g[i]
+        for m in range(i + 1, k):
+            total -= hess[i, m] * y[m]
+        y[i] = total / hess[i, i]
+    return y

@@ -58,7 +58,9 @@ Newton converges only when every cell's residual, relative to the fluxes through
 below ``rtol``; otherwise :class:`~fipy_seg.linalg.newton.ConvergenceError` says where and by
 how much.
 
-Plain numpy/scipy, with numba for the Krylov path's loops: this module never imports FiPy.
+Plain numpy/scipy, with numba for the loops over cells and classes (the residual's
+outflow faces and balance, the direct path's band Jacobians, the Krylov path's products and
+preconditioner): this module never imports FiPy.
 """
 
 from __future__ import annotations

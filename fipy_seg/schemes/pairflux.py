@@ -568,6 +568,7 @@ class SharedWeightLogFlux:
         self.w = (shared_weight(s_max, self.shear, spacing, diffusivity) if weight is None
                   else np.asarray(weight, float))
         self.sorted = bool(np.all(self.order == np.arange(a.size)))
+        self._flats: tuple | None = None
 
     def _faces(self, lower: NDArray, upper: NDArray) -> NDArray:
         """(gammadot p, gammadot q, gammadot S_< q, gammadot S_> p, A_L, A_U) over the sorted
@@ -575,12 +576,19 @@ class SharedWeightLogFlux:
         if not self.sorted:
             lower, upper = lower[self.order], upper[self.order]
         n, faces = lower.shape[0], lower[0].shape
-        out = np.empty((6, n, int(np.prod(faces))))
-        flat = [np.ascontiguousarray(np.broadcast_to(x, faces)).reshape(-1)
-                for x in (self.w, self.shear)]
-        _log_flux_faces(self.a.reshape(-1), self.ell.reshape(-1), self.B, *flat,
+        out = np.empty((6, n, lower[0].size))
+        _log_flux_faces(self.a.reshape(-1), self.ell.reshape(-1), self.B, *self._flat(faces),
                         np.reshape(lower, (n, -1)), np.reshape(upper, (n, -1)), out)
         return out
+
+    def _flat(self, faces: tuple[int, ...]) -> tuple[NDArray, NDArray]:
+        """The weight and the shear on faces of shape ``faces``, each flat and contiguous
+        (kept: a column's Newton solve asks for them at every residual and product)."""
+        if self._flats is None or self._flats[0] != faces:
+            self._flats = faces, tuple(np.ascontiguousarray(np.broadcast_to(x, faces)
+                                                            ).reshape(-1)
+                                       for x in (self.w, self.shear))
+        return self._flats[1]
 
     def _unsorted(self, x: NDArray, faces: tuple[int, ...]) -> NDArray:
         x = x.reshape((x.shape[0],) + faces)
@@ -608,7 +616,7 @@ class SharedWeightLogFlux:
         o, sorted_ = self.order, self.sorted
         out, faces = self._faces(lower, upper), lower[0].shape
         n = out.shape[1]
-        w = np.ascontiguousarray(np.broadcast_to(self.w, faces)).reshape(-1)
+        w = self._flat(faces)[0]
         a, ell = self.a.reshape(-1), self.ell.reshape(-1)
 
         def jvp(d_lower: NDArray, d_upper: NDArray) -> NDArray:
@@ -624,7 +632,7 @@ class SharedWeightLogFlux:
         """The flux on a subset of the faces: ``index`` applies to the face axes."""
         out = object.__new__(SharedWeightLogFlux)
         out.__dict__.update(self.__dict__)
-        out.shear, out.w = self.shear[index], self.w[index]
+        out.shear, out.w, out._flats = self.shear[index], self.w[index], None
         trailing = (1,) * out.shear.ndim
         out.a = self.a.reshape((-1,) + trailing)
         out.ell = self.ell.reshape((-1,) + trailing)
