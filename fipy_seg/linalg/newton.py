@@ -24,11 +24,36 @@ class ConvergenceError(RuntimeError):
     """A nonlinear or linear solve did not reach its tolerance."""
 
 
-def _measure(x: NDArray) -> tuple[float, float]:
-    """max |x| and the 2-norm without overflow: scaled residuals of classes that have all
-    but vanished can reach 1e200, whose squares overflow."""
-    big = float(np.abs(x).max(initial=0.0))
-    return big, (big * float(np.linalg.norm(x / big)) if 0.0 < big < np.inf else big)
+def _measure(r: NDArray, scale: NDArray) -> tuple[float, float]:
+    """max |r / scale| and the 2-norm of r / scale, without overflow: scaled residuals of
+    classes that have all but vanished can reach 1e200, whose squares overflow. One
+    compiled pass (:func:`_scaled_norms`; in numpy the quotient, its maximum and its norm
+    cost a column's Newton iteration more than its residual)."""
+    r = np.asarray(r, dtype=float)
+    scale = np.asarray(scale, dtype=float)
+    if scale.shape != r.shape:
+        scale = np.broadcast_to(scale, r.shape)
+    big, norm = _scaled_norms(r.reshape(-1), np.ascontiguousarray(scale).reshape(-1))
+    return big, norm
+
+
+@njit(cache=True)
+def _scaled_norms(r, scale):
+    """(max |r / scale|, |r / scale|_2), the norm summed in units of the maximum; NaN if any
+    quotient is."""
+    big = 0.0
+    for k in range(r.size):
+        x = abs(r[k] / scale[k])
+        if x != x:
+            return x, x
+        big = max(big, x)
+    if not 0.0 < big < np.inf:
+        return big, big
+    total = 0.0
+    for k in range(r.size):
+        x = r[k] / scale[k] / big
+        total += x * x
+    return big, big * np.sqrt(total)
 
 
 def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDArray], NDArray],
@@ -44,7 +69,7 @@ def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDAr
     size = scale if callable(scale) else (lambda _: scale)  # noqa: E731
     x = np.array(x0, dtype=float)
     r = residual(x)
-    err, norm = _measure(r / size(x))
+    err, norm = _measure(r, size(x))
     for it in range(max_iter + 1):
         if err <= rtol and (also is None or also(x)):
             return x, it, err
@@ -55,7 +80,7 @@ def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDAr
         while True:
             trial = np.maximum(x + lam * dx, 0.1 * x)
             r_t = residual(trial)
-            err_t, norm_t = _measure(r_t / size(trial))
+            err_t, norm_t = _measure(r_t, size(trial))
             if norm_t < norm or lam < 1e-3:
                 break
             lam *= 0.5

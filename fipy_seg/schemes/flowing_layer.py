@@ -224,9 +224,7 @@ def outflow_faces(c: NDArray, previous: NDArray, g: float | NDArray
     n = c.shape[0]
     cells = c.reshape(n, -1)
     factor = np.asarray(g, dtype=float)
-    if factor.size == 1:
-        factor = np.full(cells.shape[1], float(factor.reshape(())))
-    elif factor.size != cells.shape[1]:
+    if factor.size not in (1, cells.shape[1]):
         factor = np.broadcast_to(factor, c.shape[1:])
     out = np.empty((4,) + c.shape)
     _outflow_faces(cells, np.asarray(previous, dtype=float).reshape(n, -1),
@@ -270,24 +268,26 @@ def _cell_balance(c, face, inflow, a_lower, a_upper, qout, qin, base, area, lin_
 
 @njit(cache=True, error_model="numpy")
 def _outflow_faces(c, previous, g, out):
-    """:func:`outflow_faces` on arrays (n, F) and g (F,), into ``out`` (4, n, F): face, F,
-    dF/dc, dF/dp. Where the deficit g (p - c) exceeds c / 2 the repair is written in
-    x = c / deficit, in [0, 2), so nothing under- or overflows; the classes are summed in
-    order, as numpy sums an array's leading axis."""
+    """:func:`outflow_faces` on arrays (n, F) and g (F,) or one value (1,) for every face,
+    into ``out`` (4, n, F): face, F, dF/dc, dF/dp. Where the deficit g (p - c) exceeds
+    c / 2 the repair is written in x = c / deficit, in [0, 2), so nothing under- or
+    overflows; the classes are summed in order, as numpy sums an array's leading axis."""
     n, faces = c.shape
     total = np.zeros(faces)
+    one = g.size == 1
     for k in range(n):
         for f in range(faces):
-            deficit = g[f] * (previous[k, f] - c[k, f])
+            gf = g[0] if one else g[f]
+            deficit = gf * (previous[k, f] - c[k, f])
             if deficit > 0.5 * c[k, f]:
                 x = c[k, f] / deficit
                 out[1, k, f] = 0.25 * c[k, f] * x
-                out[2, k, f] = 0.25 * x * (2.0 + g[f] * x)
-                out[3, k, f] = -0.25 * g[f] * x * x
+                out[2, k, f] = 0.25 * x * (2.0 + gf * x)
+                out[3, k, f] = -0.25 * gf * x * x
             else:
                 out[1, k, f] = c[k, f] - deficit
-                out[2, k, f] = 1.0 + g[f]
-                out[3, k, f] = -g[f]
+                out[2, k, f] = 1.0 + gf
+                out[3, k, f] = -gf
             total[f] += out[1, k, f]
     for k in range(n):
         for f in range(faces):
