@@ -306,8 +306,9 @@ def test_the_recorded_summaries_hold_the_model_comparison(folder):
 
 
 def test_the_species_figure_is_written(tmp_path):
-    """The record's figure from its profiles: four panels, the large species last."""
-    from fipy_seg.dem.figures import species_figure
+    """The record's figure from its profiles: four panels, the large species last, its c_l
+    panel marking the fitted pair's no-segregation concentration (recorded: 0.899)."""
+    from fipy_seg.dem.figures import species_figure, species_panels
     from fipy_seg.dem.pipeline import species_shares
     from fipy_seg.dem.profiles import Profiles
     from fipy_seg.dem.species_compare import recorded_fits, species_models
@@ -325,7 +326,16 @@ def test_the_species_figure_is_written(tmp_path):
                             "A, B calibrated (c_l,eq = 0.899)"]
     assert all(m.shape == (2, int(profiles.inside.sum())) for m in models.values())
     sd = entries["size_and_density"]
+    fitted = recorded["model_calibrated_pair"]["no_segregation_concentration"]
     species_figure(profiles, setup.classes.diameters, setup.class_densities, models,
                    sd["large_species"], tmp_path / "compare.png",
-                   sd["no_segregation_concentration"], "density")
+                   sd["no_segregation_concentration"], "density", fitted)
     assert (tmp_path / "compare.png").stat().st_size > 10_000
+    # the c_l panel marks both no-segregation concentrations: Duan et al.'s and the fit's
+    fig = species_panels(profiles, setup.classes.diameters, setup.class_densities, models,
+                         sd["large_species"], sd["no_segregation_concentration"], "density",
+                         fitted)
+    marked = [line.get_xdata()[0] for line in fig.axes[3].get_lines()
+              if len(set(line.get_xdata())) == 1]
+    assert fitted == pytest.approx(0.899, abs=5e-4)
+    assert any(x == pytest.approx(fitted, rel=1e-12) for x in marked)

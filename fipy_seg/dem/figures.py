@@ -246,7 +246,8 @@ def closures_figure(record: Mapping[str, Any], path: str | PathLike) -> None:
 
 def species_panels(p: Profiles, diameters: NDArray, densities: NDArray,
                    models: Mapping[str, NDArray], large: int,
-                   no_segregation: float | None = None, title: str = ""):
+                   no_segregation: float | None = None, title: str = "",
+                   fitted_no_segregation: float | None = None):
     """The figure of :func:`species_figure`, returned rather than written."""
     a, rho = np.asarray(diameters, float), np.asarray(densities, float)
     n = a.size
@@ -279,6 +280,8 @@ def species_panels(p: Profiles, diameters: NDArray, densities: NDArray,
     ax.axvline(share, ls="-.", lw=1, color="0.5")
     if no_segregation is not None:
         ax.axvline(no_segregation, ls=(0, (1, 3)), lw=1.5, color="0.2")
+    if fitted_no_segregation is not None:
+        ax.axvline(fitted_no_segregation, ls=(0, (5, 2, 1, 2)), lw=1.5, color="C3")
     ax.set_xlim(0, 1)
     ax.set_xlabel(f"large species ({names[large]}): $c_l$")
     ax.set_ylabel(r"$z / \delta$")
@@ -294,6 +297,9 @@ def species_panels(p: Profiles, diameters: NDArray, densities: NDArray,
                       label=r"$c_{l,\mathrm{eq}}$ (Duan et al. 2021)"
                       if no_segregation is not None else
                       r"$c_{l,\mathrm{eq}}$: none (large rises at every $c_l$)"))
+    if fitted_no_segregation is not None:
+        key.append(Line2D([], [], ls=(0, (5, 2, 1, 2)), lw=1.5, color="C3",
+                          label=r"$c_{l,\mathrm{eq}}$ of A, B fitted to the DEM"))
     fig.legend(handles=key, loc="outside lower center", ncol=3, frameon=False,
                fontsize="small")
     if title:
@@ -303,10 +309,13 @@ def species_panels(p: Profiles, diameters: NDArray, densities: NDArray,
 
 def species_figure(p: Profiles, diameters: NDArray, densities: NDArray,
                    models: Mapping[str, NDArray], large: int, path: str | PathLike,
-                   no_segregation: float | None = None, title: str = "") -> None:
+                   no_segregation: float | None = None, title: str = "",
+                   fitted_no_segregation: float | None = None) -> None:
     """Four panels of a two-species (size and density) DEM chute written to ``path``: c_i
     against depth (DEM points, model lines); each species' top- and bottom-half averages;
     the L1 distance between the model's and the DEM's distributions against depth; the
-    large species' concentration against depth with the layer's share and Duan et al.'s
-    no-segregation concentration c_l,eq (:mod:`fipy_seg.dem.species_compare`)."""
-    save(species_panels(p, diameters, densities, models, large, no_segregation, title), path)
+    large species' concentration against depth with the layer's share, Duan et al.'s
+    no-segregation concentration c_l,eq and, if given, the c_l,eq = 1 + A/B of the pair
+    coefficients fitted to the DEM (:mod:`fipy_seg.dem.species_compare`)."""
+    save(species_panels(p, diameters, densities, models, large, no_segregation, title,
+                        fitted_no_segregation), path)

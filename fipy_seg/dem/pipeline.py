@@ -268,7 +268,8 @@ def run_pipeline(setup: ChuteSetup, window: tuple[float, float], out: str | Path
         sd = entries["size_and_density"]
         species_figure(profiles, chute.setup.classes.diameters, chute.setup.class_densities,
                        models, sd["large_species"], out / "compare.png",
-                       sd["no_segregation_concentration"], title)
+                       sd["no_segregation_concentration"], title,
+                       sd["model_calibrated_pair"]["no_segregation_concentration"])
     else:
         compare_figure(profiles, chute.setup.classes, models, out / "compare.png",
                        title=title)
