@@ -109,7 +109,8 @@ def test_upwind_option_is_first_order():
 
 def _bvp_reference(classes, gamma, z):
     """Independent solution by collocation (scipy solve_bvp) of phi' = Gamma phi (S phi),
-    M' = phi with M(-1) = 0, M(0) = f."""
+    M' = phi with M(-1) = 0, M(0) = f, to solve_bvp's tolerance 1e-7 (measured within
+    1.2e-10 in L1 of its solution to 1e-9, which takes 5x longer at 50 classes)."""
     s = s_matrix(classes.diameters)
     n = classes.n
     f = classes.fractions
@@ -118,14 +119,33 @@ def _bvp_reference(classes, gamma, z):
         phi = y[:n]
         return np.vstack([gamma * phi * (s @ phi), phi])
 
+    def jacobian(x, y):
+        # d(Gamma phi_i (S phi)_i)/d phi_j = Gamma (delta_ij (S phi)_i + phi_i S_ij); M' = phi
+        phi = y[:n]
+        jac = np.zeros((2 * n, 2 * n, x.size))
+        jac[:n, :n] = gamma * phi[:, None] * s[:, :, None]
+        idx = np.arange(n)
+        jac[idx, idx] += gamma * (s @ phi)
+        jac[n + idx, idx] = 1.0
+        return jac
+
     def bc(ya, yb):
         return np.concatenate([ya[n:], yb[n:] - f])
+
+    def bc_jacobian(ya, yb):
+        lower, upper = np.zeros((2, 2 * n, 2 * n))
+        idx = np.arange(n)
+        lower[idx, n + idx] = 1.0
+        upper[n + idx, n + idx] = 1.0
+        return lower, upper
 
     guess = solve_steady(classes, None, Gamma=gamma, constraint="mass", cells=800)
     mesh = np.concatenate([[-1.0], guess.z, [0.0]])
     phi0 = np.array([np.interp(mesh, guess.z, row) for row in guess.phi])
     m0 = np.concatenate([np.zeros((n, 1)), np.cumsum(phi0[:, 1:] * np.diff(mesh), axis=1)], axis=1)
-    sol = solve_bvp(rhs, bc, mesh, np.vstack([phi0, m0]), tol=1e-9, max_nodes=200000)
+    # the exact Jacobians: scipy's finite differences of 2n unknowns cost minutes at n = 50
+    sol = solve_bvp(rhs, bc, mesh, np.vstack([phi0, m0]), fun_jac=jacobian,
+                    bc_jac=bc_jacobian, tol=1e-7, max_nodes=200000)
     assert sol.success, sol.message
     return sol.sol(z)[:n]
 
