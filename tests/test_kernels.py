@@ -1,9 +1,9 @@
 """The batched kernels of the column solvers, each against an independent computation: the
-stacked tridiagonal factorisation against one dense solve per system, the Krylov path's
-Jacobian products and the direct path's band Jacobian against finite differences of the
-residual, the Krylov preconditioner against
-the exact inverse where the classes do not interact, and the whole-layer stage solve
-against the direct path's."""
+stacked tridiagonal factorisation against one dense solve per system, the band solve
+against LAPACK's, the Krylov path's Jacobian products and the direct path's band Jacobian
+against finite differences of the residual, the Krylov preconditioner against the exact
+inverse where the classes do not interact, and the whole-layer stage solve against the
+direct path's."""
 
 import numpy as np
 import pytest
@@ -73,6 +73,30 @@ def test_chain_of_tridiagonals_is_the_block_forward_substitution(dominant):
         *(np.moveaxis(a, -1, 0) for a in (first, second, b))), 0, -1)
     err = np.abs(got - expect).max() / np.abs(expect).max()
     assert err < 5e-15
+
+
+@pytest.mark.parametrize("size, bands", [(30, 5), (126, 5), (400, 39)])
+def test_band_solve_is_lapacks(size, bands):
+    """The compiled band solve from LAPACK's dgbtrf factors against LAPACK's own dgbtrs
+    (independent), random matrices whose pivoting interchanges most rows: measured 3.4e-16,
+    2.9e-15 and 5.3e-15 of max |x| apart."""
+    from scipy.linalg import lapack
+
+    from fipy_seg.schemes.flowing_layer import _band_solve
+
+    rng = np.random.default_rng(size)
+    dense = np.triu(np.tril(rng.normal(size=(size, size)), bands), -bands)
+    band = np.zeros((3 * bands + 1, size))
+    for q in range(size):
+        for r in range(max(0, q - bands), min(size, q + bands + 1)):
+            band[2 * bands + r - q, q] = dense[r, q]
+    lub, piv, info = lapack.dgbtrf(band, bands, bands)
+    assert info == 0 and np.sum(piv != np.arange(size)) > size // 2
+    b = rng.normal(size=size)
+    expect = lapack.dgbtrs(lub, bands, bands, b, piv)[0]
+    got = b.copy()
+    _band_solve(lub, piv.astype(np.int32), bands, bands, got)
+    assert np.abs(got - expect).max() < 5e-14 * np.abs(expect).max()
 
 
 def _scheme(method="krylov", B=0.26, nx=24, nz=8):

@@ -65,7 +65,6 @@ preconditioner): this module never imports FiPy.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -694,15 +693,10 @@ class LayerScheme:
         return band
 
     def _direct_solver(self, products: _Products, cols: slice, sigma: float,
-                       flux: PairFlux | ConcentrationPairFlux
-                       ) -> Callable[[int, NDArray], NDArray]:
-        """A function ``solve(k, b)`` of the k-th column of ``cols``'s own linear system
-        (band LU of the dense-block Jacobian)."""
-        factors = [self._band.factor(b) for b in self._blocks(products, cols, sigma, flux)]
-
-        def solve(k: int, b: NDArray) -> NDArray:
-            return self._band.solve(factors[k], b)
-        return solve
+                       flux: PairFlux | ConcentrationPairFlux) -> tuple[NDArray, NDArray]:
+        """The band LU factors of each column of ``cols``'s own Jacobian (:meth:`_Band.factor`):
+        (m, rows, n nz) and their pivots (m, n nz)."""
+        return self._band.factor(self._blocks(products, cols, sigma, flux))
 
     # -- the steady march --------------------------------------------------------------
     def solve_column(self, i: int, guess: NDArray, inflow: NDArray, previous: NDArray,
@@ -731,7 +725,8 @@ class LayerScheme:
         def step(c: NDArray, r: NDArray) -> NDArray:
             products = _reuse(last, c) or self._products(c[..., None], up, cols, flux)
             if self.method == "direct":
-                return self._direct_solver(products, cols, 0.0, flux)(0, -r)
+                lub, piv = self._direct_solver(products, cols, 0.0, flux)
+                return self._band.solve(lub[0], piv[0], -r)
             eta = gmres_tolerance(float(np.abs(r / self.scale[:, i]).max()), self.rtol)
             system = _KrylovColumns(self, products, cols, 0.0, coupled=False)
             x, its = system.solve(-r[..., None], eta)
@@ -831,32 +826,82 @@ class LayerScheme:
 
     def _forward_substitution(self, products: _Products, r: NDArray, sigma: float
                               ) -> NDArray:
-        """Solve J d = -r (direct), J block lower triangular over the columns."""
-        solve = self._direct_solver(products, slice(None), sigma, self.flux)
+        """Solve J d = -r (direct), J block lower triangular over the columns: each column's
+        band LU (:meth:`_direct_solver`), then one compiled pass along the layer
+        (:func:`_band_chain`)."""
+        lub, piv = self._direct_solver(products, slice(None), sigma, self.flux)
         _, f, dfc, dfp = products.faces
         total = f.sum(axis=0)
         # d(face) = a d - b sum(df d) (:func:`face_derivative`), per column
         a_c, a_p, b = dfc / total, dfp / total, f / total**2
-        d = np.zeros_like(r)
-        for i in range(self.nx):
-            rhs = -r[..., i]
-            if i >= 1:
-                # the inflow face (i - 1/2) moves with columns i-1 and i-2, the outflow face
-                # with column i-1 as its upstream cells
-                j = i - 1
-                d_in = a_c[..., j] * d[..., j] - b[..., j] * (dfc[..., j] * d[..., j]).sum(0)
-                if i >= 2:
-                    d_in += (a_p[..., j] * d[..., j - 1]
-                             - b[..., j] * (dfp[..., j] * d[..., j - 1]).sum(0))
-                d_out = a_p[..., i] * d[..., j] - b[..., i] * (dfp[..., i] * d[..., j]).sum(0)
-                rhs = rhs + self.qin[:, i] * d_in - self.qout[:, i] * d_out
-                if self.kx is not None:
-                    # the upstream neighbour's streamwise flux; the downstream one's is left
-                    # out of the step (the residual holds it: Newton converges linearly,
-                    # as fast as the flow outweighs the streamwise diffusion)
-                    rhs = rhs + self.kx[:, j] * d[..., j]
-            d[..., i] = solve(i, rhs)
+        d = np.empty_like(r)
+        kx = np.zeros((self.nz, 1)) if self.kx is None else self.kx
+        _band_chain(lub, piv, self._band.kl, self._band.ku, r, a_c, a_p, b, dfc, dfp,
+                    self.qin, self.qout, kx, self.kx is not None, d)
         return d
+
+
+@njit(cache=True)
+def _band_chain(lub, piv, kl, ku, r, a_c, a_p, b, dfc, dfp, qin, qout, kx, has_kx, d):
+    """:meth:`LayerScheme._forward_substitution` into ``d`` (n, nz, m): column by column,
+    the right-hand side -r with the moves of the column's inflow face (with columns i - 1
+    and i - 2) and outflow face (with column i - 1 as its upstream cells) and, with
+    streamwise diffusion, the upstream neighbour's flux (the downstream one's is left out
+    of the step: the residual holds it, and Newton converges linearly, as fast as the flow
+    outweighs the streamwise diffusion); then the column's band solve
+    (:func:`_band_solve`). Sums in the order of the numpy loop this replaced."""
+    n, nz, m = r.shape
+    x = np.empty(n * nz)
+    for i in range(m):
+        for j in range(nz):
+            for k in range(n):
+                x[j * n + k] = -r[k, j, i]
+        if i >= 1:
+            up = i - 1
+            for j in range(nz):
+                s_c = s_p = s_o = 0.0
+                for k in range(n):
+                    s_c += dfc[k, j, up] * d[k, j, up]
+                    s_o += dfp[k, j, i] * d[k, j, up]
+                    if i >= 2:
+                        s_p += dfp[k, j, up] * d[k, j, up - 1]
+                for k in range(n):
+                    d_in = a_c[k, j, up] * d[k, j, up] - b[k, j, up] * s_c
+                    if i >= 2:
+                        d_in += a_p[k, j, up] * d[k, j, up - 1] - b[k, j, up] * s_p
+                    d_out = a_p[k, j, i] * d[k, j, up] - b[k, j, i] * s_o
+                    value = x[j * n + k] + qin[j, i] * d_in - qout[j, i] * d_out
+                    if has_kx:
+                        value += kx[j, up] * d[k, j, up]
+                    x[j * n + k] = value
+        _band_solve(lub[i], piv[i], kl, ku, x)
+        for j in range(nz):
+            for k in range(n):
+                d[k, j, i] = x[j * n + k]
+
+
+@njit(cache=True)
+def _band_solve(lub, piv, kl, ku, x):
+    """Solve A x = b in place with A's band LU from LAPACK's ``dgbtrf`` (``lub``, pivots
+    ``piv`` 0-based), as ``dgbtrs`` does it: the row interchanges and L's multipliers
+    column by column, then U's back substitution (``dtbsv``). Compiled, so that a layer's
+    columns are solved in one call (one ``dgbtrs`` per column from Python cost 16 us)."""
+    size = x.size
+    diagonal = kl + ku
+    for j in range(size - 1):
+        p = piv[j]
+        if p != j:
+            x[p], x[j] = x[j], x[p]
+        if x[j] != 0.0:
+            temp = -x[j]
+            for t in range(min(kl, size - 1 - j)):
+                x[j + 1 + t] += lub[diagonal + 1 + t, j] * temp
+    for j in range(size - 1, -1, -1):
+        if x[j] != 0.0:
+            x[j] /= lub[diagonal, j]
+            temp = x[j]
+            for i in range(j - 1, max(0, j - diagonal) - 1, -1):
+                x[i] -= temp * lub[diagonal + i - j, j]
 
 
 @njit(cache=True)
@@ -916,14 +961,20 @@ class _Band:
         self.kl = self.ku = 2 * n - 1
         self.height = 2 * self.kl + self.ku + 1
 
-    def factor(self, band: NDArray):
-        lub, piv, info = lapack.dgbtrf(band, self.kl, self.ku)
-        if info != 0:
-            raise ConvergenceError(f"a column's Jacobian is singular (LAPACK info {info})")
+    def factor(self, bands: NDArray) -> tuple[NDArray, NDArray]:
+        """LAPACK's ``dgbtrf`` of each band matrix of ``bands`` (m, rows, size): the factors
+        (m, rows, size) and their 0-based pivots (m, size)."""
+        lub = np.empty_like(bands)
+        piv = np.empty((bands.shape[0], self.size), dtype=np.int32)
+        for k, band in enumerate(bands):
+            lub[k], piv[k], info = lapack.dgbtrf(band, self.kl, self.ku)
+            if info != 0:
+                raise ConvergenceError(f"a column's Jacobian is singular (LAPACK info {info})")
         return lub, piv
 
-    def solve(self, factors, b: NDArray) -> NDArray:
-        """Solve for a right-hand side (n, nz)."""
-        lub, piv = factors
-        x, info = lapack.dgbtrs(lub, self.kl, self.ku, b.T.ravel(), piv)
+    def solve(self, lub: NDArray, piv: NDArray, b: NDArray) -> NDArray:
+        """Solve one column's system (factors of :meth:`factor`) for a right-hand side
+        (n, nz)."""
+        x = np.array(b.T, order="C").reshape(-1)          # a copy: solved in place
+        _band_solve(lub, piv, self.kl, self.ku, x)
         return x.reshape(b.shape[1], b.shape[0]).T
