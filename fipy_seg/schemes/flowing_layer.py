@@ -231,40 +231,6 @@ def outflow_faces(c: NDArray, previous: NDArray, g: float | NDArray
     return out[0], out[1], out[2], out[3]
 
 
-
-@njit(cache=True)
-def _cell_balance(c, face, inflow, a_lower, a_upper, qout, qin, base, area, lin_lower,
-                  lin_upper, sigma, volume, rhs, has_rhs, out):
-    """:meth:`LayerScheme._residual` given the percolation flux's coefficients (A_L, A_U)
-    (n, nz - 1, m), into ``out`` (n, nz, m): the outflow less the inflow, the base's
-    outflow, the flux across the layer G = area J + lin_lower c_L + lin_upper c_U (J =
-    c_L A_L + c_U A_U) out of the cell below each face and into the one above, sigma V c,
-    less ``rhs`` where ``has_rhs``; added in numpy's order, so the numbers are the same to
-    the bit."""
-    n, nz, m = c.shape
-    for k in range(n):
-        for j in range(nz):
-            for i in range(m):
-                value = qout[j, i] * face[k, j, i] - qin[j, i] * inflow[k, j, i]
-                if j == 0:
-                    value += base[i] * c[k, 0, i]
-                if j < nz - 1:
-                    pair = c[k, j, i] * a_lower[k, j, i] + c[k, j + 1, i] * a_upper[k, j, i]
-                    value += (area[i] * pair + lin_lower[j, i] * c[k, j, i]
-                              + lin_upper[j, i] * c[k, j + 1, i])
-                if j > 0:
-                    pair = (c[k, j - 1, i] * a_lower[k, j - 1, i]
-                            + c[k, j, i] * a_upper[k, j - 1, i])
-                    value -= (area[i] * pair + lin_lower[j - 1, i] * c[k, j - 1, i]
-                              + lin_upper[j - 1, i] * c[k, j, i])
-                out[k, j, i] = value
-            if sigma != 0.0:
-                for i in range(m):
-                    out[k, j, i] += sigma * volume[j, i] * c[k, j, i]
-            if has_rhs:
-                for i in range(m):
-                    out[k, j, i] -= rhs[k, j, i]
-
 @njit(cache=True, error_model="numpy")
 def _outflow_faces(c, previous, g, out):
     """:func:`outflow_faces` on arrays (n, F) and g (F,) or one value (1,) for every face,
@@ -434,6 +400,42 @@ class _KrylovColumns:
             self._coupling = [np.ascontiguousarray(np.moveaxis(-first, -1, 0)),
                               np.ascontiguousarray(np.moveaxis(second, -1, 0))]
         return self.classes.solve_chain(*self._coupling, rhs)
+
+
+@njit(cache=True)
+def _cell_balance(c, face, inflow, a_lower, a_upper, qout, qin, base, area, lin_lower,
+                  lin_upper, sigma, volume, rhs, has_rhs, out):
+    """:meth:`LayerScheme._residual` given the percolation flux's coefficients (A_L, A_U)
+    (n, nz - 1, m), into ``out`` (n, nz, m): the outflow less the inflow, the base's
+    outflow, the flux across the layer G = area J + lin_lower c_L + lin_upper c_U (J =
+    c_L A_L + c_U A_U) out of the cell below each face and into the one above (each face's
+    G made once, kept for the cell above), sigma V c, less ``rhs`` where ``has_rhs``; added
+    in numpy's order, so the numbers are the same to the bit."""
+    n, nz, m = c.shape
+    below = np.empty(m)                 # G of the face under the row, per column
+    for k in range(n):
+        for j in range(nz):
+            for i in range(m):
+                value = qout[j, i] * face[k, j, i] - qin[j, i] * inflow[k, j, i]
+                above = 0.0
+                if j == 0:
+                    value += base[i] * c[k, 0, i]
+                if j < nz - 1:
+                    pair = c[k, j, i] * a_lower[k, j, i] + c[k, j + 1, i] * a_upper[k, j, i]
+                    above = (area[i] * pair + lin_lower[j, i] * c[k, j, i]
+                             + lin_upper[j, i] * c[k, j + 1, i])
+                    value += above
+                if j > 0:
+                    value -= below[i]
+                if j < nz - 1:
+                    below[i] = above
+                out[k, j, i] = value
+            if sigma != 0.0:
+                for i in range(m):
+                    out[k, j, i] += sigma * volume[j, i] * c[k, j, i]
+            if has_rhs:
+                for i in range(m):
+                    out[k, j, i] -= rhs[k, j, i]
 
 
 @njit(cache=True)
