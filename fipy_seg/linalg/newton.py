@@ -33,8 +33,7 @@ def _measure(r: NDArray, scale: NDArray) -> tuple[float, float]:
     scale = np.asarray(scale, dtype=float)
     if scale.shape != r.shape:
         scale = np.broadcast_to(scale, r.shape)
-    big, norm = _scaled_norms(r.reshape(-1), np.ascontiguousarray(scale).reshape(-1))
-    return big, norm
+    return _scaled_norms(r.reshape(-1), np.ascontiguousarray(scale).reshape(-1))
 
 
 @njit(cache=True)

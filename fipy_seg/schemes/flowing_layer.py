@@ -694,8 +694,8 @@ class LayerScheme:
                       self._band.kl + self._band.ku, band)
         return band
 
-    def _direct_solver(self, products: _Products, cols: slice, sigma: float,
-                       flux: PairFlux | ConcentrationPairFlux) -> tuple[NDArray, NDArray]:
+    def _column_factors(self, products: _Products, cols: slice, sigma: float,
+                        flux: PairFlux | ConcentrationPairFlux) -> tuple[NDArray, NDArray]:
         """The band LU factors of each column of ``cols``'s own Jacobian (:meth:`_Band.factor`):
         (m, rows, n nz) and their pivots (m, n nz)."""
         return self._band.factor(self._blocks(products, cols, sigma, flux))
@@ -727,7 +727,7 @@ class LayerScheme:
         def step(c: NDArray, r: NDArray) -> NDArray:
             products = _reuse(last, c) or self._products(c[..., None], up, cols, flux)
             if self.method == "direct":
-                lub, piv = self._direct_solver(products, cols, 0.0, flux)
+                lub, piv = self._column_factors(products, cols, 0.0, flux)
                 return self._band.solve(lub[0], piv[0], -r)
             eta = gmres_tolerance(float(np.abs(r / self.scale[:, i]).max()), self.rtol)
             system = _KrylovColumns(self, products, cols, 0.0, coupled=False)
@@ -829,9 +829,9 @@ class LayerScheme:
     def _forward_substitution(self, products: _Products, r: NDArray, sigma: float
                               ) -> NDArray:
         """Solve J d = -r (direct), J block lower triangular over the columns: each column's
-        band LU (:meth:`_direct_solver`), then one compiled pass along the layer
+        band LU (:meth:`_column_factors`), then one compiled pass along the layer
         (:func:`_band_chain`)."""
-        lub, piv = self._direct_solver(products, slice(None), sigma, self.flux)
+        lub, piv = self._column_factors(products, slice(None), sigma, self.flux)
         _, f, dfc, dfp = products.faces
         total = f.sum(axis=0)
         # d(face) = a d - b sum(df d) (:func:`face_derivative`), per column

@@ -205,10 +205,9 @@ def _pair_sums(k, lower, upper, out):
 
 @njit(cache=True)
 def _pair_jacobian(k, lower, upper, a_lower, a_upper, out):
-    """:meth:`PairFlux.jacobian` on arrays k (3, n, n, F) and (n, F), into ``out`` (2, n, n,
-    F):
-    dJ_i/dlower_j = lower_i k1_ij + upper_i k3_ij, dJ_i/dupper_j = lower_i k2_ij + upper_i
-    k1_ij, with A_L,i and A_U,i added on the diagonal."""
+    """:meth:`PairFlux.jacobian` on arrays k (3, n, n, F) and (n, F), into ``out``
+    (2, n, n, F): dJ_i/dlower_j = lower_i k1_ij + upper_i k3_ij, dJ_i/dupper_j = lower_i
+    k2_ij + upper_i k1_ij, with A_L,i and A_U,i added on the diagonal."""
     n, faces = lower.shape
     for i in range(n):
         for j in range(n):
@@ -367,13 +366,7 @@ class ConcentrationPairFlux:
         _, _, w_w1, w2, w12 = self._w
         k = (m * w_w1, m * np.where(rising, w2, w12), m * np.where(rising, w12, w2))
         return {"sides": sides, "rising": rising, "k": k,
-                "coefficients": self._coefficients(k, lower, upper), "e": None}
-
-    @staticmethod
-    def _coefficients(k: tuple[NDArray, NDArray, NDArray], lower: NDArray, upper: NDArray
-                      ) -> NDArray:
-        """(A_L, A_U) (2, n, F) of the pair products ``k`` at (lower, upper)."""
-        return pair_coefficients(k, lower, upper)
+                "coefficients": pair_coefficients(k, lower, upper), "e": None}
 
     def coefficients(self, lower: NDArray, upper: NDArray) -> tuple[NDArray, NDArray]:
         """(A_L, A_U), shape (n, F), with J_i = lower_i A_L,i + upper_i A_U,i, S at (lower,
