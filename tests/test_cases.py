@@ -12,7 +12,8 @@ import pytest
 import pyvista as pv
 
 from fipy_seg.apps.casekit import sieve_classes, write_layer_outputs
-from fipy_seg.apps.cases import load_case, parameter_table, run_case, warning_meaning
+from fipy_seg.apps.cases import (load_case, parameter_table, run_case, run_cases,
+                                  warning_meaning)
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
 
@@ -537,3 +538,31 @@ def test_cone_density_blend_deposits_a_mass_composition_that_varies_along_r(tmp_
             np.testing.assert_allclose(data[f"m_{name}"],
                                        rho[i] * data[f"c_{name}"] / data["rho_mean_kg_m3"],
                                        rtol=1e-12, atol=1e-15)
+
+
+def test_cases_side_by_side_give_what_they_give_one_at_a_time(tmp_path, monkeypatch, capsys):
+    # independent reference: the same case run here, in this process (the workers are
+    # fresh interpreters); the records come back in the order asked, each case's lines
+    # printed once and whole
+    monkeypatch.chdir(tmp_path)
+    names = ["chute_fig3", "heap_tridisperse"]
+    records = run_cases([CASES / f"{n}.py" for n in names], ["--quick"], jobs=2)
+    assert [r["case"] for r in records] == names
+    printed = capsys.readouterr().out
+    for name, record in zip(names, records):
+        assert printed.count(f"{name}: ") == 1
+        saved = json.loads((tmp_path / "out" / name / "summary.json").read_text())
+        assert saved["files"] == record["files"] and saved["case"] == name
+    here = run_case(load_case(CASES / "heap_tridisperse.py"),
+                    ["--quick", "--out", str(tmp_path / "here")], echo=False)
+    assert here["summary"] == records[1]["summary"]
+
+
+def test_a_failing_case_among_several_stops_them_and_says_which(tmp_path, monkeypatch, capfd):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match="jobs must be a positive integer"):
+        run_cases([CASES / "chute_fig3.py"], jobs=0)
+    with pytest.raises(SystemExit):
+        run_cases([CASES / "chute_fig3.py", CASES / "chute_fig6.py"],
+                  ["--quick", "--set", "no_such=1"], jobs=2)
+    assert "unknown parameter 'no_such'" in capfd.readouterr().err     # from the workers

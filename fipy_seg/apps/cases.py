@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import ast
 import importlib.util
+import io
 import json
 import math
 import os
@@ -39,7 +40,7 @@ import time
 import warnings
 from collections import Counter
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, redirect_stdout
 from contextvars import ContextVar
 from dataclasses import dataclass, field
 from os import PathLike
@@ -487,6 +488,54 @@ def run_case(module: ModuleType, argv: Sequence[str] | None = None,
         if echo:
             print(summary_text(record, args.out))
     return record
+
+
+def run_cases(paths: Sequence[str | PathLike], argv: Sequence[str] | None = None, *,
+              jobs: int = 1) -> list[dict[str, Any]]:
+    """Run several case scripts with the same command line, ``jobs`` at a time; returns
+    their records (:func:`run_case`) in the order of ``paths``.
+
+    With ``jobs`` > 1 each case runs in a worker process of its own (a fresh interpreter:
+    spawned, not forked, so no BLAS thread pool or numba state is inherited), and its
+    summary is printed here as it finishes. The cases are independent and each runs on one
+    BLAS thread, so on a machine with two cores two at a time take about half the wall time.
+    The first failure stops the cases not yet started and is raised once the running ones
+    have finished (their output is complete: each case writes its files atomically).
+    """
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be a positive integer (worker processes), got {jobs!r}")
+    scripts = [find_case(p) for p in paths]
+    argv = list(argv or [])
+    if jobs == 1 or len(scripts) <= 1:
+        return [run_case(load_case(path), argv) for path in scripts]
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    records: dict[int, dict[str, Any]] = {}
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(jobs, len(scripts)), mp_context=context) as pool:
+        pending = {pool.submit(_run_quietly, str(path), argv): k
+                   for k, path in enumerate(scripts)}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                k = pending.pop(future)
+                if future.exception() is not None:
+                    for other in pending:
+                        other.cancel()
+                    wait(pending)
+                    raise future.exception()
+                records[k], text = future.result()
+                print(text, flush=True)
+    return [records[k] for k in range(len(scripts))]
+
+
+def _run_quietly(path: str, argv: list[str]) -> tuple[dict[str, Any], str]:
+    """One case in a worker of :func:`run_cases`: its record and what it printed, to be
+    printed whole by the parent (two cases' lines never interleave)."""
+    with redirect_stdout(io.StringIO()) as printed:
+        record = run_case(load_case(path), argv)
+    return record, printed.getvalue().rstrip("\n")
 
 
 def summary_text(record: Mapping[str, Any], out: Path) -> str:
