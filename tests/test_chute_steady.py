@@ -368,3 +368,29 @@ def test_gmres_helper_solves_a_nonsymmetric_system():
     x, its = gmres(lambda v: a @ v, lambda v: v / 4, b, 1e-12)
     # asked for 1e-12 relative: measured 8.6e-13, in 36 iterations (at most 60, the size)
     assert np.linalg.norm(a @ x - b) <= 5e-12 * np.linalg.norm(b) and its <= 60
+
+
+def test_gmres_on_long_vectors_keeps_its_basis_between_solves_without_mixing_them():
+    """Vectors long enough for GMRES's kept buffers (newton._workspace), a solve that
+    outgrows the first 16 basis vectors, then a short solve and the long one again,
+    against scipy's sparse LU (independent): measured 5.7e-10 of max |x| in 22 iterations,
+    the repeat the same to the bit."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    from fipy_seg.linalg.newton import _KEPT_FROM, gmres
+
+    size = _KEPT_FROM + 1000
+    rng = np.random.default_rng(3)
+    main = 2.0 + rng.random(size)
+    a = sp.diags([np.full(size - 1, -0.9), main, np.full(size - 1, 0.8)], [-1, 0, 1],
+                 format="csr")
+    b = rng.normal(size=size)
+    x, its = gmres(lambda v: a @ v, lambda v: v / main, b, 1e-10)
+    expect = spsolve(a.tocsc(), b)
+    assert 16 < its <= 40
+    assert np.abs(x - expect).max() <= 5e-9 * np.abs(expect).max()
+    small = np.eye(60) * 4 + rng.normal(scale=0.3, size=(60, 60))
+    gmres(lambda v: small @ v, lambda v: v / 4, rng.normal(size=60), 1e-12)
+    again, its_again = gmres(lambda v: a @ v, lambda v: v / main, b, 1e-10)
+    assert its_again == its and np.array_equal(again, x)

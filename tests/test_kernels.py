@@ -12,7 +12,7 @@ from scipy.linalg import solve_banded
 from fipy_seg.base.paper import FIGURE1_HEAP
 from fipy_seg.geometries.heap import HeapProblem
 from fipy_seg.linalg.newton import ConvergenceError, newton
-from fipy_seg.linalg.tridiagonal import Tridiagonals
+from fipy_seg.linalg.tridiagonal import TridiagonalChain, Tridiagonals
 from fipy_seg.schemes.flowing_layer import MarchReport, _KrylovColumns
 
 
@@ -27,35 +27,46 @@ def _systems(shape, seed, dominant):
     return lower, main, upper
 
 
+def _banded_solves(lower, main, upper, b):
+    """Each system alone by scipy's banded solve (arrays (classes, cells, columns))."""
+    x = np.empty(main.shape)
+    for k in range(main.shape[0]):
+        for m in range(main.shape[2]):
+            band = np.zeros((3, main.shape[1]))
+            band[0, 1:], band[1], band[2, :-1] = upper[k, :, m], main[k, :, m], lower[k, :, m]
+            x[k, :, m] = solve_banded((1, 1), band, b[k, :, m])
+    return x
+
+
+def _chain_layout(a):
+    return np.ascontiguousarray(a.transpose(2, 0, 1))
+
+
 @pytest.mark.parametrize("dominant", [True, False])
 def test_stacked_tridiagonals_equal_one_solve_per_system(dominant):
-    """One dgttrf of all systems stacked, solved at once (dgttrs) and as a chain without
-    coupling (the compiled loop), against scipy's banded solve of each system alone
-    (independent; the same LAPACK elimination): measured 0 (at once) and 8.5e-17, 4.0e-17 of
-    max |x| (the chain multiplies by the diagonal's reciprocal), diagonally dominant and with
-    85 rows interchanged by the pivoting (which never crosses from one system into the
-    next)."""
+    """One dgttrf of all systems stacked and solved at once (dgttrs), and the chain's own
+    factorisation solved without coupling, against scipy's banded solve of each system
+    alone (independent; the same elimination): measured 0 (at once) and 1.8e-16, 5.3e-17
+    of max |x| (the chain multiplies by the diagonal's reciprocal), diagonally dominant
+    and with 85 rows interchanged by the pivoting."""
     shape = (4, 9, 6)                                     # (classes, cells, columns)
     lower, main, upper = _systems(shape, 7, dominant)
     b = np.random.default_rng(8).normal(size=shape)
-    expect = np.empty(shape)
-    for k in range(shape[0]):
-        for m in range(shape[2]):
-            band = np.zeros((3, shape[1]))
-            band[0, 1:], band[1], band[2, :-1] = upper[k, :, m], main[k, :, m], lower[k, :, m]
-            expect[k, :, m] = solve_banded((1, 1), band, b[k, :, m])
-    t = Tridiagonals(lower, main, upper)
+    expect = _banded_solves(lower, main, upper, b)
     scale = np.abs(expect).max()
-    np.testing.assert_allclose(t.solve(b), expect, rtol=0, atol=1e-15 * scale)
-    chain = t.solve_chain(*np.zeros((2,) + shape), np.moveaxis(b, -1, 0))
-    np.testing.assert_allclose(np.moveaxis(chain, 0, -1), expect, rtol=0, atol=1e-15 * scale)
+    np.testing.assert_allclose(Tridiagonals(lower, main, upper).solve(b), expect, rtol=0,
+                               atol=1e-15 * scale)
+    chain = TridiagonalChain(lower, main, upper)
+    assert dominant or chain._swapped.sum() > 40
+    got = chain.solve_chain(*np.zeros((2, shape[2], shape[0], shape[1])), _chain_layout(b))
+    np.testing.assert_allclose(got.transpose(1, 2, 0), expect, rtol=0, atol=1e-15 * scale)
 
 
 @pytest.mark.parametrize("dominant", [True, False])
 def test_chain_of_tridiagonals_is_the_block_forward_substitution(dominant):
     """The compiled chain (each group's right-hand side plus element-wise products with the
-    two groups solved before it, then LAPACK's factors applied) against the same recurrence
-    with scipy's banded solve of each system alone (independent of the compiled loop):
+    two groups solved before it, then its own LU applied) against the same recurrence
+    with scipy's banded solve of each system alone (independent of the compiled loops):
     measured 1.9e-16 (dominant) and 6.2e-16 (pivoting) of max |x|."""
     shape = (4, 9, 6)
     lower, main, upper = _systems(shape, 7, dominant)
@@ -65,14 +76,40 @@ def test_chain_of_tridiagonals_is_the_block_forward_substitution(dominant):
     for m in range(shape[2]):
         r = b[..., m] + (first[..., m] * expect[..., m - 1] if m else 0.0)
         r = r + (second[..., m] * expect[..., m - 2] if m > 1 else 0.0)
-        for k in range(shape[0]):
-            band = np.zeros((3, shape[1]))
-            band[0, 1:], band[1], band[2, :-1] = upper[k, :, m], main[k, :, m], lower[k, :, m]
-            expect[k, :, m] = solve_banded((1, 1), band, r[k])
-    got = np.moveaxis(Tridiagonals(lower, main, upper).solve_chain(
-        *(np.moveaxis(a, -1, 0) for a in (first, second, b))), 0, -1)
+        expect[..., m] = _banded_solves(lower[..., m:m + 1], main[..., m:m + 1],
+                                        upper[..., m:m + 1], r[..., None])[..., 0]
+    got = TridiagonalChain(lower, main, upper).solve_chain(
+        *(_chain_layout(a) for a in (first, second, b))).transpose(1, 2, 0)
     err = np.abs(got - expect).max() / np.abs(expect).max()
     assert err < 5e-15
+
+
+def test_chain_factors_are_lapacks_and_a_zero_pivot_is_named():
+    """The chain's factorisation against LAPACK's dgttrf of each system (independent; the
+    same algorithm, so the same numbers up to the reciprocal): multipliers, both
+    super-diagonals and the interchanges equal to the bit, 1 / U's diagonal within one
+    rounding (measured 1.1e-16 relative, 51 rows interchanged); a singular system is
+    refused naming its place."""
+    from scipy.linalg import lapack
+
+    shape = (5, 7, 3)
+    lower, main, upper = _systems(shape, 11, False)
+    chain = TridiagonalChain(lower, main, upper)
+    for k in range(shape[0]):
+        for m in range(shape[2]):
+            dl, d, du, du2, piv, info = lapack.dgttrf(lower[k, :, m], main[k, :, m],
+                                                      upper[k, :, m])
+            assert info == 0
+            assert np.array_equal(chain._dl[m, k, :-1], dl)
+            assert np.array_equal(chain._du[m, k, :-1], du)
+            assert np.array_equal(chain._du2[m, k, :-2], du2)
+            assert np.array_equal(chain._swapped[m, k, :-1], piv[:-1] != np.arange(1, 7))
+            np.testing.assert_allclose(chain._d[m, k], 1.0 / d, rtol=3e-16, atol=0)
+    singular = main.copy()
+    lower[1, :, 2] = upper[1, :, 2] = singular[1, :, 2] = 0.0
+    with pytest.raises(ConvergenceError, match=r"singular \(zero pivot at \(2, 1, 0\) of "
+                                               r"\(column, class, cell\)\)"):
+        TridiagonalChain(lower, singular, upper)
 
 
 @pytest.mark.parametrize("size, bands", [(30, 5), (126, 5), (400, 39)])

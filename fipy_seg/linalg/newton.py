@@ -13,6 +13,7 @@ Plain numpy, with numba for GMRES's small Hessenberg updates: this module never 
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import numpy as np
@@ -100,11 +101,16 @@ def gmres(matvec: Callable[[NDArray], NDArray], precondition: Callable[[NDArray]
     """Right-preconditioned GMRES without restarts: x with |A x - b| <= rtol |b|.
 
     The Arnoldi basis is one array, so each iteration's orthogonalisation is two matrix-vector
-    products (classical Gram-Schmidt applied twice), not a Python loop over the basis; Givens
-    rotations keep the least-squares residual up to date at no cost. The preconditioned basis
-    vectors are kept too, so the solution is their combination rather than one more
-    preconditioner solve (a quarter of them in a typical 3-iteration solve of a layer).
-    Returns (x, iterations); raises ConvergenceError if ``max_iter`` is not enough.
+    products (classical Gram-Schmidt applied twice), not a Python loop over the basis (the
+    second pass is needed: with these preconditioners the first cancels most of the vector
+    in every iteration measured, below the 1/sqrt(2) of its norm at which Daniel, Gragg,
+    Kaufman & Stewart's criterion asks for it); Givens rotations keep the least-squares
+    residual up to date at no cost.
+    The preconditioned basis vectors are kept too, so the solution is their combination
+    rather than one more preconditioner solve (a quarter of them in a typical 3-iteration
+    solve of a layer). The two bases live in a buffer kept between calls of one thread
+    (:func:`_workspace`). Returns (x, iterations); raises ConvergenceError if ``max_iter``
+    is not enough.
     """
     beta = float(np.linalg.norm(b))
     if beta == 0.0:
@@ -112,9 +118,8 @@ def gmres(matvec: Callable[[NDArray], NDArray], precondition: Callable[[NDArray]
     # the basis and the Hessenberg matrix grow as needed: most solves take a few
     # iterations, and allocating for max_iter cost more than the iterations of a column
     rows = min(max_iter, 16)
-    basis = np.empty((rows + 1, b.size))
+    basis, solved = _workspace(rows, b.size)    # solved: the preconditioner applied to basis
     basis[0] = b / beta
-    solved = np.empty((rows, b.size))           # the preconditioner applied to each of basis
     hess = np.zeros((rows + 1, rows))
     cs, sn = np.zeros(max_iter), np.zeros(max_iter)
     g = np.zeros(max_iter + 1)
@@ -122,8 +127,7 @@ def gmres(matvec: Callable[[NDArray], NDArray], precondition: Callable[[NDArray]
     for j in range(max_iter):
         if j == rows:
             rows = min(2 * rows, max_iter)
-            basis = np.concatenate([basis, np.empty((rows + 1 - basis.shape[0], b.size))])
-            solved = np.concatenate([solved, np.empty((rows - solved.shape[0], b.size))])
+            basis, solved = _workspace(rows, b.size, basis, solved)
             hess = np.pad(hess, ((0, rows + 1 - hess.shape[0]), (0, rows - hess.shape[1])))
         solved[j] = precondition(basis[j])
         w = matvec(solved[j])
@@ -138,6 +142,33 @@ def gmres(matvec: Callable[[NDArray], NDArray], precondition: Callable[[NDArray]
         basis[j + 1] = w / h_next
     raise ConvergenceError(f"GMRES did not reach rtol {rtol:g} in {max_iter} iterations "
                            f"(residual {abs(g[max_iter]) / beta:.3g})")
+
+
+_BUFFERS = threading.local()
+_KEPT_FROM = 1 << 16          # vectors this long and longer: their bases are kept
+
+
+def _workspace(rows: int, size: int, basis: NDArray | None = None,
+               solved: NDArray | None = None) -> tuple[NDArray, NDArray]:
+    """GMRES's two bases, (rows + 1, size) and (rows, size), holding what ``basis`` and
+    ``solved`` (the smaller bases of the same solve, if given) hold; those of long vectors
+    are views of buffers this thread keeps between calls.
+
+    A layer's basis vector is megabytes (a 50-class cone: 5.6 MB); arrays that large come
+    fresh from the operating system at each allocation, and touching their pages cost
+    about 1.7 ms a vector, a tenth of an iteration. Short vectors (a column's) come from
+    the heap at no such cost. Per thread, so that solves in threads of one process never
+    share a basis (GMRES itself is never called from its own operators).
+    """
+    long = size >= _KEPT_FROM
+    held = getattr(_BUFFERS, "held", None) if long else None
+    if held is None or held[0].shape[0] < rows + 1 or held[0].shape[1] != size:
+        held = np.empty((rows + 1, size)), np.empty((rows, size))
+        if basis is not None:
+            held[0][: basis.shape[0]], held[1][: solved.shape[0]] = basis, solved
+        if long:
+            _BUFFERS.held = held
+    return held[0][: rows + 1], held[1][:rows]
 
 
 @njit(cache=True)

@@ -1,16 +1,17 @@
-"""Many independent tridiagonal systems, factorised by one LAPACK call and solved all at once
-or one group at a time.
+"""Many independent tridiagonal systems: factorised by one LAPACK call and solved all at
+once (:class:`Tridiagonals`), or factorised side by side and solved one group after another,
+each group's right-hand side depending on the two solved before it (:class:`TridiagonalChain`).
 
 The Krylov preconditioners of :mod:`fipy_seg.schemes.flowing_layer` solve one tridiagonal
 system across the layer per class and column. Stacked end to end with zero coupling between
 neighbours, they are one tridiagonal matrix: ``dgttrf`` factorises all of them in one call
 and, because a zero sub-diagonal never triggers a row interchange, its factors split into the
-factors of each system (pivot indices shifted by the system's offset). A forward
-substitution along the layer (:meth:`Tridiagonals.solve_chain`) then solves one column's
-systems after another: a compiled loop (numba) applies LAPACK's own factors as ``dgttrs``
-would (its ``dgtts2`` elimination), because one ``dgttrs`` call per column from Python cost
-more in the calls than in the arithmetic (224 columns of 50 classes: 27 ms an application
-against 5 ms).
+factors of each system. That serves a column's solve. The whole layer's preconditioner is a
+forward substitution along the layer, one column's systems after another; there the
+elimination is LAPACK's (``dgttrf``'s partial pivoting, ``dgtts2``'s solve) run by a compiled
+loop over the column's classes side by side: LAPACK eliminates one system at a time, each
+step waiting for the one before (a 224-column, 50-class layer: 13 ms a factorisation and
+14 ms a solve, against 4 and 4 interleaved).
 
 Plain numpy/scipy/numba: this module never imports FiPy.
 """
@@ -49,7 +50,6 @@ class Tridiagonals:
         info = self._factors[-1]
         if info != 0:
             raise ConvergenceError(f"a tridiagonal operator is singular (LAPACK info {info})")
-        self._reciprocal: NDArray | None = None      # 1 / U's diagonal, for solve_chain
 
     @staticmethod
     def _flat(a: NDArray) -> NDArray:
@@ -64,57 +64,118 @@ class Tridiagonals:
             return x.reshape(self.shape)
         return np.moveaxis(x.reshape((self.shape[-1],) + self.shape[:-1]), 0, -1)
 
+
+class TridiagonalChain:
+    """Independent tridiagonal systems in groups, solved one group after another.
+
+    The factors are held group-major, ``(groups, leading, size)``, each group's values
+    contiguous as the solve reads them (a column's: 25 kB for 50 classes of 63 cells, in
+    the first-level cache while the loop runs across its systems).
+
+    Parameters
+    ----------
+    lower, upper : ndarray (leading, size - 1, groups)
+        Sub- and super-diagonals (row j + 1 and row j), as :class:`Tridiagonals` takes them.
+    main : ndarray (leading, size, groups)
+        Diagonals; one system per leading index (a class) and group (a column).
+    """
+
+    def __init__(self, lower: NDArray, main: NDArray, upper: NDArray) -> None:
+        leading, size, groups = main.shape
+        self.shape = main.shape
+        self._d = np.ascontiguousarray(main.transpose(2, 0, 1), dtype=float)
+        self._dl, self._du, self._du2 = np.zeros((3, groups, leading, size))
+        self._dl[..., :-1] = lower.transpose(2, 0, 1)
+        self._du[..., :-1] = upper.transpose(2, 0, 1)
+        self._swapped = np.zeros((groups, leading, size), dtype=np.bool_)
+        info = _factor(self._dl, self._d, self._du, self._du2, self._swapped)
+        if info != 0:
+            where = tuple(int(i) for i in np.unravel_index(info - 1, self._d.shape))
+            raise ConvergenceError(f"a tridiagonal operator is singular (zero pivot at "
+                                   f"{where} of (column, class, cell))")
+
     def solve_chain(self, first: NDArray, second: NDArray, rhs: NDArray) -> NDArray:
-        """The groups one after another, each coupled to the two before it: x with, for
-        every group m,
+        """x with, for every group m,
 
             T_m x[m] = rhs[m] + first[m] x[m - 1] + second[m] x[m - 2]
 
         (products element by element; ``first[0]`` and ``second[:2]`` are not used), T_m the
-        systems of group m. The arrays are group-major, (groups, ..., size): the transpose
-        of ``main``'s layout, each group's values contiguous as the loop reads them (in
-        ``main``'s layout the same loop took 1.4x the time of 224 ``dgttrs`` calls)."""
-        flat = (self.shape[-1], -1)
-        out = np.empty_like(rhs, dtype=float)
-        if self._reciprocal is None:
-            self._reciprocal = 1.0 / self._factors[1]
-        dl, _, du, du2, piv, _ = self._factors
-        arrays = (np.ascontiguousarray(a, dtype=float).reshape(flat)
-                  for a in (first, second, rhs))
-        _chain(dl, self._reciprocal, du, du2, piv, *arrays, out.reshape(flat))
+        systems of group m; every array in the factors' layout, (groups, leading, size)."""
+        out = np.empty(self._d.shape)
+        _chain(self._dl, self._d, self._du, self._du2, self._swapped,
+               *(np.ascontiguousarray(a, dtype=float) for a in (first, second, rhs)), out)
         return out
 
 
 @njit(cache=True)
-def _chain(dl, inverse, du, du2, piv, first, second, rhs, out):
-    """:meth:`Tridiagonals.solve_chain` on arrays (groups, leading x size): each group's
-    right-hand side one segment of the stacked factors (group-major, then leading, then
-    size: the order of ``Tridiagonals._flat``), solved by LAPACK's dgtts2 steps (the row
-    interchanges of ``piv``, 1-based, then the upper factor with its second super-diagonal
-    ``du2``, multiplied by the ``inverse`` of its diagonal: a division's latency was half
-    the loop's time) in place in ``out``."""
-    groups, seg = rhs.shape
+def _factor(dl, d, du, du2, swapped):
+    """LAPACK dgttrf's LU with partial pivoting of each system (groups, leading, size), the
+    systems of a group side by side (the innermost loop runs across them: its iterations
+    are independent, where one system's elimination waits on each step), in place:
+    ``dl`` the multipliers, ``du``/``du2`` the first and second super-diagonals of U,
+    ``swapped`` where rows i and i + 1 were interchanged; ``d`` becomes the reciprocal of
+    U's diagonal (the solve multiplies: a division's latency was half of its loop).
+    Returns 0, or 1 + the flat index of the first zero pivot."""
+    groups, leading, size = d.shape
+    for m in range(groups):
+        for i in range(size - 1):
+            for k in range(leading):
+                if abs(d[m, k, i]) >= abs(dl[m, k, i]):
+                    if d[m, k, i] != 0.0:
+                        fact = dl[m, k, i] / d[m, k, i]
+                        dl[m, k, i] = fact
+                        d[m, k, i + 1] = d[m, k, i + 1] - fact * du[m, k, i]
+                else:
+                    fact = d[m, k, i] / dl[m, k, i]
+                    d[m, k, i] = dl[m, k, i]
+                    dl[m, k, i] = fact
+                    temp = du[m, k, i]
+                    du[m, k, i] = d[m, k, i + 1]
+                    d[m, k, i + 1] = temp - fact * d[m, k, i + 1]
+                    if i < size - 2:
+                        du2[m, k, i] = du[m, k, i + 1]
+                        du[m, k, i + 1] = -fact * du[m, k, i + 1]
+                    swapped[m, k, i] = True
+        for i in range(size):
+            for k in range(leading):
+                if d[m, k, i] == 0.0:
+                    return 1 + (m * leading + k) * size + i
+                d[m, k, i] = 1.0 / d[m, k, i]
+    return 0
+
+
+@njit(cache=True)
+def _chain(dl, inverse, du, du2, swapped, first, second, rhs, out):
+    """:meth:`TridiagonalChain.solve_chain` into ``out``: each group's right-hand side, then
+    LAPACK dgtts2's steps (L with the row interchanges, then U with its second
+    super-diagonal, multiplied by the ``inverse`` of its diagonal), the group's systems
+    side by side as in :func:`_factor`."""
+    groups, leading, size = rhs.shape
     for m in range(groups):
         b = out[m]
-        for i in range(seg):
-            v = rhs[m, i]
-            if m > 0:
-                v += first[m, i] * out[m - 1, i]
-            if m > 1:
-                v += second[m, i] * out[m - 2, i]
-            b[i] = v
-        o = m * seg
-        for i in range(seg - 1):                  # L, with the row interchanges
-            g = o + i
-            if piv[g] - 1 == g:
-                b[i + 1] -= dl[g] * b[i]
-            else:
-                t = b[i] - dl[g] * b[i + 1]
-                b[i] = b[i + 1]
-                b[i + 1] = t
-        b[seg - 1] *= inverse[o + seg - 1]        # U
-        if seg > 1:
-            b[seg - 2] = (b[seg - 2] - du[o + seg - 2] * b[seg - 1]) * inverse[o + seg - 2]
-        for i in range(seg - 3, -1, -1):
-            g = o + i
-            b[i] = (b[i] - du[g] * b[i + 1] - du2[g] * b[i + 2]) * inverse[g]
+        for k in range(leading):
+            for i in range(size):
+                v = rhs[m, k, i]
+                if m > 0:
+                    v += first[m, k, i] * out[m - 1, k, i]
+                if m > 1:
+                    v += second[m, k, i] * out[m - 2, k, i]
+                b[k, i] = v
+        for i in range(size - 1):                        # L, with the row interchanges
+            for k in range(leading):
+                if swapped[m, k, i]:
+                    t = b[k, i] - dl[m, k, i] * b[k, i + 1]
+                    b[k, i] = b[k, i + 1]
+                    b[k, i + 1] = t
+                else:
+                    b[k, i + 1] -= dl[m, k, i] * b[k, i]
+        for k in range(leading):                         # U
+            b[k, size - 1] *= inverse[m, k, size - 1]
+        if size > 1:
+            for k in range(leading):
+                b[k, size - 2] = ((b[k, size - 2] - du[m, k, size - 2] * b[k, size - 1])
+                                  * inverse[m, k, size - 2])
+        for i in range(size - 3, -1, -1):
+            for k in range(leading):
+                b[k, i] = ((b[k, i] - du[m, k, i] * b[k, i + 1] - du2[m, k, i] * b[k, i + 2])
+                           * inverse[m, k, i])

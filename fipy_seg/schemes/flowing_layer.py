@@ -73,7 +73,7 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from fipy_seg.linalg.newton import ConvergenceError, gmres, newton
-from fipy_seg.linalg.tridiagonal import Tridiagonals
+from fipy_seg.linalg.tridiagonal import TridiagonalChain, Tridiagonals
 from fipy_seg.schemes.pairflux import (
     ConcentrationPairFlux,
     PairFlux,
@@ -340,7 +340,9 @@ class _KrylovColumns:
         main[:, 0] += self.base
         main[:, :-1] += coef_lower
         main[:, 1:] -= coef_upper
-        self.classes = Tridiagonals(-coef_lower, main, coef_upper)
+        # the whole layer's solve is a chain along it (:meth:`_forward`), a column's at once
+        self.classes = (TridiagonalChain if coupled else Tridiagonals)(-coef_lower, main,
+                                                                      coef_upper)
         mixture = self.shift.copy()
         mixture[0] += self.base
         mixture[:-1] += self.lin_lower
