@@ -566,3 +566,19 @@ def test_a_failing_case_among_several_stops_them_and_says_which(tmp_path, monkey
         run_cases([CASES / "chute_fig3.py", CASES / "chute_fig6.py"],
                   ["--quick", "--set", "no_such=1"], jobs=2)
     assert "unknown parameter 'no_such'" in capfd.readouterr().err     # from the workers
+
+
+def test_under_mpirun_the_cases_run_here_one_after_another(tmp_path, monkeypatch):
+    # every rank of an MPI launch must take part in each case: no worker processes
+    import fipy_seg.apps.cases as cases
+    from fipy_seg.backends.fipy.parallel import launched_ranks
+
+    ran = []
+    monkeypatch.setattr(cases, "run_case", lambda module, argv: ran.append(module.__name__))
+    monkeypatch.setenv("OMPI_COMM_WORLD_SIZE", "2")
+    assert launched_ranks() == 2
+    cases.run_cases([CASES / "chute_fig3.py", CASES / "chute_fig6.py"], ["--quick"], jobs=2)
+    assert ran == ["chute_fig3", "chute_fig6"]
+    monkeypatch.delenv("OMPI_COMM_WORLD_SIZE")
+    monkeypatch.setenv("PMI_SIZE", "1")
+    assert launched_ranks() == 1

@@ -501,12 +501,15 @@ def run_cases(paths: Sequence[str | PathLike], argv: Sequence[str] | None = None
     BLAS thread, so on a machine with two cores two at a time take about half the wall time.
     The first failure stops the cases not yet started and is raised once the running ones
     have finished (their output is complete: each case writes its files atomically).
+    Under ``mpirun`` the cases run one after another, every rank taking part in each.
     """
+    from fipy_seg.backends.fipy.parallel import launched_ranks
+
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs must be a positive integer (worker processes), got {jobs!r}")
     scripts = [find_case(p) for p in paths]
     argv = list(argv or [])
-    if jobs == 1 or len(scripts) <= 1:
+    if jobs == 1 or len(scripts) <= 1 or launched_ranks() > 1:
         return [run_case(load_case(path), argv) for path in scripts]
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait

@@ -11,10 +11,23 @@ imports FiPy: before FiPy is imported (a numpy-only run) the process counts as s
 
 from __future__ import annotations
 
+import os
 import sys
 import traceback
 from collections.abc import Iterator
 from contextlib import contextmanager
+
+
+MPI_SIZE_VARIABLES = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "MPI_LOCALNRANKS")
+"""Where the MPI launchers (Open MPI, MPICH/Hydra, and the like) give a process the size of
+its run."""
+
+
+def launched_ranks() -> int:
+    """The number of ranks this process was launched among by ``mpirun``, from the
+    launcher's environment (:data:`MPI_SIZE_VARIABLES`): known before FiPy is imported, 1
+    outside an MPI launch."""
+    return max(int(os.environ.get(name) or 1) for name in MPI_SIZE_VARIABLES)
 
 
 def _comm():

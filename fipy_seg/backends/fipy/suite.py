@@ -13,8 +13,9 @@ from __future__ import annotations
 import os
 import sys
 
+from fipy_seg.backends.fipy.parallel import launched_ranks
+
 _SUITE_FLAGS = ("--petsc", "--trilinos", "--scipy", "--pysparse", "--pyamg", "--pyamgx")
-_MPI_SIZE_VARIABLES = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "MPI_LOCALNRANKS")
 
 
 def _default_suite() -> str | None:
@@ -22,8 +23,7 @@ def _default_suite() -> str | None:
     if ("fipy" in sys.modules or "FIPY_SOLVERS" in os.environ
             or any(arg.lower() in _SUITE_FLAGS for arg in getattr(sys, "argv", []))):
         return None
-    size = max(int(os.environ.get(name) or 1) for name in _MPI_SIZE_VARIABLES)
-    return "petsc" if size > 1 else "scipy"
+    return "petsc" if launched_ranks() > 1 else "scipy"
 
 
 _suite = _default_suite()
