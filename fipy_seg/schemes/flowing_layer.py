@@ -324,9 +324,8 @@ class _KrylovColumns:
                  coupled: bool) -> None:
         self.c, self.shape, self.coupled = products.c, products.c.shape, coupled
         _, f, dfc, dfp = products.faces
-        total = f.sum(axis=0)
         # d(face) = a_c d - rank1 sum(dfc d) + a_p d_up - rank1 sum(dfp d_up)
-        self.a_c, self.a_p, self.rank1 = dfc / total, dfp / total, f / total**2
+        self.a_c, self.a_p, self.rank1 = _face_coefficients(f, dfc, dfp)
         self.dfc, self.dfp = dfc, dfp
         self.flux_jvp, a_lower, a_upper = products.flux
         self.area = scheme.area[cols]
@@ -334,22 +333,20 @@ class _KrylovColumns:
         self.qin, self.qout = scheme.qin[:, cols], scheme.qout[:, cols]
         self.base = scheme.base[cols]
         self.shift = sigma * scheme.volume[:, cols]
-        coef_lower = self.area * a_lower + self.lin_lower
-        coef_upper = self.area * a_upper + self.lin_upper
-        main = self.shift + self.qout * self.a_c
-        main[:, 0] += self.base
-        main[:, :-1] += coef_lower
-        main[:, 1:] -= coef_upper
+        lower, upper = np.empty((2,) + a_lower.shape)
+        main = np.empty(self.shape)
+        _class_operators(a_lower, a_upper, self.a_c, self.area, self.lin_lower,
+                         self.lin_upper, self.shift, self.qout, self.base, lower, main, upper)
         # the whole layer's solve is a chain along it (:meth:`_forward`), a column's at once
-        self.classes = (TridiagonalChain if coupled else Tridiagonals)(-coef_lower, main,
-                                                                      coef_upper)
+        self.classes = (TridiagonalChain if coupled else Tridiagonals)(lower, main, upper)
         mixture = self.shift.copy()
         mixture[0] += self.base
         mixture[:-1] += self.lin_lower
         mixture[1:] -= self.lin_upper
         self.mixture = Tridiagonals(-self.lin_lower, mixture, self.lin_upper)
         self.g = scheme.g[cols]
-        self.own = self.qout * self.rank1 * (1.0 + self.g)
+        # a column's normalisation, taken to the right-hand side with the sum s
+        self.own = None if coupled else self.qout * self.rank1 * (1.0 + self.g)
         self._coupling: list[NDArray] | None = None
 
     def solve(self, b: NDArray, rtol: float) -> tuple[NDArray, int]:
@@ -402,6 +399,55 @@ class _KrylovColumns:
             self._coupling = [np.ascontiguousarray(np.moveaxis(-first, -1, 0)),
                               np.ascontiguousarray(np.moveaxis(second, -1, 0))]
         return self.classes.solve_chain(*self._coupling, rhs)
+
+
+@njit(cache=True)
+def _face_coefficients(f, dfc, dfp):
+    """The outflow faces' derivative coefficients (:func:`face_derivative`), each (n, nz,
+    m): dfc / N, dfp / N and F / N^2 with N = sum_k F_k, summed and divided as numpy's
+    ``f.sum(axis=0)`` and quotients do (the same numbers to the bit, in one pass where
+    numpy made five arrays)."""
+    n, nz, m = f.shape
+    a_c, a_p, rank1 = np.empty(f.shape), np.empty(f.shape), np.empty(f.shape)
+    total = np.zeros((nz, m))
+    for k in range(n):
+        for j in range(nz):
+            for i in range(m):
+                total[j, i] += f[k, j, i]
+    for k in range(n):
+        for j in range(nz):
+            for i in range(m):
+                a_c[k, j, i] = dfc[k, j, i] / total[j, i]
+                a_p[k, j, i] = dfp[k, j, i] / total[j, i]
+                rank1[k, j, i] = f[k, j, i] / (total[j, i] * total[j, i])
+    return a_c, a_p, rank1
+
+
+@njit(cache=True)
+def _class_operators(a_lower, a_upper, a_c, area, lin_lower, lin_upper, shift, qout, base,
+                     lower, main, upper):
+    """The Krylov preconditioner's tridiagonal operator of each class across the layer
+    (:class:`_KrylovColumns`: the other classes frozen), into ``lower``, ``upper`` (n,
+    nz - 1, m) and ``main`` (n, nz, m): the flux across each face, area A + lin, out of the
+    cell below and into the one above, with the shift, the outflow face's own derivative
+    qout a_c and the base's outflow on the diagonal; added in the order of the numpy
+    expressions this replaced."""
+    n, nz, m = main.shape
+    for k in range(n):
+        for j in range(nz):
+            for i in range(m):
+                value = shift[j, i] + qout[j, i] * a_c[k, j, i]
+                if j == 0:
+                    value += base[i]
+                if j < nz - 1:
+                    below = area[i] * a_lower[k, j, i] + lin_lower[j, i]
+                    value += below
+                    lower[k, j, i] = -below
+                if j > 0:
+                    above = area[i] * a_upper[k, j - 1, i] + lin_upper[j - 1, i]
+                    value -= above
+                    upper[k, j - 1, i] = above
+                main[k, j, i] = value
 
 
 @njit(cache=True)
@@ -835,9 +881,8 @@ class LayerScheme:
         (:func:`_band_chain`)."""
         lub, piv = self._column_factors(products, slice(None), sigma, self.flux)
         _, f, dfc, dfp = products.faces
-        total = f.sum(axis=0)
         # d(face) = a d - b sum(df d) (:func:`face_derivative`), per column
-        a_c, a_p, b = dfc / total, dfp / total, f / total**2
+        a_c, a_p, b = _face_coefficients(f, dfc, dfp)
         d = np.empty_like(r)
         kx = np.zeros((self.nz, 1)) if self.kx is None else self.kx
         _band_chain(lub, piv, self._band.kl, self._band.ku, r, a_c, a_p, b, dfc, dfp,
