@@ -21,16 +21,26 @@ CASES = ["chute_fig3", "chute_fig4", "chute_fig5", "chute_fig6", "heap_tridisper
          "heap_density_line", "cone_tridisperse", "cone_polydisperse", "cone_table1"]
 
 
+def cores() -> int:
+    """The cores this process may run on (all of the machine's where that is not known)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def main(argv=None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], add_help=True)
-    parser.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=cores(),
                         help="cases run at a time, each in its own process (default: the "
                              "cores this process may use)")
+    parser.add_argument("--out", help=argparse.SUPPRESS)
     args, rest = parser.parse_known_args(argv)
     if args.jobs < 1:
         parser.error(f"--jobs must be at least 1, got {args.jobs}")
-    print(f"{len(CASES)} cases, {min(args.jobs, len(CASES))} at a time ...", flush=True)
+    if args.out is not None:
+        parser.error("--out would send every case into one folder; each case writes to "
+                     "out/<case> (run one case elsewhere with: fipy-seg run CASE --out DIR)")
     records = run_cases([HERE / f"{name}.py" for name in CASES], rest, jobs=args.jobs)
     print("\nwritten:")
     for record in records:

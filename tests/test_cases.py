@@ -558,14 +558,36 @@ def test_cases_side_by_side_give_what_they_give_one_at_a_time(tmp_path, monkeypa
     assert here["summary"] == records[1]["summary"]
 
 
+FAILING = """\"\"\"A case that fails after a moment.\"\"\"
+import time
+PARAMETERS, QUICK = {}, {}
+
+
+def run(out):
+    time.sleep(1.0)
+    raise RuntimeError("this case fails")
+"""
+
+
 def test_a_failing_case_among_several_stops_them_and_says_which(tmp_path, monkeypatch, capfd):
+    # two at a time: the failing case beside one that finishes (and prints); the third,
+    # not started when the failure came, never starts
     monkeypatch.chdir(tmp_path)
     with pytest.raises(ValueError, match="jobs must be a positive integer"):
         run_cases([CASES / "chute_fig3.py"], jobs=0)
-    with pytest.raises(SystemExit):
+    failing = tmp_path / "failing_case.py"
+    failing.write_text(FAILING)
+    with pytest.raises(RuntimeError, match="this case fails") as err:
+        run_cases([failing, CASES / "chute_fig3.py", CASES / "chute_fig6.py"], ["--quick"],
+                  jobs=2)
+    assert any("while running case failing_case" in note for note in err.value.__notes__)
+    assert capfd.readouterr().out.count("chute_fig3: ") == 1
+    assert (tmp_path / "out" / "chute_fig3" / "summary.json").is_file()
+    assert not (tmp_path / "out" / "chute_fig6").exists()
+    with pytest.raises(SystemExit):                      # bad input, from the workers
         run_cases([CASES / "chute_fig3.py", CASES / "chute_fig6.py"],
                   ["--quick", "--set", "no_such=1"], jobs=2)
-    assert "unknown parameter 'no_such'" in capfd.readouterr().err     # from the workers
+    assert "unknown parameter 'no_such'" in capfd.readouterr().err
 
 
 def test_under_mpirun_the_cases_run_here_one_after_another(tmp_path, monkeypatch):
@@ -580,5 +602,22 @@ def test_under_mpirun_the_cases_run_here_one_after_another(tmp_path, monkeypatch
     cases.run_cases([CASES / "chute_fig3.py", CASES / "chute_fig6.py"], ["--quick"], jobs=2)
     assert ran == ["chute_fig3", "chute_fig6"]
     monkeypatch.delenv("OMPI_COMM_WORLD_SIZE")
-    monkeypatch.setenv("PMI_SIZE", "1")
     assert launched_ranks() == 1
+    for name in ("PMI_SIZE", "MPI_LOCALNRANKS"):
+        monkeypatch.setenv(name, "3")
+        assert launched_ranks() == 3
+        monkeypatch.delenv(name)
+
+
+def test_run_all_refuses_one_output_folder_for_every_case(capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("run_all", CASES / "run_all.py")
+    run_all = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(run_all)
+    with pytest.raises(SystemExit):
+        run_all.main(["--out", "somewhere"])
+    assert "--out would send every case into one folder" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        run_all.main(["--jobs", "0"])
+    assert "--jobs must be at least 1" in capsys.readouterr().err

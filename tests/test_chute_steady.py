@@ -371,26 +371,37 @@ def test_gmres_helper_solves_a_nonsymmetric_system():
 
 
 def test_gmres_on_long_vectors_keeps_its_basis_between_solves_without_mixing_them():
-    """Vectors long enough for GMRES's kept buffers (newton._workspace), a solve that
-    outgrows the first 16 basis vectors, then a short solve and the long one again,
-    against scipy's sparse LU (independent): measured 5.7e-10 of max |x| in 22 iterations,
-    the repeat the same to the bit."""
+    """Vectors long enough for GMRES's kept buffers (newton._bases): a solve that outgrows
+    the first 16 basis vectors, against scipy's sparse LU (independent: measured 5.7e-10 of
+    max |x| in 22 iterations); then a long solve of another size and the first again, the
+    same to the bit and sharing no memory with the first's answer; and a solve whose
+    preconditioner is itself a GMRES solve of the same size (each with its own bases)."""
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
 
     from fipy_seg.linalg.newton import _KEPT_FROM, gmres
 
-    size = _KEPT_FROM + 1000
-    rng = np.random.default_rng(3)
-    main = 2.0 + rng.random(size)
-    a = sp.diags([np.full(size - 1, -0.9), main, np.full(size - 1, 0.8)], [-1, 0, 1],
-                 format="csr")
-    b = rng.normal(size=size)
+    def system(size, seed):
+        rng = np.random.default_rng(seed)
+        main = 2.0 + rng.random(size)
+        a = sp.diags([np.full(size - 1, -0.9), main, np.full(size - 1, 0.8)], [-1, 0, 1],
+                     format="csr")
+        return a, main, rng.normal(size=size)
+
+    a, main, b = system(_KEPT_FROM + 1000, 3)
     x, its = gmres(lambda v: a @ v, lambda v: v / main, b, 1e-10)
+    first = x.copy()
     expect = spsolve(a.tocsc(), b)
     assert 16 < its <= 40
     assert np.abs(x - expect).max() <= 5e-9 * np.abs(expect).max()
-    small = np.eye(60) * 4 + rng.normal(scale=0.3, size=(60, 60))
-    gmres(lambda v: small @ v, lambda v: v / 4, rng.normal(size=60), 1e-12)
+    other, d_other, b_other = system(_KEPT_FROM + 10, 4)
+    gmres(lambda v: other @ v, lambda v: v / d_other, b_other, 1e-10)
     again, its_again = gmres(lambda v: a @ v, lambda v: v / main, b, 1e-10)
-    assert its_again == its and np.array_equal(again, x)
+    assert its_again == its and np.array_equal(again, first) and np.array_equal(x, first)
+    assert not np.shares_memory(x, again)
+    # nested: the outer preconditioner an inner GMRES on a to 1e-4 (measured: 3 outer
+    # iterations, 5.7e-13 of max |x| off; with one basis shared, no convergence in 200)
+    inner = lambda v: gmres(lambda u: a @ u, lambda u: u / main, v, 1e-4)[0]  # noqa: E731
+    nested, its_nested = gmres(lambda v: a @ v, inner, b, 1e-10)
+    assert its_nested <= 6
+    assert np.abs(nested - expect).max() <= 5e-9 * np.abs(expect).max()

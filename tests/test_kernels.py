@@ -86,10 +86,9 @@ def test_chain_of_tridiagonals_is_the_block_forward_substitution(dominant):
 
 def test_chain_factors_are_lapacks_and_a_zero_pivot_is_named():
     """The chain's factorisation against LAPACK's dgttrf of each system (independent; the
-    same algorithm, so the same numbers up to the reciprocal): multipliers, both
-    super-diagonals and the interchanges equal to the bit, 1 / U's diagonal within one
-    rounding (measured 1.1e-16 relative, 51 rows interchanged); a singular system is
-    refused naming its place."""
+    same algorithm, so the same numbers): multipliers, both super-diagonals, the
+    interchanges (51 rows) and 1 / U's diagonal equal to the bit; a singular system is
+    refused naming the first of its zero pivots."""
     from scipy.linalg import lapack
 
     shape = (5, 7, 3)
@@ -103,11 +102,15 @@ def test_chain_factors_are_lapacks_and_a_zero_pivot_is_named():
             assert np.array_equal(chain._dl[m, k, :-1], dl)
             assert np.array_equal(chain._du[m, k, :-1], du)
             assert np.array_equal(chain._du2[m, k, :-2], du2)
-            assert np.array_equal(chain._swapped[m, k, :-1], piv[:-1] != np.arange(1, 7))
-            np.testing.assert_allclose(chain._d[m, k], 1.0 / d, rtol=3e-16, atol=0)
+            assert np.array_equal(chain._swapped[m, k, :-1],
+                                  piv[:-1] != np.arange(1, shape[1]))
+            assert np.array_equal(chain._inverse[m, k], 1.0 / d)
     singular = main.copy()
-    lower[1, :, 2] = upper[1, :, 2] = singular[1, :, 2] = 0.0
-    with pytest.raises(ConvergenceError, match=r"singular \(zero pivot at \(2, 1, 0\) of "
+    # column 2: class 1 singular from cell 4 on, class 3 everywhere (a zero pivot at cell
+    # 0 of class 3 comes later in the arrays' order than cell 4 of class 1)
+    lower[1, 3:, 2] = upper[1, 3:, 2] = singular[1, 4:, 2] = 0.0
+    lower[3, :, 2] = upper[3, :, 2] = singular[3, :, 2] = 0.0
+    with pytest.raises(ConvergenceError, match=r"singular \(zero pivot at \(2, 1, 4\) of "
                                                r"\(column, class, cell\)\)"):
         TridiagonalChain(lower, singular, upper)
 

@@ -36,6 +36,7 @@ import os
 import re
 import sys
 import textwrap
+import threading
 import time
 import warnings
 from collections import Counter
@@ -495,13 +496,14 @@ def run_cases(paths: Sequence[str | PathLike], argv: Sequence[str] | None = None
     """Run several case scripts with the same command line, ``jobs`` at a time; returns
     their records (:func:`run_case`) in the order of ``paths``.
 
-    With ``jobs`` > 1 each case runs in a worker process of its own (a fresh interpreter:
-    spawned, not forked, so no BLAS thread pool or numba state is inherited), and its
-    summary is printed here as it finishes. The cases are independent and each runs on one
-    BLAS thread, so on a machine with two cores two at a time take about half the wall time.
-    The first failure stops the cases not yet started and is raised once the running ones
-    have finished (their output is complete: each case writes its files atomically).
-    Under ``mpirun`` the cases run one after another, every rank taking part in each.
+    With ``jobs`` > 1 each case runs in a worker process (a fresh interpreter: spawned, not
+    forked, so no BLAS thread pool or numba state is inherited; gone if this process is
+    killed), and its lines are printed here whole as it finishes. The cases are
+    independent and each runs on one BLAS thread, so on a machine with two cores two at a
+    time take about half the wall time. After a failure no further case starts; the
+    running ones finish (and print), then the first failure is raised, noted with the
+    case's name. Under ``mpirun`` the cases run one after another, every rank taking part
+    in each.
     """
     from fipy_seg.backends.fipy.parallel import launched_ranks
 
@@ -515,30 +517,64 @@ def run_cases(paths: Sequence[str | PathLike], argv: Sequence[str] | None = None
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     records: dict[int, dict[str, Any]] = {}
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(scripts)), mp_context=context) as pool:
-        pending = {pool.submit(_run_quietly, str(path), argv): k
-                   for k, path in enumerate(scripts)}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+    waiting = list(enumerate(scripts))[::-1]            # taken from the end: in order
+    running: dict[Any, int] = {}
+    failure: BaseException | None = None
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(scripts)),
+                               mp_context=multiprocessing.get_context("spawn"),
+                               initializer=watch_parent, initargs=(os.getpid(),))
+    try:
+        while waiting or running:
+            # no more submitted than run: a case not started can always be held back
+            while waiting and failure is None and len(running) < jobs:
+                k, path = waiting.pop()
+                running[pool.submit(_run_quietly, str(path), argv)] = k
+            if not running:
+                break
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
-                k = pending.pop(future)
-                if future.exception() is not None:
-                    for other in pending:
-                        other.cancel()
-                    wait(pending)
-                    raise future.exception()
-                records[k], text = future.result()
-                print(text, flush=True)
+                k = running.pop(future)
+                error = future.exception()
+                if error is None:
+                    records[k], text = future.result()
+                    print(text, flush=True)
+                elif failure is None:
+                    error.add_note(f"while running case {scripts[k].stem} ({scripts[k]})")
+                    failure = error
+    except BaseException:                 # interrupted here: stop the workers, start none
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+    if failure is not None:
+        raise failure
     return [records[k] for k in range(len(scripts))]
 
 
 def _run_quietly(path: str, argv: list[str]) -> tuple[dict[str, Any], str]:
     """One case in a worker of :func:`run_cases`: its record and what it printed, to be
-    printed whole by the parent (two cases' lines never interleave)."""
-    with redirect_stdout(io.StringIO()) as printed:
-        record = run_case(load_case(path), argv)
+    printed whole by the parent (two cases' lines never interleave); if it fails, what it
+    printed goes out at once."""
+    printed = io.StringIO()
+    try:
+        with redirect_stdout(printed):
+            record = run_case(load_case(path), argv)
+    except BaseException:
+        sys.stdout.write(printed.getvalue())
+        sys.stdout.flush()
+        raise
     return record, printed.getvalue().rstrip("\n")
+
+
+def watch_parent(parent: int) -> None:
+    """Worker initializer (:func:`run_cases`, sweeps): exit when the process that started
+    the worker is gone (killed), so that no worker outlives it."""
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent:
+                os._exit(1)
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def summary_text(record: Mapping[str, Any], out: Path) -> str:

@@ -49,7 +49,6 @@ import os
 import re
 import shutil
 import sys
-import threading
 import time
 import tokenize
 import traceback
@@ -77,6 +76,7 @@ from fipy_seg.apps.cases import (
     merge_warnings,
     split_assignment,
     warning_lines,
+    watch_parent,
 )
 from fipy_seg.base.atomic import atomic_path
 from fipy_seg.base.checks import integer, optional
@@ -342,24 +342,12 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _watch_parent(parent: int) -> None:
-    """Worker initializer: exit when the sweep's process is gone (killed), so that no worker
-    outlives it."""
-    def watch() -> None:
-        while True:
-            if os.getppid() != parent:
-                os._exit(1)
-            time.sleep(0.5)
-
-    threading.Thread(target=watch, daemon=True).start()
-
-
 @contextmanager
 def _executor(kind: str, workers: int | None, address: str | None):
     if kind == "process":
         # spawn: workers start clean (no inherited threads or FiPy state)
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                                 initializer=_watch_parent, initargs=(os.getpid(),)) as pool:
+                                 initializer=watch_parent, initargs=(os.getpid(),)) as pool:
             yield pool
     elif kind == "dask":
         try:

@@ -108,9 +108,9 @@ def gmres(matvec: Callable[[NDArray], NDArray], precondition: Callable[[NDArray]
     residual up to date at no cost.
     The preconditioned basis vectors are kept too, so the solution is their combination
     rather than one more preconditioner solve (a quarter of them in a typical 3-iteration
-    solve of a layer). The two bases live in a buffer kept between calls of one thread
-    (:func:`_workspace`). Returns (x, iterations); raises ConvergenceError if ``max_iter``
-    is not enough.
+    solve of a layer). The bases of long vectors live in buffers kept between the solves of
+    one thread (:func:`_bases`). Returns (x, iterations); raises ConvergenceError if
+    ``max_iter`` is not enough.
     """
     beta = float(np.linalg.norm(b))
     if beta == 0.0:
@@ -118,56 +118,64 @@ def gmres(matvec: Callable[[NDArray], NDArray], precondition: Callable[[NDArray]
     # the basis and the Hessenberg matrix grow as needed: most solves take a few
     # iterations, and allocating for max_iter cost more than the iterations of a column
     rows = min(max_iter, 16)
-    basis, solved = _workspace(rows, b.size)    # solved: the preconditioner applied to basis
-    basis[0] = b / beta
-    hess = np.zeros((rows + 1, rows))
-    cs, sn = np.zeros(max_iter), np.zeros(max_iter)
-    g = np.zeros(max_iter + 1)
-    g[0] = beta
-    for j in range(max_iter):
-        if j == rows:
-            rows = min(2 * rows, max_iter)
-            basis, solved = _workspace(rows, b.size, basis, solved)
-            hess = np.pad(hess, ((0, rows + 1 - hess.shape[0]), (0, rows - hess.shape[1])))
-        solved[j] = precondition(basis[j])
-        w = matvec(solved[j])
-        for _ in range(2):
-            coef = basis[: j + 1] @ w
-            w -= coef @ basis[: j + 1]
-            hess[: j + 1, j] += coef
-        h_next = float(np.linalg.norm(w))
-        _rotate(hess, cs, sn, g, j, h_next)
-        if abs(g[j + 1]) <= rtol * beta or h_next == 0.0:
-            return _back_substitute(hess, g, j + 1) @ solved[: j + 1], j + 1
-        basis[j + 1] = w / h_next
+    # long vectors: the thread's kept buffers, taken out while this solve runs (a solve
+    # inside its own operators finds none and makes its own)
+    buffers = [_BUFFERS.__dict__.pop("held", None) if b.size >= _KEPT_FROM else None]
+    try:
+        basis, solved = _bases(rows, b.size, buffers)   # solved: the preconditioned basis
+        basis[0] = b / beta
+        hess = np.zeros((rows + 1, rows))
+        cs, sn = np.zeros(max_iter), np.zeros(max_iter)
+        g = np.zeros(max_iter + 1)
+        g[0] = beta
+        for j in range(max_iter):
+            if j == rows:
+                rows = min(2 * rows, max_iter)
+                basis, solved = _bases(rows, b.size, buffers, basis, solved)
+                hess = np.pad(hess, ((0, rows + 1 - hess.shape[0]),
+                                     (0, rows - hess.shape[1])))
+            solved[j] = precondition(basis[j])
+            w = matvec(solved[j])
+            for _ in range(2):
+                coef = basis[: j + 1] @ w
+                w -= coef @ basis[: j + 1]
+                hess[: j + 1, j] += coef
+            h_next = float(np.linalg.norm(w))
+            _rotate(hess, cs, sn, g, j, h_next)
+            if abs(g[j + 1]) <= rtol * beta or h_next == 0.0:
+                return _back_substitute(hess, g, j + 1) @ solved[: j + 1], j + 1
+            basis[j + 1] = w / h_next
+    finally:
+        if buffers[0] is not None and b.size >= _KEPT_FROM and len(buffers[0][1]) <= _KEPT_ROWS:
+            _BUFFERS.held = buffers[0]
     raise ConvergenceError(f"GMRES did not reach rtol {rtol:g} in {max_iter} iterations "
                            f"(residual {abs(g[max_iter]) / beta:.3g})")
 
 
 _BUFFERS = threading.local()
 _KEPT_FROM = 1 << 16          # vectors this long and longer: their bases are kept
+_KEPT_ROWS = 32               # ... when no longer than this (a solve of 200 iterations
+#                               of a layer's vectors would hold 2 GB)
 
 
-def _workspace(rows: int, size: int, basis: NDArray | None = None,
-               solved: NDArray | None = None) -> tuple[NDArray, NDArray]:
-    """GMRES's two bases, (rows + 1, size) and (rows, size), holding what ``basis`` and
-    ``solved`` (the smaller bases of the same solve, if given) hold; those of long vectors
-    are views of buffers this thread keeps between calls.
+def _bases(rows: int, size: int, buffers: list, basis: NDArray | None = None,
+           solved: NDArray | None = None) -> tuple[NDArray, NDArray]:
+    """GMRES's two bases, (rows + 1, size) and (rows, size): views of ``buffers[0]`` (a
+    pair of arrays, or None) where they fit, else of a new pair put there, holding what
+    ``basis`` and ``solved`` (the smaller bases of the same solve, if given) hold.
 
     A layer's basis vector is megabytes (a 50-class cone: 5.6 MB); arrays that large come
     fresh from the operating system at each allocation, and touching their pages cost
-    about 1.7 ms a vector, a tenth of an iteration. Short vectors (a column's) come from
-    the heap at no such cost. Per thread, so that solves in threads of one process never
-    share a basis (GMRES itself is never called from its own operators).
+    about 1.7 ms a vector, a tenth of an iteration: :func:`gmres` keeps the buffers of
+    long vectors between its solves, per thread, so that solves in threads of one process
+    never share a basis. Short vectors (a column's) come from the heap at no such cost.
     """
-    long = size >= _KEPT_FROM
-    held = getattr(_BUFFERS, "held", None) if long else None
+    held = buffers[0]
     if held is None or held[0].shape[0] < rows + 1 or held[0].shape[1] != size:
         held = np.empty((rows + 1, size)), np.empty((rows, size))
         if basis is not None:
             held[0][: basis.shape[0]], held[1][: solved.shape[0]] = basis, solved
-        if long:
-            _BUFFERS.held = held
+        buffers[0] = held
     return held[0][: rows + 1], held[1][:rows]
 
 

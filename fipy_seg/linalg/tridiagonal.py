@@ -3,15 +3,16 @@ once (:class:`Tridiagonals`), or factorised side by side and solved one group af
 each group's right-hand side depending on the two solved before it (:class:`TridiagonalChain`).
 
 The Krylov preconditioners of :mod:`fipy_seg.schemes.flowing_layer` solve one tridiagonal
-system across the layer per class and column. Stacked end to end with zero coupling between
-neighbours, they are one tridiagonal matrix: ``dgttrf`` factorises all of them in one call
-and, because a zero sub-diagonal never triggers a row interchange, its factors split into the
-factors of each system. That serves a column's solve. The whole layer's preconditioner is a
-forward substitution along the layer, one column's systems after another; there the
-elimination is LAPACK's (``dgttrf``'s partial pivoting, ``dgtts2``'s solve) run by a compiled
-loop over the column's classes side by side: LAPACK eliminates one system at a time, each
-step waiting for the one before (a 224-column, 50-class layer: 13 ms a factorisation and
-14 ms a solve, against 4 and 4 interleaved).
+system across the layer per class and column, and one per column for the mixture. Stacked
+end to end with zero coupling between neighbours, the systems are one tridiagonal matrix,
+which ``dgttrf`` factorises and ``dgttrs`` solves in one call each: that serves a column's
+solve and the mixture's. The whole layer's preconditioner is a forward substitution along
+the layer, one column's systems after another; there the elimination is LAPACK's
+(``dgttrf``'s partial pivoting, ``dgtts2``'s solve) run by compiled loops over a column's
+classes side by side. LAPACK eliminates one system at a time, each step waiting for the one
+before: on a 224-column, 50-class layer the factorisation took 29-50 ms stacked and 16-20 ms
+side by side; the solve, which streams a dozen arrays of the layer's size, 12-15 ms either
+way.
 
 Plain numpy/scipy/numba: this module never imports FiPy.
 """
@@ -69,8 +70,8 @@ class TridiagonalChain:
     """Independent tridiagonal systems in groups, solved one group after another.
 
     The factors are held group-major, ``(groups, leading, size)``, each group's values
-    contiguous as the solve reads them (a column's: 25 kB for 50 classes of 63 cells, in
-    the first-level cache while the loop runs across its systems).
+    contiguous as the solve reads them (a column's: 25 kB an array for 50 classes of 63
+    cells, about ten such arrays read and written while the loop runs across its systems).
 
     Parameters
     ----------
@@ -82,15 +83,14 @@ class TridiagonalChain:
 
     def __init__(self, lower: NDArray, main: NDArray, upper: NDArray) -> None:
         leading, size, groups = main.shape
-        self.shape = main.shape
-        self._d = np.ascontiguousarray(main.transpose(2, 0, 1), dtype=float)
+        self._inverse = np.ascontiguousarray(main.transpose(2, 0, 1), dtype=float)
         self._dl, self._du, self._du2 = np.zeros((3, groups, leading, size))
         self._dl[..., :-1] = lower.transpose(2, 0, 1)
         self._du[..., :-1] = upper.transpose(2, 0, 1)
         self._swapped = np.zeros((groups, leading, size), dtype=np.bool_)
-        info = _factor(self._dl, self._d, self._du, self._du2, self._swapped)
+        info = _factor(self._dl, self._inverse, self._du, self._du2, self._swapped)
         if info != 0:
-            where = tuple(int(i) for i in np.unravel_index(info - 1, self._d.shape))
+            where = tuple(int(i) for i in np.unravel_index(info - 1, self._inverse.shape))
             raise ConvergenceError(f"a tridiagonal operator is singular (zero pivot at "
                                    f"{where} of (column, class, cell))")
 
@@ -101,8 +101,8 @@ class TridiagonalChain:
 
         (products element by element; ``first[0]`` and ``second[:2]`` are not used), T_m the
         systems of group m; every array in the factors' layout, (groups, leading, size)."""
-        out = np.empty(self._d.shape)
-        _chain(self._dl, self._d, self._du, self._du2, self._swapped,
+        out = np.empty(self._inverse.shape)
+        _chain(self._dl, self._inverse, self._du, self._du2, self._swapped,
                *(np.ascontiguousarray(a, dtype=float) for a in (first, second, rhs)), out)
         return out
 
@@ -115,7 +115,7 @@ def _factor(dl, d, du, du2, swapped):
     ``dl`` the multipliers, ``du``/``du2`` the first and second super-diagonals of U,
     ``swapped`` where rows i and i + 1 were interchanged; ``d`` becomes the reciprocal of
     U's diagonal (the solve multiplies: a division's latency was half of its loop).
-    Returns 0, or 1 + the flat index of the first zero pivot."""
+    Returns 0, or 1 + the flat index of the first zero pivot of U (in the arrays' order)."""
     groups, leading, size = d.shape
     for m in range(groups):
         for i in range(size - 1):
@@ -136,8 +136,8 @@ def _factor(dl, d, du, du2, swapped):
                         du2[m, k, i] = du[m, k, i + 1]
                         du[m, k, i + 1] = -fact * du[m, k, i + 1]
                     swapped[m, k, i] = True
-        for i in range(size):
-            for k in range(leading):
+        for k in range(leading):
+            for i in range(size):
                 if d[m, k, i] == 0.0:
                     return 1 + (m * leading + k) * size + i
                 d[m, k, i] = 1.0 / d[m, k, i]
