@@ -120,7 +120,8 @@ def gmres(matvec: Callable[[NDArray], NDArray], precondition: Callable[[NDArray]
     rows = min(max_iter, 16)
     # long vectors: the thread's kept buffers, taken out while this solve runs (a solve
     # inside its own operators finds none and makes its own)
-    buffers = [_BUFFERS.__dict__.pop("held", None) if b.size >= _KEPT_FROM else None]
+    keep = b.size >= _KEPT_FROM
+    buffers = [_BUFFERS.__dict__.pop("held", None) if keep else None]
     try:
         basis, solved = _bases(rows, b.size, buffers)   # solved: the preconditioned basis
         basis[0] = b / beta
@@ -146,7 +147,7 @@ def gmres(matvec: Callable[[NDArray], NDArray], precondition: Callable[[NDArray]
                 return _back_substitute(hess, g, j + 1) @ solved[: j + 1], j + 1
             basis[j + 1] = w / h_next
     finally:
-        if buffers[0] is not None and b.size >= _KEPT_FROM and len(buffers[0][1]) <= _KEPT_ROWS:
+        if keep and buffers[0] is not None and len(buffers[0][1]) <= _KEPT_ROWS:
             _BUFFERS.held = buffers[0]
     raise ConvergenceError(f"GMRES did not reach rtol {rtol:g} in {max_iter} iterations "
                            f"(residual {abs(g[max_iter]) / beta:.3g})")
