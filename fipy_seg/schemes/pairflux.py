@@ -136,13 +136,7 @@ class PairFlux:
                  ) -> tuple[NDArray, NDArray]:
         """Derivatives dJ_i/d lower_j and dJ_i/d upper_j, each shape (n, n, F);
         ``coefficients``: (A_L, A_U) at (lower, upper) if already computed."""
-        a_lower, a_upper = coefficients or self.coefficients(lower, upper)
-        lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-        n, shape = self.n, lower.shape
-        d = np.empty((2, n, n) + shape[1:])
-        _pair_jacobian(self.k, lower.reshape(n, -1), upper.reshape(n, -1),
-                       np.asarray(a_lower, float).reshape(n, -1),
-                       np.asarray(a_upper, float).reshape(n, -1), d.reshape(2, n, n, -1))
+        d = pair_jacobian(self.k, lower, upper, coefficients or self.coefficients(lower, upper))
         return d[0], d[1]
 
     def jvp(self, lower: NDArray, upper: NDArray, d_lower: NDArray, d_upper: NDArray
@@ -184,6 +178,22 @@ def pair_coefficients(k: NDArray | tuple[NDArray, NDArray, NDArray], lower: NDAr
     _pair_sums(np.asarray(k, float).reshape(3, n, n, -1), lower.reshape(n, -1),
                upper.reshape(n, -1), out.reshape(2, n, -1))
     return out
+
+
+def pair_jacobian(k: NDArray, lower: NDArray, upper: NDArray,
+                  coefficients: tuple[NDArray, NDArray] | NDArray) -> NDArray:
+    """(dJ/d lower, dJ/d upper) (2, n, n, F...) of the pair products k (3, n, n, F) at
+    (lower, upper) (n, F...) whose coefficients are (A_L, A_U): dJ_i/dlower_j = lower_i
+    k1_ij + upper_i k3_ij + delta_ij A_L,i, dJ_i/dupper_j = lower_i k2_ij + upper_i k1_ij
+    + delta_ij A_U,i (S held: its own dependence on c is the caller's). One compiled pass
+    (:func:`_pair_jacobian`)."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    n, shape = lower.shape[0], lower.shape
+    a_lower, a_upper = (np.asarray(a, float).reshape(n, -1) for a in coefficients)
+    d = np.empty((2, n, n) + shape[1:])
+    _pair_jacobian(np.asarray(k, float).reshape(3, n, n, -1), lower.reshape(n, -1),
+                   upper.reshape(n, -1), a_lower, a_upper, d.reshape(2, n, n, -1))
+    return d
 
 
 @njit(cache=True)
@@ -364,7 +374,7 @@ class ConcentrationPairFlux:
         m = terms[0] + terms[1] * (lower + upper).take(self.small, axis=0)
         rising = m > 0
         _, _, w_w1, w2, w12 = self._w
-        k = (m * w_w1, m * np.where(rising, w2, w12), m * np.where(rising, w12, w2))
+        k = np.array((m * w_w1, m * np.where(rising, w2, w12), m * np.where(rising, w12, w2)))
         return {"sides": sides, "rising": rising, "k": k,
                 "coefficients": pair_coefficients(k, lower, upper), "e": None}
 
@@ -414,22 +424,19 @@ class ConcentrationPairFlux:
 
     def _jacobian(self, state: dict[str, Any]) -> NDArray:
         """(dJ/d lower, dJ/d upper) (2, n, n, F) of a face state: the pair products'
-        derivatives with each class's own coefficients on the diagonal and the slope terms
-        E_ij in column small(ij), on both sides of the face."""
+        derivatives with each class's own coefficients on the diagonal
+        (:meth:`_pair_derivatives`), and the slope terms E_ij in column small(ij), on both
+        sides of the face."""
         d = self._pair_derivatives(state)
         in_place, on_diagonal = self._slope_terms(state)
         d += in_place
-        diagonal = np.einsum("tii...->ti...", d)                        # a view into d
-        diagonal += state["coefficients"]
-        diagonal += on_diagonal
+        np.einsum("tii...->ti...", d)[...] += on_diagonal                # the diagonal of d
         return d
 
     def _pair_derivatives(self, state: dict[str, Any]) -> NDArray:
-        """The derivatives of the pair products in the other classes (S held), (2, n, n,
-        F)."""
-        lower, upper = state["sides"][:, :, None]
-        k1, k2, k3 = state["k"]
-        return np.array((lower * k1 + upper * k3, lower * k2 + upper * k1))
+        """The derivatives of the pair products (S held), (2, n, n, F), with each class's
+        coefficients (A_L, A_U) on the diagonal (:func:`pair_jacobian`)."""
+        return pair_jacobian(state["k"], *state["sides"], state["coefficients"])
 
     def jvp(self, lower: NDArray, upper: NDArray, d_lower: NDArray, d_upper: NDArray
             ) -> NDArray:
@@ -516,8 +523,10 @@ class SharedWeightConcentrationFlux(ConcentrationPairFlux):
 
     def _pair_derivatives(self, state: dict[str, Any]) -> NDArray:
         # (1 - w) p_i m+_ij + w q_i m-_ij below, w p_i m+_ij + (1 - w) q_i m-_ij above
-        return np.einsum("ts...,si...,sij...->tij...", self._w[::-1], state["qp"][::-1],
-                         state["parts"])
+        d = np.einsum("ts...,si...,sij...->tij...", self._w[::-1], state["qp"][::-1],
+                      state["parts"])
+        np.einsum("tii...->ti...", d)[...] += state["coefficients"]
+        return d
 
 
 class SharedWeightLogFlux:
