@@ -176,10 +176,6 @@ class Calibration:
         """The fitted log-ratio law, for any solver."""
         return LogRatioLaw(self.B)
 
-    def table_law(self, diameters: NDArray) -> TabulatedLaw | None:
-        """The fitted S table as a law (None when not fitted)."""
-        return None if self.table is None else TabulatedLaw(diameters, self.table)
-
 
 def calibrate(p: Profiles, diameters: NDArray) -> Calibration:
     """Fit B, the S table (for at most 4 classes) and the diffusion coefficient."""

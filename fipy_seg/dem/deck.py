@@ -352,11 +352,6 @@ class ChuteSetup:
     def chunks(self) -> int:
         return int(math.ceil(self.flow_time / self.chunk_time - 1e-9))
 
-    def particle_steps(self) -> float:
-        """Particle-steps of the whole run (settling and flow), for cost estimates."""
-        return float((self.particles + self.base_count)
-                     * (self.steps(self.settle_time) + self.steps(self.flow_time)))
-
     def with_(self, **changes: Any) -> "ChuteSetup":
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)

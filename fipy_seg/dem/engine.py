@@ -86,10 +86,6 @@ class ChuteRun:
             files.append(path)
         return files
 
-    @property
-    def complete(self) -> bool:
-        return len(self.chunk_files()) == self.setup.chunks
-
     def frames(self) -> Frames:
         """Every frame of the finished chunks, in time order."""
         files = self.chunk_files()

@@ -17,8 +17,8 @@ fitting and after calibration (:mod:`fipy_seg.dem.compare`), and writes
   top- and bottom-half averages, the mean diameter against depth) and the calibration.
 
 For a mixture whose classes differ in density (two species) the summary holds, besides the
-measured kinematics, ``size_and_density`` (:func:`analyse_species`): the large species' share
-of the top and bottom halves, the direction Duan et al.'s (2021) no-segregation condition
+measured kinematics, ``size_and_density`` (:func:`species_comparison`): the large species'
+share of the top and bottom halves, the direction Duan et al.'s (2021) no-segregation condition
 predicts, and the model chute of the two species against the DEM with no fitting and with
 one factor on Duan's coefficients fitted (:mod:`fipy_seg.dem.species_compare`); the figure
 is :func:`~fipy_seg.dem.figures.species_figure`.
@@ -102,11 +102,12 @@ def species_comparison(setup: ChuteSetup, profiles: Profiles
     """What a bidisperse size-and-density run shows, against Duan et al. (2021): (summary
     entries, model profiles on the DEM's slabs for the figure).
 
-    The entries are those of :func:`analyse_species`: :func:`species_shares` and the
-    models, the steady chute of the two species with the DEM's kinematics, with no
-    fitting, with one factor k on Duan's coefficients fitted to the L1 max and with both
-    coefficients fitted to the L1 max over the core
-    (:func:`fipy_seg.dem.species_compare.compare_species`).
+    The entries: :func:`species_shares`, and the models, the steady chute of the two
+    species with the DEM's kinematics (:func:`fipy_seg.dem.species_compare.compare_species`):
+    ``model_no_fitting`` (Duan's coefficients), ``model_calibrated`` (one factor k on both,
+    fitted to the L1 max) and ``model_calibrated_pair`` (A and B fitted to the L1 max over
+    the core), each with its ``L1_max``, ``L1_max_core`` and the numbers that went in.
+    ``RuntimeError`` if the layer did not flow over the window.
     """
     from fipy_seg.dem.species_compare import compare_species
 
@@ -150,21 +151,6 @@ def species_shares(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:
                 "large_top_half": float(top), "large_bottom_half": float(bottom),
                 "measured": "large species rises" if top > bottom
                 else "large species sinks"}}
-
-
-def analyse_species(setup: ChuteSetup, profiles: Profiles) -> dict[str, Any]:
-    """What a bidisperse size-and-density run shows, against Duan et al. (2021): the
-    measured kinematics, and under ``size_and_density`` the large species' share of the top
-    and bottom halves of the layer (DEM), the direction the no-segregation condition
-    (:func:`~fipy_seg.physics.species.no_segregation_concentration`) predicts at the
-    layer's composition, and the model chute of the two species with the DEM's kinematics
-    against the DEM (:mod:`fipy_seg.dem.species_compare`): ``model_no_fitting`` (Duan's
-    coefficients), ``model_calibrated`` (one factor k on both, fitted to the L1 max) and
-    ``model_calibrated_pair`` (A and B fitted to the L1 max over the core), each with its
-    ``L1_max``, ``L1_max_core`` and the numbers that went in (:func:`species_comparison`).
-
-    ``RuntimeError`` if the layer did not flow over the window."""
-    return species_comparison(setup, profiles)[0]
 
 
 def analyse(setup: ChuteSetup, profiles: Profiles, name: str = "this run"

@@ -174,11 +174,6 @@ class LayerGeometry:
         moving = speed > 0
         return float(np.min(np.broadcast_to(D, speed.shape)[moving] / speed[moving]))
 
-    def inflow_total(self, rate: float = 1.0) -> float:
-        """Volumetric inflow through the inlet (in the area measure)."""
-        s0 = self.edges[0]
-        return float(self.psi(s0, 0.0, rate) - self.psi(s0, -self.delta, rate))
-
     def deposition_rate(self, rate: float = 1.0) -> float:
         """Speed at which the bed rises [m/s]: the outflow through the base per unit base
         area."""
