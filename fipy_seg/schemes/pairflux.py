@@ -165,13 +165,12 @@ class PairFlux:
         return out
 
 
-def pair_coefficients(k: NDArray | tuple[NDArray, NDArray, NDArray], lower: NDArray,
-                      upper: NDArray) -> NDArray:
-    """(A_L, A_U) (2, n, F...) of the pair products k = (k1, k2, k3) (each (n, n, F...),
-    or one array (3, n, n, F) with the face axes flat) at concentrations (lower, upper)
-    (n, F...): A_L,i = sum_j k1_ij lower_j + k2_ij upper_j,
-    A_U,i = sum_j k3_ij lower_j + k1_ij upper_j. One compiled pass (:func:`_pair_sums`):
-    for one column of a few classes the four einsums it replaces cost 20 us of calls."""
+def pair_coefficients(k: NDArray, lower: NDArray, upper: NDArray) -> NDArray:
+    """(A_L, A_U) (2, n, F...) of the pair products k = (k1, k2, k3), one array (3, n, n,
+    F...) (the face axes may be flat), at concentrations (lower, upper) (n, F...):
+    A_L,i = sum_j k1_ij lower_j + k2_ij upper_j, A_U,i = sum_j k3_ij lower_j + k1_ij
+    upper_j. One compiled pass (:func:`_pair_sums`): for one column of a few classes the
+    four einsums it replaces cost 20 us of calls."""
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     n = lower.shape[0]
     out = np.empty((2,) + lower.shape)
