@@ -175,7 +175,7 @@ def test_a_pressure_law_converges_to_the_closed_form_at_second_order():
 def test_variable_d_transient_conserves_mass_and_ends_on_the_steady_profile():
     p = ChuteProblem(*MIXTURE, diffusion=ShearDiffusion(), segregation=PRESSURE_LAW,
                      flow=FLOW, profile="bagnold", cells=64)
-    r = transient(p, steady_tol=1e-8, progress=False)
+    r = transient(p, steady_tol=1e-8, tol=1e-10, progress=False)         # stages as steady's
     assert r.diagnostics["mass_error"] < 1e-12                             # 6.7e-16
     np.testing.assert_allclose(r.phi, steady(p).phi, atol=1e-9)            # 7e-11 to 5e-13
     assert r.diffusivity is not None and r.diffusivity.shape == (64,)

@@ -1,5 +1,7 @@
 """The chute transients (periodic and marching down the slope) on both engines: invariants,
-the steady states they reach (the direct solver's discrete solution), and each other."""
+the steady states they reach (the direct solver's discrete solution), and each other. Where a
+run is compared with another solve, its stages are solved to tol = 1e-10 (the default derived
+from rtol and atol, 1e-8, would set the distance)."""
 
 import numpy as np
 import pytest
@@ -11,12 +13,12 @@ A, F = [1.0, 1.5, 2.0], [0.3, 0.4, 0.3]
 
 @pytest.fixture(scope="module")
 def periodic():
-    return solve_periodic(A, F, Gamma=30.0, cells=40, record=True, progress=False)
+    return solve_periodic(A, F, Gamma=30.0, cells=40, record=True, tol=1e-10, progress=False)
 
 
 @pytest.fixture(scope="module")
 def marching():
-    return solve_marching(A, F, Gamma=30.0, cells=40, progress=False)
+    return solve_marching(A, F, Gamma=30.0, cells=40, tol=1e-10, progress=False)
 
 
 def test_periodic_conserves_each_class_and_the_mixture(periodic):
@@ -89,7 +91,8 @@ def test_the_fipy_engine_reaches_the_same_steady_state(method):
     on the numpy engine's (4.6e-11). The fast tier runs the direct method to steady state
     (23 s of FiPy sweeps) and the Krylov one for 19 steps (next test)."""
     steady = solve_steady(A, F, Gamma=30.0, constraint="mass", cells=24, method=method)
-    numpy = solve_periodic(A, F, Gamma=30.0, cells=24, method=method, progress=False)
+    numpy = solve_periodic(A, F, Gamma=30.0, cells=24, method=method, tol=1e-10,
+                           progress=False)
     fipy = solve_periodic(A, F, Gamma=30.0, cells=24, method=method, engine="fipy", dt_max=0.05,
                           progress=False)
     np.testing.assert_allclose(numpy.phi, steady.phi, rtol=0, atol=1e-10)
@@ -104,7 +107,7 @@ def test_the_fipy_krylov_stages_take_the_numpy_engines_steps():
     control, the fields measured 5.2e-12 apart (each stage to its solver tolerance)."""
     run = dict(Gamma=30.0, cells=24, method="krylov", t_end=0.2, steady_tol=None, dt_max=0.05,
                progress=False)
-    numpy = solve_periodic(A, F, **run)
+    numpy = solve_periodic(A, F, **run, tol=1e-10)
     fipy = solve_periodic(A, F, **run, engine="fipy")
     assert fipy.diagnostics["steps"] == numpy.diagnostics["steps"]
     np.testing.assert_allclose(fipy.phi, numpy.phi, rtol=0, atol=5e-11)

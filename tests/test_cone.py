@@ -199,12 +199,13 @@ def test_bounded_on_a_coarse_grid_at_low_diffusivity(D, over):
 def test_transient_reaches_the_direct_steady_solution_with_repaired_columns():
     """The steady state of the transient is the direct solver's, including columns whose
     outflow faces the scheme repaired to stay positive (the same discrete equations, not
-    independent: measured 8.3e-10 apart, steady residual 1e-9 1/s)."""
+    independent, the stages solved to 1e-10: measured 8.3e-10 apart, steady residual 1e-9
+    1/s)."""
     f = [0.2, 0.3, 0.5]
     grid = dict(nr=40, nz=8)
     st = cone.solve_steady(A, f, **GEOM, **grid)
     assert st.diagnostics["repaired_columns"] > 0
-    tr = cone.solve_transient(A, f, **GEOM, **grid, t_end=None, steady_tol=1e-9,
+    tr = cone.solve_transient(A, f, **GEOM, **grid, t_end=None, steady_tol=1e-9, tol=1e-10,
                               progress=False)
     assert tr.diagnostics["steady"]
     np.testing.assert_allclose(tr.phi, st.phi, rtol=0, atol=5e-9)
@@ -251,12 +252,13 @@ def test_state_dependent_closures_keep_the_cone_conservative_and_bounded():
 def test_a_standing_cone_stays_put_when_d_follows_the_shear():
     """The feed stops at 0.5 s: the field at 1 s is the field at 0.5 s (measured 0 apart;
     it moved by 0.039 between 0.25 and 0.5 s), and each class's bed plus inventory change is
-    what was fed, to the stages' Newton tolerance (measured 3.5e-13)."""
+    what was fed, to the stages' Newton tolerance (by default 1e-8, from rtol and atol:
+    measured 9.9e-12; 3.5e-13 with the stages solved to 1e-10)."""
     r = cone.solve_transient(A, FEED, **FLOW, nr=24, nz=6, diffusion=ShearDiffusion(),
                              segregation=DEM_B, t_end=1.0, rate=lambda t: 1.0 if t < 0.5 else 0.0,
                              breakpoints=(0.5,), output_every=0.25, record=True,
                              progress=False)
     assert np.abs(r.history[-1] - r.history[2]).max() <= 1e-14
     assert np.abs(r.history[2] - r.history[1]).max() > 0.01
-    assert max(map(abs, r.diagnostics["conservation_error"])) < 2e-12
+    assert max(map(abs, r.diagnostics["conservation_error"])) < 1e-10
 

@@ -94,13 +94,13 @@ def test_the_fipy_terms_have_the_numpy_residual_with_closures_per_face(make):
 @pytest.mark.fipy
 def test_the_engines_agree_through_a_stop_with_closures_per_face():
     """12 x 5 heap with the closures that follow the flow, fed for 0.3 s and then stopped
-    (D and the shear vanish): the same steps, the fields within the sweep tolerance carried
-    through them (measured 1.9e-10), and on FiPy too the standing layer keeps its field
-    (measured 0 apart from 0.3 s to 1 s)."""
+    (D and the shear vanish): the same steps, the fields within the stage tolerances (both
+    1e-10) carried through them (measured 1.9e-10), and on FiPy too the standing layer
+    keeps its field (measured 0 apart from 0.3 s to 1 s)."""
     run = dict(**HEAP_FLOW, **LOCAL, nx=12, nz=5, grading="uniform",
                rate=lambda t: 1.0 if t < 0.3 else 0.0, t_end=1.0, breakpoints=(0.3,),
                output_every=0.3, record=True, progress=False)
-    numpy = heap.solve_transient(A, FEED, **run)
+    numpy = heap.solve_transient(A, FEED, **run, tol=1e-10)
     fipy = heap.solve_transient(A, FEED, **run, engine="fipy")
     assert fipy.diagnostics["steps"] == numpy.diagnostics["steps"]
     np.testing.assert_allclose(fipy.phi, numpy.phi, rtol=0, atol=2e-9)

@@ -208,13 +208,14 @@ def test_every_frame_and_layer_is_measured_against_the_feed_entering_then(tmp_pa
     assert not r.bed.thickness[2].any()                              # the pause
     layers = np.array([old, old, old, new, new]).T
     frames = np.array([old] * 5 + [new] * 2).T                       # 0, 0.25 .. 1.5 s
-    np.testing.assert_allclose(r.layer_feed(), layers, atol=1e-10)  # measured 2.0e-11
-    np.testing.assert_allclose(r.frame_feed(), frames, atol=1e-10)
+    # what was fed per interval is accounted to the stages' tolerance (1e-8 by default)
+    np.testing.assert_allclose(r.layer_feed(), layers, rtol=0, atol=1e-7)  # measured 1.3e-8
+    np.testing.assert_allclose(r.frame_feed(), frames, rtol=0, atol=1e-7)  # 1.3e-8
     series = view.load(export.export_result(r, tmp_path / "heap")[-1])
     for k, (_, mesh) in enumerate(series):
         np.testing.assert_allclose(mesh.cell_data["segregation_index"],
                                    segregation_index(r.history[k].reshape(3, -1),
-                                                     frames[:, k]), atol=1e-10)
+                                                     frames[:, k]), atol=1e-7)
     lab = view.load(export.export_lab_series(r, path=tmp_path / "lab")[-1])
     # the pause's empty layer holds no grains: NaN statistics
     bed = np.where(r.bed.thickness > 0, segregation_index(r.bed.phi, layers[:, :, None]),
@@ -223,8 +224,8 @@ def test_every_frame_and_layer_is_measured_against_the_feed_entering_then(tmp_pa
         flowing = mesh.cell_data["flowing"] == 1
         index = mesh.cell_data["segregation_index"]
         np.testing.assert_allclose(index[flowing], segregation_index(
-            r.history[k].reshape(3, -1), frames[:, k]), atol=1e-10)
-        np.testing.assert_allclose(index[~flowing], bed[:(~flowing).sum()], atol=1e-10)
+            r.history[k].reshape(3, -1), frames[:, k]), atol=1e-7)        # 1.3e-8
+        np.testing.assert_allclose(index[~flowing], bed[:(~flowing).sum()], atol=1e-7)
 
 
 def test_export_keeps_the_whole_file_name(tmp_path, heap_result):

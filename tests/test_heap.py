@@ -221,12 +221,13 @@ SMALL = dict(**FIG1, nx=24, nz=6)
 
 
 def test_the_transient_reaches_the_direct_steady_state():
-    """Same discrete equations at both ends (not independent): measured 8.3e-10 apart
-    (steady residual 1e-9 1/s); the deposit averaged along x is the feed (a conservation law
+    """Same discrete equations at both ends (not independent), the stages solved to 1e-10
+    (the default derived from rtol and atol is 1e-8): measured 8.3e-10 apart (steady
+    residual 1e-9 1/s); the deposit averaged along x is the feed (a conservation law
     at steady state) to 3.3e-11."""
     steady = heap.solve_steady(A, [0.2, 0.3, 0.5], **SMALL)
     tr = heap.solve_transient(A, [0.2, 0.3, 0.5], **SMALL, t_end=None, steady_tol=1e-9,
-                              progress=False)
+                              tol=1e-10, progress=False)
     assert tr.diagnostics["steady"]
     np.testing.assert_allclose(tr.phi, steady.phi, rtol=0, atol=5e-9)
     np.testing.assert_allclose(tr.deposit_average(), [0.2, 0.3, 0.5], rtol=0, atol=3e-10)
@@ -417,14 +418,15 @@ def test_the_paper_closures_give_the_numbers_of_the_release_before_them(default_
 
 def test_a_transient_with_the_paper_closures_is_unchanged():
     """12 x 4 cells, a switch at 0.25 s and the rate halved at 0.4 s: against the release
-    before the closures (recorded to 17 digits; measured 0 apart)."""
+    before the closures (recorded to 17 digits with the stages solved to 1e-10, the
+    default then; measured 0 apart)."""
     before = [[0.5942624283120173, 0.6216915351092231, 0.6019983470857614],
               [0.27947635643977387, 0.2882833663545105, 0.2989449468348698],
               [0.12626121524821124, 0.09002509853626432, 0.0990567060793686]]
     r = heap.solve_transient(A, lambda t: [0.6, 0.3, 0.1] if t < 0.25 else [0.1, 0.3, 0.6],
                              **FIG1, nx=12, nz=4, grading="uniform", t_end=0.5,
                              breakpoints=(0.25,), rate=lambda t: 1.0 if t < 0.4 else 0.5,
-                             progress=False)
+                             tol=1e-10, progress=False)
     np.testing.assert_allclose(r.phi[:, 0, [0, 6, 11]], before, rtol=0, atol=1e-12)
 
 
@@ -487,15 +489,15 @@ def test_a_varying_b_changes_the_deposit_and_keeps_the_invariants(dem_closures):
 def test_a_varying_b_conserves_every_class_in_a_transient():
     """The DEM's B(I) through a feed switch and a rate that changes at 1 s (two sets of face
     closures): bed + change of inventory = fed per class, a conservation law to the stages'
-    Newton tolerance (1e-10 scaled per cell: measured 3.5e-13; 3.2e-13 without the rate
-    change, 1.5e-15 with the paper's closures, whose Newton steps happen to land lower),
+    Newton tolerance (by default 1e-8 scaled per cell, from rtol and atol: measured 9.8e-12;
+    3.5e-13 with the stages solved to 1e-10),
     the classes sum to 1 in [0, 1] (measured 6.2e-15)."""
     with pytest.warns(ClosureWarning, match="evaluated at its composition at t = 0"):
         r = heap.solve_transient(A, lambda t: [0.6, 0.3, 0.1] if t < 0.5 else [0.1, 0.3, 0.6],
                                  **FLOW, diffusion=ShearDiffusion(), segregation=DEM_B, nx=24,
                                  nz=6, t_end=1.5, breakpoints=(0.5, 1.0),
                                  rate=lambda t: 1.0 if t < 1.0 else 0.4, progress=False)
-    assert max(map(abs, r.diagnostics["conservation_error"])) < 2e-12
+    assert max(map(abs, r.diagnostics["conservation_error"])) < 1e-10
     np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=5e-14)
     assert r.phi.min() >= 0 and r.phi.max() <= 1
 

@@ -185,7 +185,7 @@ def test_chute_at_strong_segregation_leaves_the_no_segregation_mixture(f_large, 
 
 def test_chute_transient_conserves_each_species_and_reaches_the_steady_profile():
     p = ChuteProblem(chute_pair(0.7), Gamma=10.0, cells=64)
-    r = transient(p, steady_tol=1e-9, progress=False)
+    r = transient(p, steady_tol=1e-9, tol=1e-10, progress=False)
     assert r.diagnostics["mass_error"] < 1e-12
     np.testing.assert_allclose(r.phi, steady(p).phi, atol=5e-8)           # 4.1e-9
 

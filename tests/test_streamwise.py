@@ -27,7 +27,7 @@ def test_the_steady_march_and_the_transient_reach_one_state_and_conserve_every_c
     # outflow into the bed = inflow per class, to the columns' Newton tolerance
     assert max(map(abs, steady.diagnostics["mass_balance"])) < 3e-9        # 4.3e-10
     run = heap.solve_transient(A, F, **HEAP, **grid, streamwise=True, t_end=None,
-                               steady_tol=1e-7, progress=False)
+                               steady_tol=1e-7, tol=1e-10, progress=False)
     np.testing.assert_allclose(run.phi, steady.phi, atol=5e-7)              # 5.3e-8
     assert max(map(abs, run.diagnostics["conservation_error"])) < 1e-10    # 1.2e-11
     # the streamwise term moves the layer (most by the end wall, where the flow is slow)

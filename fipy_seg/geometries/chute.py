@@ -574,7 +574,7 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
     weight = p.weight()
     initial = np.repeat(p.classes.fractions[:, None], p.cells, axis=1)
     if engine == "numpy":
-        system = p.cell_system(weight, settings.tol)
+        system = p.cell_system(weight, settings.stage_tol)
     else:
         from fipy_seg.backends.fipy.engine import chute_stages
 

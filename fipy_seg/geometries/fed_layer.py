@@ -706,9 +706,9 @@ def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = N
     g, n = problem.geometry, problem.classes.n
     y0 = problem.initial_state(initial)
     parameters = dict(problem.record, solve=f"{problem.kind}-transient", engine=engine,
-                      tol=settings.tol if engine == "numpy" else settings.sweep_tol,
+                      tol=settings.stage_tol if engine == "numpy" else settings.sweep_tol,
                       t_end=t_end, steady_tol=steady_tol)
-    system = (LayerTransient(problem, settings.tol) if engine == "numpy"
+    system = (LayerTransient(problem, settings.stage_tol) if engine == "numpy"
               else _fipy_system(problem, settings))
     writer = None
     if settings.series is not None and system.is_root:

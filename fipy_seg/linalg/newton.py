@@ -64,7 +64,8 @@ def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDAr
 
     ``step(x, F(x))`` returns the Newton update; ``scale`` is an array or a function of x;
     ``what`` names the system in the error; ``also(x)``, if given, must hold too for
-    convergence (a constraint the residual hardly sees).
+    convergence (a constraint the residual hardly sees), unless the residual is below
+    ``rtol`` and no step lowers it further.
     """
     size = scale if callable(scale) else (lambda _: scale)  # noqa: E731
     x = np.array(x0, dtype=float)
@@ -85,6 +86,11 @@ def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDAr
                 break
             lam *= 0.5
         if not norm_t < norm:
+            if err <= rtol:
+                # the residual is solved and no step lowers it: ``also`` is then held off by
+                # round-off, which the caller's own checks report (a sum of classes 1.8e-9
+                # off 1 by a feed zone smaller than a grain, say)
+                return x, it, err
             # not even a thousandth of the step lowers the residual: the iterations that
             # remain would repeat this search from the same point (measured: no solve of the
             # package ever converged after one; a stage that did this ran to max_iter, 40

@@ -96,11 +96,12 @@ GMRES_FLOOR = 1e-10
 """The most accurate GMRES solve a Krylov Newton step asks for."""
 
 SUM_TOLERANCE = 1e-10
-"""A Krylov Newton solve converges only once its classes sum to 1 within this in every
-cell, as well as its scaled residual being below its tolerance: the residual hardly sees
-the sum (inexact steps met it with the sum off by up to 1e-7 on fine grids before each
-step's sum was made exact, :meth:`_KrylovColumns.solve`; a damped step can still move it). A
-tenth of :data:`fipy_seg.results.result.BOUND_TOLERANCE`."""
+"""A Newton solve of the layer converges only once its classes sum to 1 within this in
+every cell, as well as its scaled residual being below its tolerance: the residual hardly
+sees the sum (inexact Krylov steps met it with the sum off by up to 1e-7 on fine grids
+before each step's sum was made exact, :meth:`_KrylovColumns.solve`; a step cut back to
+keep the cells positive moves it on either path: 3.7e-8 on a direct stage solved to 1e-8).
+A tenth of :data:`fipy_seg.results.result.BOUND_TOLERANCE`."""
 
 
 def _sums_to_one(c: NDArray) -> bool:
@@ -785,7 +786,7 @@ class LayerScheme:
 
         c, it, err = newton(residual, step, guess, self.scale[:, i], self.rtol,
                             self.max_iter, f"column {i}",
-                            also=_sums_to_one if self.method == "krylov" else None)
+                            also=_sums_to_one)
         report.add(it, err)
         report.repaired_columns += bool(np.any(self.g[i] * (previous - c) > 0.5 * c))
         return c
@@ -870,7 +871,7 @@ class LayerScheme:
 
         c, it, err = newton(residual, step, guess, scale, self.rtol, self.max_iter,
                             "implicit stage",
-                            also=_sums_to_one if self.method == "krylov" else None)
+                            also=_sums_to_one)
         report.add(it, err)
         return c
 

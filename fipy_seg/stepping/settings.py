@@ -28,6 +28,15 @@ MAX_FEED_SAMPLES = 10_000_000
 """Most feed samples a run may need at its ``feed_resolution`` (about 40 us each on a heap:
 400 s) before it is refused."""
 
+STAGE_TOL_FLOOR = 1e-10
+"""The smallest stage tolerance the numpy engine derives from the time tolerances (``tol``
+None): the scaled residual its Newton solves reach on every problem measured."""
+
+STAGE_TOL_CEILING = 1e-8
+"""The largest stage tolerance derived from the time tolerances: loose ones (an rtol of 1
+to take fixed steps, say) still get stages whose error stays far below a step's, so that
+the order in time is the scheme's."""
+
 TOLERANCE_MARGIN = 100.0
 """``rtol`` and ``atol`` must be at least this many times the stage tolerance (``tol`` on the
 numpy engine, ``sweep_tol`` on FiPy): the local error estimate differences the stage
@@ -51,9 +60,11 @@ class MarchSettings:
         Local error tolerances of the adaptive TR-BDF2 steps on the concentrations:
         |error| <= atol + rtol |c| in every cell (both engines); each at least
         :data:`TOLERANCE_MARGIN` (100) times the stage tolerance (``tol`` or ``sweep_tol``).
-    tol : float
+    tol : float or None
         Convergence of each implicit stage on the numpy engine: the scaled residual of its
-        Newton solves.
+        Newton solves. None: from the time tolerances, min(rtol, atol) / 100 kept between
+        :data:`STAGE_TOL_FLOOR` and :data:`STAGE_TOL_CEILING` (1e-10 and 1e-8; 1e-8 at the
+        default rtol and atol): :attr:`stage_tol`.
     sweep_tol : float
         Convergence of each implicit stage on the FiPy engine: the largest change of a
         concentration between two sweeps.
@@ -99,7 +110,7 @@ class MarchSettings:
     dt_min: float = 1e-12
     rtol: float = 1e-3
     atol: float = 1e-6
-    tol: float = 1e-10
+    tol: float | None = None
     sweep_tol: float = 1e-10
     max_sweeps: int = 60
     max_steps: int = 100_000
@@ -115,9 +126,9 @@ class MarchSettings:
     progress: bool | None = None
 
     def __post_init__(self) -> None:
-        for name in ("dt0", "dt_max", "output_every", "feed_resolution"):
+        for name in ("dt0", "dt_max", "output_every", "feed_resolution", "tol"):
             check.optional(check.positive, name, getattr(self, name))
-        for name in ("dt_min", "rtol", "atol", "tol", "sweep_tol", "feed_tol"):
+        for name in ("dt_min", "rtol", "atol", "sweep_tol", "feed_tol"):
             check.positive(name, getattr(self, name))
         for name in ("max_sweeps", "max_steps", "checkpoint_every"):
             check.integer(name, getattr(self, name), 1)
@@ -128,6 +139,19 @@ class MarchSettings:
         object.__setattr__(self, "breakpoints", _breakpoints(self.breakpoints))
         if self.dt0 is not None and self.dt_max is not None and self.dt0 > self.dt_max:
             raise ValueError(f"dt0 ({self.dt0:g}) must not exceed dt_max ({self.dt_max:g})")
+
+    @property
+    def stage_tol(self) -> float:
+        """The numpy engine's stage tolerance: ``tol``, or if None the largest the time
+        tolerances allow (:data:`TOLERANCE_MARGIN` below the smaller of rtol and atol),
+        between :data:`STAGE_TOL_FLOOR` and :data:`STAGE_TOL_CEILING`. A stage solved far
+        below the local error the step may make buys nothing: at 1e-8 instead of 1e-10, a
+        50-class cone took 16 % fewer Newton and 24 % fewer GMRES iterations, and its
+        state moved 1.6e-8."""
+        if self.tol is not None:
+            return self.tol
+        return min(max(min(self.rtol, self.atol) / TOLERANCE_MARGIN, STAGE_TOL_FLOOR),
+                   STAGE_TOL_CEILING)
 
 
 def _breakpoints(value: Any) -> tuple[float, ...]:
