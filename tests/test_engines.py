@@ -138,11 +138,12 @@ def _switch(t):
 @pytest.mark.fipy
 def test_the_two_engines_take_the_same_steps_through_a_feed_switch():
     """20 x 6 heap, 0.6 s with a composition switch at 0.5 s: the same accepted and
-    rejected steps, the fields within 1e-8 (measured 7e-11: the sweep tolerance 1e-10
-    carried through the steps), the bed and the fed volume alike."""
+    rejected steps, the fields within 1e-8 (measured 7e-11: the stage tolerances, both 1e-10
+    here, carried through the steps; 5.6e-9 with the numpy stages at their default 1e-8),
+    the bed and the fed volume alike."""
     run = dict(**FIGURE1_HEAP, t_end=0.6, nx=20, nz=6, grading="uniform", breakpoints=(0.5,),
                output_every=0.3, progress=False)
-    numpy = heap.solve_transient(A, _switch, **run)
+    numpy = heap.solve_transient(A, _switch, **run, tol=1e-10)
     fipy = heap.solve_transient(A, _switch, **run, engine="fipy")
     for key in ("steps", "rejected_steps"):
         assert fipy.diagnostics[key] == numpy.diagnostics[key]
@@ -157,11 +158,11 @@ def test_the_two_engines_take_the_same_steps_through_a_feed_switch():
 @pytest.mark.slow
 @pytest.mark.fipy
 def test_the_engines_agree_on_the_40_by_8_heap_with_a_switch():
-    """The issue's case: 40 x 8 heap, 1 s, switch at 0.5 s: 1.2e-10 apart (measured), within
-    the engines' stated agreement of 1e-8."""
+    """The issue's case: 40 x 8 heap, 1 s, switch at 0.5 s, the numpy stages to 1e-10 as
+    FiPy's: 1.2e-10 apart (measured), within the engines' stated agreement of 1e-8."""
     run = dict(**FIGURE1_HEAP, t_end=1.0, nx=40, nz=8, grading="uniform", breakpoints=(0.5,),
                progress=False)
-    numpy = heap.solve_transient(A, _switch, **run)
+    numpy = heap.solve_transient(A, _switch, **run, tol=1e-10)
     fipy = heap.solve_transient(A, _switch, **run, engine="fipy")
     assert fipy.diagnostics["steps"] == numpy.diagnostics["steps"]
     np.testing.assert_allclose(fipy.phi, numpy.phi, rtol=0, atol=1e-8)

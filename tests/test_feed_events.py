@@ -251,13 +251,31 @@ def test_a_run_to_1e300_is_a_fast_answer():
     (dict(rate=_pulse, feed_resolution=1e-9), "samples the feed 2e.10 times"),
 ], ids=["rtol", "atol", "outputs", "feed-samples"])
 def test_runs_that_cannot_be_done_are_refused_before_work(options, match):
-    """Tolerances below 100 x the stage tolerance (tol = 1e-10: the estimate would measure
-    the stage solves) and more landings or feed samples than the run allows are refused in
+    """Tolerances below 100 x the stage tolerance (here its floor 1e-10: the estimate would
+    measure the stage solves) and more landings or feed samples than the run allows are refused in
     well under a second (measured 0.0 s)."""
     start = time.perf_counter()
     with pytest.raises(ValueError, match=match):
         heap.solve_transient(A, F, **{"t_end": 20.0, **RUN, **options})
     assert time.perf_counter() - start < 2
+
+
+def test_the_stage_tolerance_follows_the_time_tolerances_and_never_refuses_them():
+    """The derived stage tolerance is min(rtol, atol) / 100 within [1e-10, 1e-8] (the
+    formula, written out); every rtol or atol it follows is accepted: 100 times a
+    hundredth of a value can land an ulp above it (atol = 1.1e-7 and 127 more of these 2001
+    values were refused before the check allowed for it)."""
+    from fipy_seg.stepping.settings import MarchSettings, check_feasible
+
+    assert MarchSettings().stage_tol == 1e-8
+    assert MarchSettings(rtol=1e-7).stage_tol == pytest.approx(1e-9, rel=1e-15)
+    assert MarchSettings(atol=1e-9).stage_tol == 1e-10        # the floor
+    assert MarchSettings(rtol=1.0, atol=1.0).stage_tol == 1e-8  # the ceiling
+    assert MarchSettings(tol=1e-12).stage_tol == 1e-12        # given, it wins
+    for value in np.geomspace(1e-8, 1e-6, 2001):
+        for name in ("rtol", "atol"):
+            settings = MarchSettings(**{name: value})
+            check_feasible(settings, 1.0, settings.stage_tol, "tol")
 
 
 def test_a_random_feed_is_refused():

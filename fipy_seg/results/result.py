@@ -26,7 +26,9 @@ from fipy_seg.results.grid import Grid
 
 BOUND_TOLERANCE = 1e-9
 """The solvers keep 0 <= c <= 1 and sum c = 1 exactly for the discrete equations; a computed
-field meets them to the Newton tolerance (measured at most 3e-11). Beyond this a result warns."""
+field meets them to the Newton tolerance (the sum within 1e-10, each Newton solve's own
+check, unless round-off holds it off: 1.8e-9 by a feed zone smaller than a grain). Beyond
+this a result warns."""
 
 SPECIES_DIAMETER_TOLERANCE = 1e-12
 """Relative agreement of a result's ``species_law`` diameters with its classes' (the same

@@ -255,7 +255,8 @@ def check_feasible(settings: MarchSettings, t_end: float | None, stage_tol: floa
     floor = TOLERANCE_MARGIN * stage_tol
     for name in ("rtol", "atol"):
         value = getattr(settings, name)
-        if value < floor:
+        # a stage tolerance derived from this value times the margin can land an ulp above it
+        if value < floor * (1 - 1e-12):
             raise ValueError(
                 f"{name} = {value:g} asks for local errors the stages cannot resolve: each "
                 f"implicit stage is solved to {stage_name} = {stage_tol:g}, so errors below "
