@@ -40,6 +40,26 @@ def test_periodic_reaches_the_mass_constrained_steady_state(periodic):
     np.testing.assert_allclose(periodic.phi, steady.phi, rtol=0, atol=3e-10)
 
 
+def test_a_run_to_steady_at_the_default_stage_tolerance_ends_steady():
+    """At the default stage tolerance (1e-8 of each equation's terms) the stages also solve to
+    a tenth of steady_tol per unit mass (settings.resolved_rate), so the run ends on a true
+    rate below steady_tol: the residual computed afresh at the final state (not read from
+    the stage equation) measured 8.7e-10 against 1e-9, the reported rate 1.1e-13 from it,
+    the state 5.8e-11 from the direct steady solve (the same discrete equations). Before,
+    one stage returned its guess, the run ended at t = 2.9 reporting a rate of 0 at a true
+    8.5e-6, 5.6e-7 from the steady state."""
+    from fipy_seg.geometries.chute import ChuteProblem
+
+    problem = ChuteProblem(A, F, Gamma=30.0, constraint="mass")
+    run = solve_periodic(A, F, Gamma=30.0, progress=False)
+    cells = problem.cell_system(problem.weight(), 1e-8)
+    rate = np.abs(cells.residual(run.phi) / cells.mass).max()
+    assert run.diagnostics["steady"] and rate < 1e-9
+    assert abs(run.diagnostics["final_rate"] - rate) < 1e-12
+    steady = solve_steady(A, F, Gamma=30.0, constraint="mass", cells=problem.cells)
+    np.testing.assert_allclose(run.phi, steady.phi, rtol=0, atol=5e-10)
+
+
 def test_marching_conserves_flux_and_reaches_the_flux_constrained_steady_state(marching):
     """Conservation law: the flux of each class (measured 5.6e-16 relative) and the sum of
     the classes (6.7e-16); the far field is the direct steady solve with the flux constraint

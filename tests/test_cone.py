@@ -253,7 +253,8 @@ def test_a_standing_cone_stays_put_when_d_follows_the_shear():
     """The feed stops at 0.5 s: the field at 1 s is the field at 0.5 s (measured 0 apart;
     it moved by 0.039 between 0.25 and 0.5 s), and each class's bed plus inventory change is
     what was fed, to the stages' Newton tolerance (by default 1e-8, from rtol and atol:
-    measured 9.9e-12; 3.5e-13 with the stages solved to 1e-10)."""
+    measured 1.7e-11, 9.9e-12 before the stages started from predictions; 3.5e-13 with the
+    stages solved to 1e-10)."""
     r = cone.solve_transient(A, FEED, **FLOW, nr=24, nz=6, diffusion=ShearDiffusion(),
                              segregation=DEM_B, t_end=1.0, rate=lambda t: 1.0 if t < 0.5 else 0.0,
                              breakpoints=(0.5,), output_every=0.25, record=True,

@@ -278,6 +278,50 @@ def test_the_stage_tolerance_follows_the_time_tolerances_and_never_refuses_them(
             check_feasible(settings, 1.0, settings.stage_tol, "tol")
 
 
+class _Forced:
+    """M dy/dt = M (a + b t): a state-independent forcing, its solution y0 + a t + b t^2 / 2
+    (closed form). Each stage solve is exact (R + sigma M Y = rhs, solved for Y) and
+    records how far the guess it was given lay from its solution."""
+
+    def __init__(self, a: np.ndarray, b: np.ndarray) -> None:
+        self.a, self.b, self.mass, self.misses = a, b, np.array([2.0, 0.5]), []
+
+    def residual(self, y, t):
+        return -self.mass * (self.a + self.b * t)
+
+    def stage(self, sigma, rhs, guess, t):
+        solution = (rhs - self.residual(guess, t)) / (sigma * self.mass)
+        self.misses.append(guess - solution)
+        return solution
+
+    def outflow(self, y, t):
+        return None
+
+    def inflow(self, t):
+        return None
+
+
+def test_each_stage_starts_from_a_prediction_exact_for_a_quadratic_solution():
+    """The stage guesses (trbdf2's "Stage guesses") against the closed form y0 + a t + b t^2
+    / 2, whose stages TR-BDF2 solves exactly (its trapezoid and BDF2 are exact for a
+    quadratic): the first guess (explicit Euler) falls short of the first stage by
+    b (gamma dt)^2 / 2 exactly and hits it for b = 0, the second (the quadratic through y_n,
+    its slope and the first stage) hits the second stage: measured 6.8e-17 off the first
+    miss, the second 2.2e-16 (b = 0: 8.9e-16) of a state of size 2 apart (the line through
+    y_n and the first stage, used before, missed it by 0.021)."""
+    from fipy_seg.stepping.trbdf2 import GAMMA, _step
+
+    y, t, dt = np.array([1.0, 2.0]), 3.0, 0.5
+    for b in (np.zeros(2), np.array([0.4, -0.3])):
+        system = _Forced(np.array([0.7, 1.1]), b)
+        y_new = _step(system, y, system.residual(y, t), t, dt, t, t + dt, MarchSettings())[0]
+        exact = y + system.a * dt + b * ((t + dt) ** 2 - t ** 2) / 2
+        np.testing.assert_allclose(y_new, exact, rtol=1e-14)
+        first, second = system.misses
+        np.testing.assert_allclose(first, -b * (GAMMA * dt) ** 2 / 2, rtol=1e-9, atol=1e-15)
+        assert np.abs(second).max() < 5e-15 * np.abs(y).max()
+
+
 def test_a_random_feed_is_refused():
     """A feed returning random fractions each call: the step rejections never ended; now
     the first two calls at t = 0 disagree and the run is refused (0.04 s measured), and a

@@ -419,7 +419,8 @@ def test_the_paper_closures_give_the_numbers_of_the_release_before_them(default_
 def test_a_transient_with_the_paper_closures_is_unchanged():
     """12 x 4 cells, a switch at 0.25 s and the rate halved at 0.4 s: against the release
     before the closures (recorded to 17 digits with the stages solved to 1e-10, the
-    default then; measured 0 apart)."""
+    default then; measured 0 apart until the stages started from predictions, 9.6e-12
+    since: a Newton solve from another guess, within its tolerance)."""
     before = [[0.5942624283120173, 0.6216915351092231, 0.6019983470857614],
               [0.27947635643977387, 0.2882833663545105, 0.2989449468348698],
               [0.12626121524821124, 0.09002509853626432, 0.0990567060793686]]
@@ -427,7 +428,7 @@ def test_a_transient_with_the_paper_closures_is_unchanged():
                              **FIG1, nx=12, nz=4, grading="uniform", t_end=0.5,
                              breakpoints=(0.25,), rate=lambda t: 1.0 if t < 0.4 else 0.5,
                              tol=1e-10, progress=False)
-    np.testing.assert_allclose(r.phi[:, 0, [0, 6, 11]], before, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.phi[:, 0, [0, 6, 11]], before, rtol=0, atol=1e-10)
 
 
 def test_a_uniform_tabulated_b_is_constant_b():
@@ -489,16 +490,18 @@ def test_a_varying_b_changes_the_deposit_and_keeps_the_invariants(dem_closures):
 def test_a_varying_b_conserves_every_class_in_a_transient():
     """The DEM's B(I) through a feed switch and a rate that changes at 1 s (two sets of face
     closures): bed + change of inventory = fed per class, a conservation law to the stages'
-    Newton tolerance (by default 1e-8 scaled per cell, from rtol and atol: measured 9.8e-12;
-    3.5e-13 with the stages solved to 1e-10),
-    the classes sum to 1 in [0, 1] (measured 6.2e-15)."""
+    Newton tolerance (by default 1e-8 scaled per cell, from rtol and atol: measured 1.5e-10,
+    9.8e-12 before the stages started from predictions, which take fewer Newton steps and
+    so end nearer the tolerance; 3.5e-13 with the stages solved to 1e-10),
+    the classes sum to 1 in [0, 1] (measured 6.0e-14, 6.2e-15 before the predictions; each
+    stage's Newton solve holds the sum to 1e-10, SUM_TOLERANCE)."""
     with pytest.warns(ClosureWarning, match="evaluated at its composition at t = 0"):
         r = heap.solve_transient(A, lambda t: [0.6, 0.3, 0.1] if t < 0.5 else [0.1, 0.3, 0.6],
                                  **FLOW, diffusion=ShearDiffusion(), segregation=DEM_B, nx=24,
                                  nz=6, t_end=1.5, breakpoints=(0.5, 1.0),
                                  rate=lambda t: 1.0 if t < 1.0 else 0.4, progress=False)
-    assert max(map(abs, r.diagnostics["conservation_error"])) < 1e-10
-    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=5e-14)
+    assert max(map(abs, r.diagnostics["conservation_error"])) < 1e-9
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=5e-13)
     assert r.phi.min() >= 0 and r.phi.max() <= 1
 
 

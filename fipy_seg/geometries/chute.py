@@ -72,6 +72,7 @@ from fipy_seg.stepping.settings import (
     MarchSettings,
     check_run_length,
     march_settings,
+    resolved_rate,
     split_run_options,
 )
 from fipy_seg.stepping.trackers import Tracker
@@ -501,8 +502,10 @@ class ChuteProblem(Immutable):
             return np.asarray(self.profile.velocity(self.z), float)
         return np.ones(self.cells)
 
-    def cell_system(self, weight: np.ndarray, tol: float) -> ChuteCells:
-        """The chute's cell balances (numpy engine) with transient coefficient ``weight``."""
+    def cell_system(self, weight: np.ndarray, tol: float, rate: float = 0.0) -> ChuteCells:
+        """The chute's cell balances (numpy engine) with transient coefficient ``weight``,
+        each stage solved to the scaled residual ``tol`` and the rate ``rate``
+        (:class:`~fipy_seg.schemes.chute_cells.ChuteCells`)."""
         c = self.classes
         if self.column_solver == "krylov":
             faces = KrylovZeroFluxSystem(c.diameters, self.law.B, c.fractions, self.Gamma,
@@ -511,7 +514,7 @@ class ChuteProblem(Immutable):
         else:
             faces = ZeroFluxSystem(self.s, c.fractions, self.Gamma, self.shear, np.ones_like,
                                    self.cells, self.fitted, self.diffusion_profile)
-        return ChuteCells(faces, weight, tol)
+        return ChuteCells(faces, weight, tol, rate=rate)
 
     def result(self, phi: np.ndarray, parameters: dict, weight: np.ndarray,
                **diagnostics: Any) -> ChuteResult:
@@ -574,7 +577,7 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
     weight = p.weight()
     initial = np.repeat(p.classes.fractions[:, None], p.cells, axis=1)
     if engine == "numpy":
-        system = p.cell_system(weight, settings.stage_tol)
+        system = p.cell_system(weight, settings.stage_tol, resolved_rate(steady_tol))
     else:
         from fipy_seg.backends.fipy.engine import chute_stages
 

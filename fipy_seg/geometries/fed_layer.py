@@ -56,7 +56,8 @@ from fipy_seg.results.result import Bed, LayerResult, mixture_diagnostics
 from fipy_seg.schemes.flowing_layer import FaceClosures, LayerFluxes, LayerScheme, MarchReport
 from fipy_seg.schemes.grading import refined_sizes
 from fipy_seg.schemes.pairflux import s_bound
-from fipy_seg.stepping.settings import MarchSettings, check_run_length, march_settings
+from fipy_seg.stepping.settings import (MarchSettings, check_run_length, march_settings,
+                                       resolved_rate)
 from fipy_seg.stepping.trackers import LaidLayer, Tracker
 from fipy_seg.stepping.trbdf2 import StageCounts, fingerprint, integrate
 
@@ -617,14 +618,16 @@ def solve_layer_steady(problem: LayerProblem, tol: float = 1e-11) -> LayerResult
 class LayerTransient:
     """A fed layer on the numpy engine, as a :class:`fipy_seg.stepping.trbdf2.TransientSystem`:
     V dc/dt + R(c, t) = 0 with the feed composition and rate of time t; each implicit stage
-    is one Newton solve of the layer (:meth:`~fipy_seg.schemes.flowing_layer.LayerScheme.stage`)."""
+    is one Newton solve of the layer (:meth:`~fipy_seg.schemes.flowing_layer.LayerScheme.stage`)
+    to the scaled residual ``tol`` and, with ``rate`` > 0, to a residual of at most ``rate``
+    V in every cell (:func:`~fipy_seg.stepping.settings.resolved_rate`)."""
 
     engine = "numpy"
     is_root = True
 
-    def __init__(self, problem: LayerProblem, tol: float) -> None:
+    def __init__(self, problem: LayerProblem, tol: float, rate: float = 0.0) -> None:
         g = problem.geometry
-        self.problem = problem
+        self.problem, self.rate = problem, rate
         self.time_dependent_feed = problem.time_dependent
         self.mass = np.broadcast_to(g.volumes.T, (problem.classes.n, g.nz, g.nx))
         # the kinematics scale with the feed rate: one scheme per rate met (cached)
@@ -637,7 +640,8 @@ class LayerTransient:
 
     def stage(self, sigma: float, rhs: NDArray, guess: NDArray, t: float) -> NDArray:
         p = self.problem
-        return self._scheme(p.rate(t)).stage(p.feed(t), sigma, rhs, guess, self.report)
+        return self._scheme(p.rate(t)).stage(p.feed(t), sigma, rhs, guess, self.report,
+                                             self.rate)
 
     def outflow(self, y: NDArray, t: float) -> NDArray:
         return self.problem.outflow(y, t)
@@ -708,7 +712,8 @@ def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = N
     parameters = dict(problem.record, solve=f"{problem.kind}-transient", engine=engine,
                       tol=settings.stage_tol if engine == "numpy" else settings.sweep_tol,
                       t_end=t_end, steady_tol=steady_tol)
-    system = (LayerTransient(problem, settings.stage_tol) if engine == "numpy"
+    system = (LayerTransient(problem, settings.stage_tol, resolved_rate(steady_tol))
+              if engine == "numpy"
               else _fipy_system(problem, settings))
     writer = None
     if settings.series is not None and system.is_root:

@@ -25,6 +25,22 @@ class ConvergenceError(RuntimeError):
     """A nonlinear or linear solve did not reach its tolerance."""
 
 
+RESOLVABLE = 1e-14
+"""The smallest residual, relative to the terms of its equation, that :func:`rate_scale`
+asks for: about fifty roundings of those terms."""
+
+
+def rate_scale(scale: NDArray, mass: NDArray, rate: float, tol: float) -> NDArray:
+    """A stage's residual ``scale`` (the terms of each equation) capped so that max |r /
+    scale| <= ``tol`` also means |r| <= ``rate`` ``mass`` in every equation, down to
+    :data:`RESOLVABLE` of its terms (a stage of a short step, whose terms sigma M y are
+    large, cannot resolve a small rate: its round-off alone is eps sigma M y); unchanged for
+    ``rate`` 0."""
+    if rate <= 0:
+        return scale
+    return np.minimum(scale, np.maximum((rate / tol) * mass, (RESOLVABLE / tol) * scale))
+
+
 def _measure(r: NDArray, scale: NDArray) -> tuple[float, float]:
     """max |r / scale| and the 2-norm of r / scale, without overflow: scaled residuals of
     classes that have all but vanished can reach 1e200, whose squares overflow. One

@@ -45,7 +45,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from fipy_seg.linalg.newton import ConvergenceError, gmres, newton
+from fipy_seg.linalg.newton import ConvergenceError, gmres, newton, rate_scale
 from fipy_seg.linalg.sparse import SparsePattern, block_tridiagonal
 from fipy_seg.schemes.pairflux import ConcentrationLaw, SharedWeightLogFlux, pair_flux, s_bound
 
@@ -479,14 +479,20 @@ class ChuteCells:
         Transient coefficient per cell.
     tol : float
         Scaled residual of every stage solve.
+    max_iter : int
+        Newton iterations allowed a stage solve.
+    rate : float
+        With ``rate`` > 0 every stage also solves to |residual| <= rate M in each cell
+        (:func:`fipy_seg.stepping.settings.resolved_rate`,
+        :func:`~fipy_seg.linalg.newton.rate_scale`).
     """
 
     engine = "numpy"
     is_root = True
 
     def __init__(self, system: ZeroFluxSystem, weight: NDArray, tol: float = 1e-10,
-                 max_iter: int = 30) -> None:
-        self.system, self.tol, self.max_iter = system, tol, max_iter
+                 max_iter: int = 30, rate: float = 0.0) -> None:
+        self.system, self.tol, self.max_iter, self.rate = system, tol, max_iter, rate
         self.n, self.cells, self.h = system.n, system.cells, system.h
         self.krylov = isinstance(system, KrylovZeroFluxSystem)
         self.mass = np.broadcast_to(self.h * np.asarray(weight, float), (self.n, self.cells))
@@ -511,7 +517,7 @@ class ChuteCells:
         out = sigma * self.mass * np.abs(phi)
         out[:, :-1] += face
         out[:, 1:] += face
-        return np.maximum(out, 1e-300)
+        return np.maximum(rate_scale(out, self.mass, self.rate, self.tol), 1e-300)
 
     def _jacobian(self, phi: NDArray, sigma: float) -> sp.csc_matrix:
         d_lower, d_upper = self.system.face_jacobian(phi)

@@ -72,7 +72,7 @@ from numba import njit
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
-from fipy_seg.linalg.newton import ConvergenceError, gmres, newton
+from fipy_seg.linalg.newton import ConvergenceError, gmres, newton, rate_scale
 from fipy_seg.linalg.tridiagonal import TridiagonalChain, Tridiagonals
 from fipy_seg.schemes.pairflux import (
     ConcentrationPairFlux,
@@ -841,8 +841,10 @@ class LayerScheme:
 
     # -- implicit stages of a transient ------------------------------------------------
     def stage(self, feed: NDArray, sigma: float, rhs: NDArray, guess: NDArray,
-              report: MarchReport | None = None) -> NDArray:
-        """The solution (n, nz, nx) of R(c) + sigma V c = rhs: Newton on the whole layer.
+              report: MarchReport | None = None, rate: float = 0.0) -> NDArray:
+        """The solution (n, nz, nx) of R(c) + sigma V c = rhs: Newton on the whole layer, to
+        the scaled residual ``rtol`` and, with ``rate`` > 0, to |residual| <= rate V in every
+        cell (:func:`~fipy_seg.linalg.newton.rate_scale`).
 
         Direct: each Newton step solved exactly, by block forward substitution over the
         columns with each column's band LU. Krylov: by GMRES on the whole layer,
@@ -852,6 +854,7 @@ class LayerScheme:
         1e-8, for the same Newton steps)."""
         report = report if report is not None else MarchReport()
         scale = self.scale + sigma * self.volume
+        scale = rate_scale(scale, self.volume, rate, self.rtol)
         last: list = []                   # the last residual's cells and products
 
         def residual(c: NDArray) -> NDArray:

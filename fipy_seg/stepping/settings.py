@@ -37,6 +37,10 @@ STAGE_TOL_CEILING = 1e-8
 to take fixed steps, say) still get stages whose error stays far below a step's, so that
 the order in time is the scheme's."""
 
+STEADY_RESOLUTION = 0.1
+"""A run to steady state solves its stages to a residual of at most this fraction of
+``steady_tol`` per unit mass as well (:func:`resolved_rate`)."""
+
 TOLERANCE_MARGIN = 100.0
 """``rtol`` and ``atol`` must be at least this many times the stage tolerance (``tol`` on the
 numpy engine, ``sweep_tol`` on FiPy): the local error estimate differences the stage
@@ -224,6 +228,20 @@ def check_run_length(t_end: Any, steady_tol: Any, unit: str, name: str = "t_end"
     if t_end is None and steady_tol is None:
         raise ValueError(f"give {name} (the end of the run) or steady_tol (run until steady)")
     return t_end, steady_tol
+
+
+def resolved_rate(steady_tol: float | None) -> float:
+    """The rate of change [1/time unit] that every stage solve of a run resolves:
+    :data:`STEADY_RESOLUTION` times ``steady_tol`` (0 for a run to ``t_end`` only).
+
+    The rate the controller compares with ``steady_tol`` is that of the stage equation (R =
+    rhs - sigma M y), which carries the stage solve's residual r. Solved only to the stage
+    tolerance (1e-8 of the terms of each equation), the periodic chute of docs/cases/chute.md
+    returned its guess unchanged from one stage and was declared steady at a true max
+    |dy/dt| of 8.5e-6 against a steady_tol of 1e-9. Each stage therefore also solves to |r|
+    <= rate M in every cell, so the rate tested is the true one to within a tenth of
+    ``steady_tol``."""
+    return 0.0 if steady_tol is None else STEADY_RESOLUTION * steady_tol
 
 
 def first_step(settings: MarchSettings, t_end: float | None,

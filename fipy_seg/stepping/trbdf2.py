@@ -23,7 +23,20 @@ The step size follows the local error estimate of Bank et al.,
 held to |LTE| <= atol + rtol |y| in every cell. A step whose stages do not converge, whose
 error is too large, or that leaves a concentration below -1e-12 is rejected and retried
 shorter. The run is steady when max |dy/dt| = max |R(y) / M| < ``steady_tol``: a bound on
-the distance from steady state through the residual, not one step's change.
+the distance from steady state through the residual, not one step's change. R is read from
+the stage equation (R3 = rhs3 - sigma M Y3), so a run to steady state has its stages also
+solved to a residual below a tenth of ``steady_tol`` times M
+(:func:`fipy_seg.stepping.settings.resolved_rate`).
+
+Stage guesses. The first implicit stage's Newton solve starts from the explicit Euler step
+y_n + gamma dt f1, the second's from the quadratic through y_n with slope f1 and through Y2,
+at t + dt: y_n + dt f1 + (Y2 - y_n - gamma dt f1) / gamma^2 (each clipped at 0). The first is
+exact for a solution linear in time, the second for one quadratic in time. Against starting
+the first from y_n and the second from the line through y_n and Y2 they took 14 % fewer
+Newton steps on a 20-bin heap whose feed switches (854 -> 736; 47.7 -> 39.0 s), 7 % on a
+50-bin cone to t = 1 s (212 -> 198; 51.9 -> 43.0 s) and 13 % on a 3-class heap (281 -> 245),
+with the same steps, and moved the deposits by 3e-10 (the cone) to 3e-8 (the switching heap),
+well inside the time tolerances.
 
 Feed events. The error estimate sees the feed only through the state, so a feed that is
 off during a step and on inside the next could be stepped over, and a jump inside a step is
@@ -526,19 +539,21 @@ def _step(system: TransientSystem, y: NDArray, R1: NDArray, t: float, dt: float,
     mass = system.mass
     sigma = 1.0 / (D_COEF * dt)
     t2 = t + GAMMA * dt
+    f1 = -R1 / mass
     try:
         rhs2 = sigma * mass * y - R1
-        y2 = system.stage(sigma, rhs2, y, t2)
+        # each stage starts from a prediction (the module docstring's "Stage guesses")
+        y2 = system.stage(sigma, rhs2, np.maximum(y + (GAMMA * dt) * f1, 0.0), t2)
         R2 = rhs2 - sigma * mass * y2
         rhs3 = sigma * mass * y - (W_COEF / D_COEF) * (R1 + R2)
-        guess = y + (y2 - y) / GAMMA
+        guess = y + dt * f1 + (y2 - y - (GAMMA * dt) * f1) / GAMMA ** 2
         y3 = system.stage(sigma, rhs3, np.maximum(guess, 0.0), t3)
     except ConvergenceError:
         return None
     if float(y3.min()) < -NEGATIVE_TOL or float(y2.min()) < -NEGATIVE_TOL:
         return None
     R3 = rhs3 - sigma * mass * y3
-    f1, f2, f3 = -R1 / mass, -R2 / mass, -R3 / mass
+    f2, f3 = -R2 / mass, -R3 / mass
     lte = 2 * K_LTE * dt * (-f1 / GAMMA + f2 / (GAMMA * (1 - GAMMA)) - f3 / (1 - GAMMA))
     scale = settings.atol + settings.rtol * np.maximum(np.abs(y), np.abs(y3))
     err = float(np.sqrt(np.mean((lte / scale) ** 2)))
