@@ -90,3 +90,21 @@ def test_the_reference_fixed_point_iteration_stops_where_it_has_no_next_iterate(
 
     with pytest.raises(ConvergenceError, match="no next iterate at iteration"):
         bench.fixed_point_chute(bench._chute_classes(10), 1000.0, 100)
+
+
+def test_a_group_runs_alone_and_an_unknown_group_is_named(tmp_path, capsys):
+    """``--group`` keeps only that group's rows of the plan (here the tiny plan's heap
+    transient, one row); an unknown group is refused before any row runs, listing the
+    groups there are; the full plan holds the switching heaps' and cone's target rows and
+    the 50-bin cone's second."""
+    lines = []
+    rows = bench.run(tiny=True, csv_path=None, echo=lines.append, groups=["heap transient"])
+    assert [r["group"] for r in rows] == ["heap transient"]
+    with pytest.raises(SystemExit):
+        bench.main(["--tiny", "--group", "heap targets", "--csv", str(tmp_path / "b.csv")])
+    err = capsys.readouterr().err
+    assert "no benchmark group 'heap targets': the groups are 'chute classes'" in err
+    assert not (tmp_path / "b.csv").exists()
+    planned = {kwargs.get("label") for _, _, kwargs in bench.plan(tiny=False, fipy=False)}
+    assert {bench.switch_label(g, n) for g, n, _ in bench.SWITCH_TARGETS} <= planned
+    assert bench.CONE_50_LABEL in planned

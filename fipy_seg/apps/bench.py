@@ -18,12 +18,13 @@ Rows, by group:
 * ``heap transient`` / ``cone transient``: 60 s of flow from the feed everywhere on the
   figure-1 heap (and the README's cone) at the default grid; error: largest deposit
   difference from the steady solve; per-step cost against classes and cells (5 s of flow);
-* ``heap target`` / ``chute target``: the rows the performance targets are checked on
-  (:data:`TARGETS`): the heap steady with 3 classes and 50 and 100 bins, 60 s of flow of 20
-  bins whose feed switches at 30 s from the log-normal to its mirror image (error: the
-  deposit's largest difference from the steady solve of the second feed), and the
-  50-class chute against a reference fixed-point iteration on the same cells
-  (:func:`fixed_point_chute`; ``speedup``: its wall time over the default solver's);
+* ``heap target`` / ``cone target`` / ``chute target``: the rows the performance targets
+  are checked on (:data:`TARGETS`): the heap steady with 3 classes and 50 and 100 bins, 60 s
+  of flow whose feed switches at 30 s from the log-normal to its mirror image (heap: 20 and
+  50 bins, cone: 20; error: the deposit's largest difference from the steady solve of the
+  second feed), the 50-bin cone's first second (:data:`CONE_50`), and the 50-class chute
+  against a reference fixed-point iteration on the same cells (:func:`fixed_point_chute`;
+  ``speedup``: its wall time over the default solver's);
 * ``fipy``: the FiPy engine on a short heap and cone transient, beside the numpy engine;
 * ``closure cost``: the figure-1 heap steady and a short transient with the DEM loop's
   state-dependent closures (:data:`CLOSURE`, ``TabulatedB`` and ``ShearDiffusion``) next to
@@ -33,6 +34,9 @@ Rows, by group:
   S(c), :data:`SPECIES_DENSITIES`) beside four size classes of the same diameters
   (``speedup``: the size classes' wall time over the species'; the target: within 1.2x,
   speedup >= 1/1.2).
+
+``--group NAME`` (repeatable) runs only that group's rows, ``fipy-seg bench --group "heap
+target" --group "cone target"`` the transient targets, say.
 
 The fitted exponents are least-squares slopes of log time (or time per step) against log n
 and log cells. Timings are wall clock on this machine; compare ratios across machines. The
@@ -65,10 +69,21 @@ from fipy_seg.physics.sizes import bin_distribution, distribution
 COLUMNS = ("group", "solver", "n", "cells", "setting", "wall_s", "steps", "iterations",
            "error", "speedup")
 
-SWITCH_BINS, SWITCH_END, SWITCH_AT = 20, 60.0, 30.0
-"""The switching heap transient of the targets: bins, seconds of flow, time of the switch."""
-SWITCH_LABEL = (f"heap transient {SWITCH_END:g} s, {SWITCH_BINS} bins, "
-                f"switch at {SWITCH_AT:g} s")
+SWITCH_END, SWITCH_AT = 60.0, 30.0
+"""The switching transients of the targets: seconds of flow, time of the switch."""
+
+
+def switch_label(geometry: str, bins: int) -> str:
+    """The label of a switching transient's target row."""
+    return f"{geometry} transient {SWITCH_END:g} s, {bins} bins, switch at {SWITCH_AT:g} s"
+
+
+SWITCH_TARGETS = (("heap", 20, 10.0), ("heap", 50, 25.0), ("cone", 20, 20.0))
+"""(geometry, bins, wall-time bound [s]) of the switching transients (issue 21's targets)."""
+CONE_50 = (50, 1.0, 120.0)
+"""The 50-bin cone of issue 19's runs that took over 120 s: bins, seconds of flow, bound
+[s]."""
+CONE_50_LABEL = f"cone transient {CONE_50[1]:g} s, {CONE_50[0]} bins"
 
 CLOSURE = "B(I) of the study"
 """The recorded closure (:data:`fipy_seg.dem.presets.RECORDED_CLOSURES`) timed against the
@@ -105,7 +120,9 @@ TARGETS = (
     ("heap steady, 3 classes", "wall_s", "<=", 0.05),
     ("heap steady, 50 bins", "wall_s", "<=", 0.25),
     ("heap steady, 100 bins", "wall_s", "<=", 2.0),
-    (SWITCH_LABEL, "wall_s", "<=", 10.0),
+    *((switch_label(geometry, bins), "wall_s", "<=", bound)
+      for geometry, bins, bound in SWITCH_TARGETS),
+    (CONE_50_LABEL, "wall_s", "<=", CONE_50[2]),
     ("chute steady, 50 classes", "speedup", ">=", 20.0),
     *((f"{run}, {CLOSURE}", "speedup", ">=", 0.5) for run in closure_runs(*CLOSURE_SIZES)),
     *((f"{run}, {SPECIES}", "speedup", ">=", 1 / 1.2)
@@ -290,13 +307,13 @@ def _setting(result, t_end: float | None = None) -> str:
 def layer_transient_row(group: str, geometry: str, n: int, nx: int, nz: int, t_end: float,
                         label: str = "", engine: str = "numpy",
                         switch: float | None = None, closure: str | None = None,
-                        grading: str = "auto", densities: Sequence[float] | None = None
-                        ) -> dict:
+                        grading: str = "auto", densities: Sequence[float] | None = None,
+                        against_steady: bool = True) -> dict:
     """A transient from the feed everywhere; ``switch``: at that time the feed switches to
     the fractions in reverse order (a breakpoint), and the error is measured against the
-    steady solve of that second feed; ``closure``: with that recorded closure
-    (:func:`_closures`); ``grading``: the grid's; ``densities``: the mixture of
-    :func:`_layer_mixture`."""
+    steady solve of that second feed (no error without ``against_steady``: a run too short
+    to near it); ``closure``: with that recorded closure (:func:`_closures`); ``grading``:
+    the grid's; ``densities``: the mixture of :func:`_layer_mixture`."""
     from fipy_seg.geometries import cone, heap
 
     d, f = _layer_mixture(n, densities)
@@ -311,12 +328,15 @@ def layer_transient_row(group: str, geometry: str, n: int, nx: int, nz: int, t_e
         feed, times = (lambda t: f if t < switch else last), dict(breakpoints=(switch,))
     res, wall = _timed(lambda: module.solve_transient(d, feed, **args, **grid, t_end=t_end,
                                                       engine=engine, progress=False, **times))
-    steady = module.solve_steady(d, last, **args, **grid)
+    error = ""
+    if against_steady:
+        steady = module.solve_steady(d, last, **args, **grid)
+        error = float(np.abs(res.deposit - steady.deposit).max())
     dd = res.diagnostics
     return dict(group=group, solver=label or f"{geometry} transient ({engine})", n=res.classes.n,
                 cells=res.phi[0].size, setting=_setting(res, t_end), wall_s=wall,
                 steps=dd["steps"], iterations=dd.get("stage_solves", dd.get("sweeps", 0)),
-                error=float(np.abs(res.deposit - steady.deposit).max()))
+                error=error)
 
 
 PAIRS = {"closure cost": ((PAPER_CLOSURE, {"closure": None}), (CLOSURE, {"closure": CLOSURE})),
@@ -393,8 +413,11 @@ def plan(tiny: bool, fipy: bool) -> list[tuple[Callable, tuple, dict]]:
     rows += [(heap_row, ("heap target", n, 200, 40), {"label": f"heap steady, {n} bins",
                                                       "repeat": 3})
              for n in (50, 100)]
-    rows += [(layer_transient_row, ("heap target", "heap", SWITCH_BINS, 200, 40, SWITCH_END),
-              {"label": SWITCH_LABEL, "switch": SWITCH_AT})]
+    rows += [(layer_transient_row, (f"{geometry} target", geometry, bins, 200, 40, SWITCH_END),
+              {"label": switch_label(geometry, bins), "switch": SWITCH_AT})
+             for geometry, bins, _ in SWITCH_TARGETS]
+    rows += [(layer_transient_row, ("cone target", "cone", CONE_50[0], 200, 40, CONE_50[1]),
+              {"label": CONE_50_LABEL, "against_steady": False})]
     rows += [(layer_transient_row, ("heap transient", "heap", 3, 200, 40, 60.0),
               {"label": "heap transient 60 s, 200x40"}),
              (layer_transient_row, ("cone transient", "cone", 3, 200, 40, 60.0),
@@ -470,14 +493,27 @@ def check_targets(rows: list[dict]) -> list[str]:
     return lines
 
 
+def select(rows: list[tuple[Callable, tuple, dict]], groups: Sequence[str]
+           ) -> list[tuple[Callable, tuple, dict]]:
+    """The planned ``rows`` of the ``groups`` (all rows for none); an unknown group is an
+    error naming the groups there are."""
+    known = list(dict.fromkeys(args[0] for _, args, _ in rows))
+    unknown = [g for g in groups if g not in known]
+    if unknown:
+        raise ValueError(f"no benchmark group {', '.join(map(repr, unknown))}: the groups are "
+                         f"{', '.join(map(repr, known))}")
+    return [row for row in rows if not groups or row[1][0] in groups]
+
+
 def run(tiny: bool = False, fipy: bool = True, csv_path: str | Path | None = None,
-        echo: Callable[[str], None] = print) -> list[dict]:
-    """Run the benchmark, print the table, exponents and targets, write the CSV; return the
-    rows."""
+        echo: Callable[[str], None] = print, groups: Sequence[str] = ()) -> list[dict]:
+    """Run the benchmark (only the rows of ``groups``, if any given), print the table,
+    exponents and targets, write the CSV; return the rows."""
     rows = []
+    planned = select(plan(tiny, fipy), groups)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PercolationWarning)
-        for fn, args, kwargs in plan(tiny, fipy):
+        for fn, args, kwargs in planned:
             row = fn(*args, **kwargs)
             rows.append(row)
             echo(format_table([row]).splitlines()[-1])
@@ -506,8 +542,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--tiny", action="store_true", help="a few small cases (seconds)")
     p.add_argument("--skip-fipy", action="store_true", help="leave out the FiPy engine's rows")
     p.add_argument("--csv", default="out/bench.csv", help="CSV output (default out/bench.csv)")
+    p.add_argument("--group", action="append", default=[], metavar="NAME",
+                   help="run only this group's rows (repeatable)")
     args = p.parse_args(argv)
-    run(args.tiny, not args.skip_fipy, args.csv)
+    try:
+        planned = select(plan(args.tiny, not args.skip_fipy), args.group)
+    except ValueError as err:
+        p.error(str(err))
+    if not planned:
+        p.error("no rows to run")
+    run(args.tiny, not args.skip_fipy, args.csv, groups=args.group)
     return 0
 
 
