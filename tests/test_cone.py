@@ -263,3 +263,25 @@ def test_a_standing_cone_stays_put_when_d_follows_the_shear():
     assert np.abs(r.history[2] - r.history[1]).max() > 0.01
     assert max(map(abs, r.diagnostics["conservation_error"])) < 1e-10
 
+
+
+@pytest.mark.slow
+def test_a_fifty_class_cone_answers_its_first_second():
+    """Issue 19's list of runs over 120 s: the 50-bin log-normal cone (1-4 mm, d50 = 2 mm,
+    sigma = 0.3) on its default grid to t = 1 s. It answers (51 steps, 40-48 s here: the
+    bench's "cone target" row times it against 120 s), each class conserved to the stages'
+    tolerance (bed + inventory change = fed, relative to what the class was fed: measured
+    1.4e-7 at most, in the largest bin, 1.5e-3 of the feed; the stage tolerance is relative
+    to the terms of all classes) and the classes summing to 1 (5.4e-12) within [0, 1]."""
+    from fipy_seg.physics.percolation import PercolationWarning
+    from fipy_seg.physics.sizes import bin_distribution, distribution
+
+    classes = bin_distribution(distribution("lognormal", sigma=0.3, median=2e-3), 50, 1e-3,
+                               4e-3)
+    with pytest.warns(PercolationWarning):       # bins beyond the law's fit range, as asked
+        r = cone.solve_transient(classes.diameters, classes.fractions, **CONE, nr=200, nz=40,
+                                 t_end=1.0, progress=False)
+    assert r.diagnostics["steps"] == 51 and r.diagnostics["rejected_steps"] == 0
+    assert max(map(abs, r.diagnostics["conservation_error"])) < 1e-6
+    np.testing.assert_allclose(r.phi.sum(axis=0), 1.0, rtol=0, atol=5e-11)
+    assert r.phi.min() >= 0 and r.phi.max() <= 1
