@@ -139,6 +139,49 @@ def test_band_solve_is_lapacks(size, bands):
     assert np.abs(got - expect).max() < 5e-14 * np.abs(expect).max()
 
 
+@pytest.mark.parametrize("size, bands", [(30, 5), (126, 5), (400, 19), (300, 31)])
+def test_band_factor_is_lapacks(size, bands):
+    """The compiled band factorisation (LAPACK's dgbtf2) against LAPACK's dgbtrf
+    (independent), on random band matrices whose pivoting interchanges most rows: the same
+    pivots, the factors the same to the bit for 5 bands (3 classes) and 3.3e-15, 6.2e-15 of
+    their largest entry apart for 19 and 31 (OpenBLAS's rank-1 updates fuse multiply and
+    add); a zero pivot is named by its band and unknown."""
+    from scipy.linalg import lapack
+
+    from fipy_seg.schemes.flowing_layer import _band_factor
+
+    rng = np.random.default_rng(size)
+    dense = np.triu(np.tril(rng.normal(size=(size, size)), bands), -bands)
+    band = np.zeros((3 * bands + 1, size))
+    for q in range(size):
+        for r in range(max(0, q - bands), min(size, q + bands + 1)):
+            band[2 * bands + r - q, q] = dense[r, q]
+    lub, piv, info = lapack.dgbtrf(band, bands, bands)
+    assert info == 0 and np.sum(piv != np.arange(size)) > size // 2
+    mine, pivots = band[None].copy(), np.empty((1, size), dtype=np.int32)
+    assert _band_factor(mine, bands, bands, pivots) == (-1, -1)
+    assert np.array_equal(pivots[0], piv)
+    if bands == 5:
+        assert np.array_equal(mine[0], lub)
+    else:
+        assert np.abs(mine[0] - lub).max() < 5e-14 * np.abs(lub).max()
+    singular = np.stack([band, band])
+    singular[1, :, 7:10] = 0.0                      # three zero columns in the second band
+    assert _band_factor(singular, bands, bands, np.empty((2, size), dtype=np.int32)) == (1, 7)
+
+
+def test_the_sum_check_is_numpys_and_fails_on_nan():
+    """The compiled largest |sum of classes - 1| against numpy's expression (the same
+    numbers to the bit: the same order of sums), and NaN where a sum is NaN."""
+    from fipy_seg.schemes.flowing_layer import _sum_error
+
+    c = np.random.default_rng(2).dirichlet(np.ones(7), size=(40 * 30)).T.copy()
+    c[:, 5] *= 1 + 3e-9
+    assert _sum_error(c) == np.abs(c.sum(axis=0) - 1.0).max() > 1e-9
+    c[2, 17] = np.nan
+    assert np.isnan(_sum_error(c))
+
+
 def _scheme(method="krylov", B=0.26, nx=24, nz=8):
     problem = HeapProblem(D5, F5, **FIGURE1_HEAP, nx=nx, nz=nz, grading="uniform",
                           method=method, B=B)

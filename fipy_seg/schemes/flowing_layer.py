@@ -105,7 +105,25 @@ A tenth of :data:`fipy_seg.results.result.BOUND_TOLERANCE`."""
 
 
 def _sums_to_one(c: NDArray) -> bool:
-    return bool(np.abs(c.sum(axis=0) - 1.0).max() <= SUM_TOLERANCE)
+    return _sum_error(c.reshape(c.shape[0], -1)) <= SUM_TOLERANCE
+
+
+@njit(cache=True)
+def _sum_error(c):
+    """max over cells of |sum_k c_k - 1|, c (n, cells), summed in numpy's order for these
+    shapes (one pass, where numpy made three arrays)."""
+    n, cells = c.shape
+    total = np.zeros(cells)
+    for k in range(n):
+        for j in range(cells):
+            total[j] += c[k, j]
+    worst = 0.0
+    for j in range(cells):
+        error = abs(total[j] - 1.0)
+        if error != error:                  # a NaN sum: no bound holds
+            return error
+        worst = max(worst, error)
+    return worst
 
 
 def gmres_tolerance(error: float, tol: float) -> float:
@@ -760,6 +778,8 @@ class LayerScheme:
         report = report if report is not None else MarchReport()
         cols = slice(i, i + 1)
         up, inflow = previous[..., None], inflow[..., None]
+        # one array of the residual's shape, so that measuring it makes no copy each time
+        scale = np.ascontiguousarray(np.broadcast_to(self.scale[:, i], previous.shape))
         flux = self.flux.take((slice(None), cols))
         last: list = []                   # the last residual's cells and products
 
@@ -778,17 +798,15 @@ class LayerScheme:
             if self.method == "direct":
                 lub, piv = self._column_factors(products, cols, 0.0, flux)
                 return self._band.solve(lub[0], piv[0], -r)
-            eta = gmres_tolerance(float(np.abs(r / self.scale[:, i]).max()), self.rtol)
+            eta = gmres_tolerance(float(np.abs(r / scale).max()), self.rtol)
             system = _KrylovColumns(self, products, cols, 0.0, coupled=False)
             x, its = system.solve(-r[..., None], eta)
             report.gmres_iterations += its
             return x[..., 0]
 
-        c, it, err = newton(residual, step, guess, self.scale[:, i], self.rtol,
-                            self.max_iter, f"column {i}",
-                            also=_sums_to_one)
+        c, it, err = newton(residual, step, guess, scale, self.rtol, self.max_iter,
+                            f"column {i}", also=_sums_to_one)
         report.add(it, err)
-        report.repaired_columns += bool(np.any(self.g[i] * (previous - c) > 0.5 * c))
         return c
 
     def march(self, feed: NDArray) -> tuple[NDArray, MarchReport]:
@@ -837,6 +855,8 @@ class LayerScheme:
             phi[:, :, i] = c
             inflow = outflow_faces(c, previous, self.g[i])[0]
             previous = c
+        report.repaired_columns += int(np.any(self.g * (self.upstream(phi) - phi) > 0.5 * phi,
+                                              axis=(0, 1)).sum())
         return phi, report
 
     # -- implicit stages of a transient ------------------------------------------------
@@ -934,6 +954,54 @@ def _band_chain(lub, piv, kl, ku, r, a_c, a_p, b, dfc, dfp, qin, qout, kx, has_k
 
 
 @njit(cache=True)
+def _band_factor(bands, kl, ku, piv):
+    """LAPACK's ``dgbtf2`` on each band matrix of ``bands`` (m, 2 kl + ku + 1, size), in
+    place, pivots 0-based into ``piv`` (m, size): partial pivoting over the kl entries below
+    the diagonal, the multipliers scaled by the pivot's reciprocal, the rank-1 update of the
+    trailing band, in LAPACK's order. Returns (band, unknown) of the first zero pivot, (-1,
+    -1) if none. Compiled, so that a layer's columns are factored in one call (a ``dgbtrf``
+    from Python cost about as much as the factorisation of a 3-class column)."""
+    m, _, size = bands.shape
+    kv = kl + ku
+    for b in range(m):
+        ab = bands[b]
+        # the fill-in rows above the band start at zero
+        for j in range(ku + 1, min(kv, size)):
+            for i in range(kv - j, kl):
+                ab[i, j] = 0.0
+        last = 0                              # the last column the eliminations reach
+        for j in range(size):
+            if j + kv < size:
+                for i in range(kl):
+                    ab[i, j + kv] = 0.0
+            below = min(kl, size - 1 - j)
+            p = 0
+            big = abs(ab[kv, j])
+            for t in range(1, below + 1):
+                if abs(ab[kv + t, j]) > big:
+                    big = abs(ab[kv + t, j])
+                    p = t
+            piv[b, j] = j + p
+            if ab[kv + p, j] == 0.0:
+                return b, j
+            last = max(last, min(j + ku + p, size - 1))
+            if p != 0:
+                for col in range(j, last + 1):
+                    row = kv + j - col
+                    ab[row + p, col], ab[row, col] = ab[row, col], ab[row + p, col]
+            if below > 0:
+                inverse = 1.0 / ab[kv, j]
+                for t in range(1, below + 1):
+                    ab[kv + t, j] *= inverse
+                for col in range(j + 1, last + 1):
+                    y = -ab[kv + j - col, col]
+                    if y != 0.0:
+                        for t in range(1, below + 1):
+                            ab[kv + j + t - col, col] += ab[kv + t, j] * y
+    return -1, -1
+
+
+@njit(cache=True)
 def _band_solve(lub, piv, kl, ku, x):
     """Solve A x = b in place with A's band LU from LAPACK's ``dgbtrf`` (``lub``, pivots
     ``piv`` 0-based), as ``dgbtrs`` does it: the row interchanges and L's multipliers
@@ -1005,6 +1073,11 @@ def _column_bands(d_lower, d_upper, area, lin_lower, lin_upper, qout, f, dfc, si
                     out[i, diagonal + k - q, row - k + q] = value
 
 
+BLOCKED_FROM = 32
+"""Band matrices with this many subdiagonals or more are factored by LAPACK's blocked
+``dgbtrf`` (its block size for them, from ``ilaenv``); narrower ones by :func:`_band_factor`."""
+
+
 class _Band:
     """Band storage of a column's block-tridiagonal Jacobian (LAPACK ``gbtrf`` layout,
     :func:`_column_bands` fills it)."""
@@ -1015,14 +1088,25 @@ class _Band:
         self.height = 2 * self.kl + self.ku + 1
 
     def factor(self, bands: NDArray) -> tuple[NDArray, NDArray]:
-        """LAPACK's ``dgbtrf`` of each band matrix of ``bands`` (m, rows, size): the factors
-        (m, rows, size) and their 0-based pivots (m, size)."""
-        lub = np.empty_like(bands)
+        """The band LU factors of each band matrix of ``bands`` (m, rows, size) and their
+        0-based pivots (m, size). Bands narrower than :data:`BLOCKED_FROM` are factored in
+        place in one compiled call (:func:`_band_factor`: LAPACK's unblocked ``dgbtf2``,
+        which its ``dgbtrf`` runs for them: the same numbers to the bit for 3 classes, 3e-15
+        apart for 10, where OpenBLAS fuses the rank-1 update's multiply-adds); wider ones by
+        LAPACK's blocked ``dgbtrf``, band by band (2.4-4x the compiled loop's speed there)."""
         piv = np.empty((bands.shape[0], self.size), dtype=np.int32)
+        if self.kl < BLOCKED_FROM:
+            column, unknown = _band_factor(bands, self.kl, self.ku, piv)
+            if column >= 0:
+                raise ConvergenceError(f"a column's Jacobian is singular (zero pivot at "
+                                       f"unknown {unknown} of column {column})")
+            return bands, piv
+        lub = np.empty_like(bands)
         for k, band in enumerate(bands):
             lub[k], piv[k], info = lapack.dgbtrf(band, self.kl, self.ku)
             if info != 0:
-                raise ConvergenceError(f"a column's Jacobian is singular (LAPACK info {info})")
+                raise ConvergenceError(f"a column's Jacobian is singular (zero pivot at "
+                                       f"unknown {info - 1} of column {k})")
         return lub, piv
 
     def solve(self, lub: NDArray, piv: NDArray, b: NDArray) -> NDArray:
