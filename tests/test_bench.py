@@ -103,7 +103,8 @@ def test_a_group_runs_alone_and_an_unknown_group_is_named(tmp_path, capsys):
     with pytest.raises(SystemExit):
         bench.main(["--tiny", "--group", "heap targets", "--csv", str(tmp_path / "b.csv")])
     err = capsys.readouterr().err
-    assert "no benchmark group 'heap targets': the groups are 'chute classes'" in err
+    assert ("no benchmark group 'heap targets': the groups of the --tiny plan are "
+            "'chute classes'") in err
     assert not (tmp_path / "b.csv").exists()
     planned = {kwargs.get("label") for _, _, kwargs in bench.plan(tiny=False, fipy=False)}
     assert {bench.switch_label(g, n) for g, n, _ in bench.SWITCH_TARGETS} <= planned

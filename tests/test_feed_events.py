@@ -306,14 +306,14 @@ def test_each_stage_starts_from_a_prediction_exact_for_a_quadratic_solution():
     / 2, whose stages TR-BDF2 solves exactly (its trapezoid and BDF2 are exact for a
     quadratic): the first guess (explicit Euler) falls short of the first stage by
     b (gamma dt)^2 / 2 exactly and hits it for b = 0, the second (the quadratic through y_n,
-    its slope and the first stage) hits the second stage: measured 6.8e-17 off the first
-    miss, the second 2.2e-16 (b = 0: 8.9e-16) of a state of size 2 apart (the line through
-    y_n and the first stage, used before, missed it by 0.021)."""
+    its slope and the first stage) hits the second stage: measured 1.5e-17 off the first
+    miss, the second 2.8e-17 (b = 0: 1.1e-16) of a state of size 0.2 apart (the line through
+    y_n and the first stage, used before, missed it by 2.1e-3)."""
     from fipy_seg.stepping.trbdf2 import GAMMA, _step
 
-    y, t, dt = np.array([1.0, 2.0]), 3.0, 0.5
-    for b in (np.zeros(2), np.array([0.4, -0.3])):
-        system = _Forced(np.array([0.7, 1.1]), b)
+    y, t, dt = np.array([0.1, 0.2]), 3.0, 0.5
+    for b in (np.zeros(2), np.array([0.04, -0.03])):
+        system = _Forced(np.array([0.07, 0.11]), b)
         y_new = _step(system, y, system.residual(y, t), t, dt, t, t + dt, MarchSettings())[0]
         exact = y + system.a * dt + b * ((t + dt) ** 2 - t ** 2) / 2
         np.testing.assert_allclose(y_new, exact, rtol=1e-14)

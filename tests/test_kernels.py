@@ -200,6 +200,41 @@ def _state(scheme):
     return c
 
 
+@pytest.mark.parametrize("method", ["direct", "krylov"])
+def test_a_stage_resolves_the_rate_it_is_asked_for(method):
+    """A stage of a run to steady state (``rate`` > 0, newton.rate_scale) solves to |r| <=
+    rate V in every cell as well as to its scaled tolerance. From a guess 1e-9 off the
+    solution (a closed form here: rhs made from it), whose scaled residual 5.0e-11 is within
+    the tolerance 1e-10 but whose |r| / V is 9.6e-10, the stage without ``rate`` returns the
+    guess unchanged; with rate = 1e-12 it ends at |r| / V = 7.7e-16 (direct), 3.7e-14
+    (Krylov), 2.5e-16 and 1.4e-14 from the solution."""
+    s = _scheme(method)
+    c, sigma = _state(s), 0.5
+    rhs = s.residual(c, F5, sigma)                        # c solves R + sigma V c = rhs
+    guess = c.copy()
+    guess[0] += 1e-9 * c[0]
+    guess[1] -= 1e-9 * c[0]
+    assert np.array_equal(s.stage(F5, sigma, rhs, guess), guess)
+    x = s.stage(F5, sigma, rhs, guess, rate=1e-12)
+    assert np.abs(s.residual(x, F5, sigma, rhs) / s.volume).max() <= 1e-12
+    assert np.abs(x - c).max() < 1e-13
+
+
+def test_a_singular_column_is_named_on_both_factorisations():
+    """A zero column of a band matrix: the compiled factorisation (5 subdiagonals) and
+    LAPACK's (33) both name the first zero pivot's unknown and the layer's column."""
+    from fipy_seg.linalg.newton import ConvergenceError
+    from fipy_seg.schemes.flowing_layer import _Band
+
+    for n in (3, 17):
+        band = _Band(n, 4)
+        bands = np.zeros((2, band.height, band.size))
+        bands[:, band.kl + band.ku] = 1.0                # identity ...
+        bands[1, band.kl + band.ku, 5] = 0.0             # ... but unknown 5 of the second
+        with pytest.raises(ConvergenceError, match=r"zero pivot at unknown 5 of column 8\)"):
+            band.factor(bands, first=7)
+
+
 @pytest.mark.parametrize("coupled", [True, False])
 def test_krylov_products_are_the_residuals_derivative(coupled):
     """J d against central differences of the residual, step 1e-6 (independent; their

@@ -493,15 +493,19 @@ def check_targets(rows: list[dict]) -> list[str]:
     return lines
 
 
-def select(rows: list[tuple[Callable, tuple, dict]], groups: Sequence[str]
+class UnknownGroup(ValueError):
+    """A ``--group`` that the plan does not hold."""
+
+
+def select(rows: list[tuple[Callable, tuple, dict]], groups: Sequence[str], what: str = ""
            ) -> list[tuple[Callable, tuple, dict]]:
     """The planned ``rows`` of the ``groups`` (all rows for none); an unknown group is an
-    error naming the groups there are."""
+    error naming the groups there are (of the plan ``what`` names)."""
     known = list(dict.fromkeys(args[0] for _, args, _ in rows))
     unknown = [g for g in groups if g not in known]
     if unknown:
-        raise ValueError(f"no benchmark group {', '.join(map(repr, unknown))}: the groups are "
-                         f"{', '.join(map(repr, known))}")
+        raise UnknownGroup(f"no benchmark group {', '.join(map(repr, unknown))}: the groups "
+                           f"{what}are {', '.join(map(repr, known))}")
     return [row for row in rows if not groups or row[1][0] in groups]
 
 
@@ -510,7 +514,7 @@ def run(tiny: bool = False, fipy: bool = True, csv_path: str | Path | None = Non
     """Run the benchmark (only the rows of ``groups``, if any given), print the table,
     exponents and targets, write the CSV; return the rows."""
     rows = []
-    planned = select(plan(tiny, fipy), groups)
+    planned = select(plan(tiny, fipy), groups, "of the --tiny plan " if tiny else "")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PercolationWarning)
         for fn, args, kwargs in planned:
@@ -541,17 +545,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tiny", action="store_true", help="a few small cases (seconds)")
     p.add_argument("--skip-fipy", action="store_true", help="leave out the FiPy engine's rows")
-    p.add_argument("--csv", default="out/bench.csv", help="CSV output (default out/bench.csv)")
+    p.add_argument("--csv", default=None,
+                   help="CSV output (default out/bench.csv, with --group out/bench-groups.csv)")
     p.add_argument("--group", action="append", default=[], metavar="NAME",
                    help="run only this group's rows (repeatable)")
     args = p.parse_args(argv)
+    csv_path = args.csv or ("out/bench-groups.csv" if args.group else "out/bench.csv")
     try:
-        planned = select(plan(args.tiny, not args.skip_fipy), args.group)
-    except ValueError as err:
+        run(args.tiny, not args.skip_fipy, csv_path, groups=args.group)
+    except UnknownGroup as err:             # raised before any row runs
         p.error(str(err))
-    if not planned:
-        p.error("no rows to run")
-    run(args.tiny, not args.skip_fipy, args.csv, groups=args.group)
     return 0
 
 

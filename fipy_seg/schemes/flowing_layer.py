@@ -765,7 +765,7 @@ class LayerScheme:
                         flux: PairFlux | ConcentrationPairFlux) -> tuple[NDArray, NDArray]:
         """The band LU factors of each column of ``cols``'s own Jacobian (:meth:`_Band.factor`):
         (m, rows, n nz) and their pivots (m, n nz)."""
-        return self._band.factor(self._blocks(products, cols, sigma, flux))
+        return self._band.factor(self._blocks(products, cols, sigma, flux), cols.start or 0)
 
     # -- the steady march --------------------------------------------------------------
     def solve_column(self, i: int, guess: NDArray, inflow: NDArray, previous: NDArray,
@@ -1074,8 +1074,11 @@ def _column_bands(d_lower, d_upper, area, lin_lower, lin_upper, qout, f, dfc, si
 
 
 BLOCKED_FROM = 32
-"""Band matrices with this many subdiagonals or more are factored by LAPACK's blocked
-``dgbtrf`` (its block size for them, from ``ilaenv``); narrower ones by :func:`_band_factor`."""
+"""Band matrices with this many subdiagonals or more are factored by LAPACK's ``dgbtrf``,
+narrower ones by :func:`_band_factor`: a measured crossover (at 39 and 59 subdiagonals
+LAPACK, its ``dgbtf2`` on OpenBLAS's vectorised rank-1 updates of column-major bands, was
+2.4-4x faster than the compiled loop; at 5, as fast, and the compiled loop saves a call
+per column)."""
 
 
 class _Band:
@@ -1087,26 +1090,28 @@ class _Band:
         self.kl = self.ku = 2 * n - 1
         self.height = 2 * self.kl + self.ku + 1
 
-    def factor(self, bands: NDArray) -> tuple[NDArray, NDArray]:
+    def factor(self, bands: NDArray, first: int = 0) -> tuple[NDArray, NDArray]:
         """The band LU factors of each band matrix of ``bands`` (m, rows, size) and their
-        0-based pivots (m, size). Bands narrower than :data:`BLOCKED_FROM` are factored in
-        place in one compiled call (:func:`_band_factor`: LAPACK's unblocked ``dgbtf2``,
-        which its ``dgbtrf`` runs for them: the same numbers to the bit for 3 classes, 3e-15
-        apart for 10, where OpenBLAS fuses the rank-1 update's multiply-adds); wider ones by
-        LAPACK's blocked ``dgbtrf``, band by band (2.4-4x the compiled loop's speed there)."""
+        0-based pivots (m, size); ``first``: the layer's column of the first band (for the
+        error). Bands narrower than :data:`BLOCKED_FROM` are factored in place in one
+        compiled call (:func:`_band_factor`: LAPACK's ``dgbtf2``, which its ``dgbtrf`` runs
+        for these bands: the same numbers to the bit for 3 classes, 3e-15 apart for 10,
+        where OpenBLAS fuses the rank-1 update's multiply-adds); wider ones by LAPACK's
+        ``dgbtrf``, band by band."""
         piv = np.empty((bands.shape[0], self.size), dtype=np.int32)
         if self.kl < BLOCKED_FROM:
-            column, unknown = _band_factor(bands, self.kl, self.ku, piv)
-            if column >= 0:
+            band, unknown = _band_factor(bands, self.kl, self.ku, piv)
+            if band >= 0:
                 raise ConvergenceError(f"a column's Jacobian is singular (zero pivot at "
-                                       f"unknown {unknown} of column {column})")
+                                       f"unknown {unknown} of column {first + band})")
             return bands, piv
         lub = np.empty_like(bands)
         for k, band in enumerate(bands):
             lub[k], piv[k], info = lapack.dgbtrf(band, self.kl, self.ku)
             if info != 0:
+                # LAPACK's info: the 1-based index of the first zero pivot
                 raise ConvergenceError(f"a column's Jacobian is singular (zero pivot at "
-                                       f"unknown {info - 1} of column {k})")
+                                       f"unknown {info - 1} of column {first + k})")
         return lub, piv
 
     def solve(self, lub: NDArray, piv: NDArray, b: NDArray) -> NDArray:

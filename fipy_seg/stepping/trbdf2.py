@@ -24,13 +24,15 @@ held to |LTE| <= atol + rtol |y| in every cell. A step whose stages do not conve
 error is too large, or that leaves a concentration below -1e-12 is rejected and retried
 shorter. The run is steady when max |dy/dt| = max |R(y) / M| < ``steady_tol``: a bound on
 the distance from steady state through the residual, not one step's change. R is read from
-the stage equation (R3 = rhs3 - sigma M Y3), so a run to steady state has its stages also
-solved to a residual below a tenth of ``steady_tol`` times M
-(:func:`fipy_seg.stepping.settings.resolved_rate`).
+the stage equation (R3 = rhs3 - sigma M Y3), so a run to steady state on the numpy engine has
+its stages also solved to a residual below a tenth of ``steady_tol`` times M (the system is
+built with :func:`fipy_seg.stepping.settings.resolved_rate`; FiPy's sweeps stop on a change
+of ``sweep_tol`` instead).
 
 Stage guesses. The first implicit stage's Newton solve starts from the explicit Euler step
 y_n + gamma dt f1, the second's from the quadratic through y_n with slope f1 and through Y2,
-at t + dt: y_n + dt f1 + (Y2 - y_n - gamma dt f1) / gamma^2 (each clipped at 0). The first is
+at t + dt: y_n + dt f1 + (Y2 - y_n - gamma dt f1) / gamma^2 (each clipped to [0, 1], the
+states being volume fractions: through a jump of the feed a prediction reached 1.5). The first is
 exact for a solution linear in time, the second for one quadratic in time. Against starting
 the first from y_n and the second from the line through y_n and Y2 they took 14 % fewer
 Newton steps on a 20-bin heap whose feed switches (854 -> 736; 47.7 -> 39.0 s), 7 % on a
@@ -543,11 +545,11 @@ def _step(system: TransientSystem, y: NDArray, R1: NDArray, t: float, dt: float,
     try:
         rhs2 = sigma * mass * y - R1
         # each stage starts from a prediction (the module docstring's "Stage guesses")
-        y2 = system.stage(sigma, rhs2, np.maximum(y + (GAMMA * dt) * f1, 0.0), t2)
+        y2 = system.stage(sigma, rhs2, np.clip(y + (GAMMA * dt) * f1, 0.0, 1.0), t2)
         R2 = rhs2 - sigma * mass * y2
         rhs3 = sigma * mass * y - (W_COEF / D_COEF) * (R1 + R2)
         guess = y + dt * f1 + (y2 - y - (GAMMA * dt) * f1) / GAMMA ** 2
-        y3 = system.stage(sigma, rhs3, np.maximum(guess, 0.0), t3)
+        y3 = system.stage(sigma, rhs3, np.clip(guess, 0.0, 1.0), t3)
     except ConvergenceError:
         return None
     if float(y3.min()) < -NEGATIVE_TOL or float(y2.min()) < -NEGATIVE_TOL:
