@@ -115,14 +115,11 @@ def test_chain_factors_are_lapacks_and_a_zero_pivot_is_named():
         TridiagonalChain(lower, singular, upper)
 
 
-@pytest.mark.parametrize("size, bands", [(30, 5), (126, 5), (400, 39)])
-def test_band_solve_is_lapacks(size, bands):
-    """The compiled band solve from LAPACK's dgbtrf factors against LAPACK's own dgbtrs
-    (independent), random matrices whose pivoting interchanges most rows: measured 3.4e-16,
-    2.9e-15 and 5.3e-15 of max |x| apart."""
+def _random_band(size: int, bands: int):
+    """A random band matrix (``bands`` sub- and superdiagonals) in LAPACK's band storage,
+    its dgbtrf factors and pivots, and the generator that made it; its pivoting interchanges
+    most rows."""
     from scipy.linalg import lapack
-
-    from fipy_seg.schemes.flowing_layer import _band_solve
 
     rng = np.random.default_rng(size)
     dense = np.triu(np.tril(rng.normal(size=(size, size)), bands), -bands)
@@ -132,6 +129,19 @@ def test_band_solve_is_lapacks(size, bands):
             band[2 * bands + r - q, q] = dense[r, q]
     lub, piv, info = lapack.dgbtrf(band, bands, bands)
     assert info == 0 and np.sum(piv != np.arange(size)) > size // 2
+    return band, lub, piv, rng
+
+
+@pytest.mark.parametrize("size, bands", [(30, 5), (126, 5), (400, 39)])
+def test_band_solve_is_lapacks(size, bands):
+    """The compiled band solve from LAPACK's dgbtrf factors against LAPACK's own dgbtrs
+    (independent), random matrices whose pivoting interchanges most rows: measured 3.4e-16,
+    2.9e-15 and 5.3e-15 of max |x| apart."""
+    from scipy.linalg import lapack
+
+    from fipy_seg.schemes.flowing_layer import _band_solve
+
+    band, lub, piv, rng = _random_band(size, bands)
     b = rng.normal(size=size)
     expect = lapack.dgbtrs(lub, bands, bands, b, piv)[0]
     got = b.copy()
@@ -146,18 +156,9 @@ def test_band_factor_is_lapacks(size, bands):
     pivots, the factors the same to the bit for 5 bands (3 classes) and 3.3e-15, 6.2e-15 of
     their largest entry apart for 19 and 31 (OpenBLAS's rank-1 updates fuse multiply and
     add); a zero pivot is named by its band and unknown."""
-    from scipy.linalg import lapack
-
     from fipy_seg.schemes.flowing_layer import _band_factor
 
-    rng = np.random.default_rng(size)
-    dense = np.triu(np.tril(rng.normal(size=(size, size)), bands), -bands)
-    band = np.zeros((3 * bands + 1, size))
-    for q in range(size):
-        for r in range(max(0, q - bands), min(size, q + bands + 1)):
-            band[2 * bands + r - q, q] = dense[r, q]
-    lub, piv, info = lapack.dgbtrf(band, bands, bands)
-    assert info == 0 and np.sum(piv != np.arange(size)) > size // 2
+    band, lub, piv, _ = _random_band(size, bands)
     mine, pivots = band[None].copy(), np.empty((1, size), dtype=np.int32)
     assert _band_factor(mine, bands, bands, pivots) == (-1, -1)
     assert np.array_equal(pivots[0], piv)

@@ -1003,10 +1003,11 @@ def _band_factor(bands, kl, ku, piv):
 
 @njit(cache=True)
 def _band_solve(lub, piv, kl, ku, x):
-    """Solve A x = b in place with A's band LU from LAPACK's ``dgbtrf`` (``lub``, pivots
-    ``piv`` 0-based), as ``dgbtrs`` does it: the row interchanges and L's multipliers
-    column by column, then U's back substitution (``dtbsv``). Compiled, so that a layer's
-    columns are solved in one call (one ``dgbtrs`` per column from Python cost 16 us)."""
+    """Solve A x = b in place with A's band LU in LAPACK's ``dgbtrf`` layout (``lub``,
+    pivots ``piv`` 0-based; :meth:`_Band.factor`), as ``dgbtrs`` does it: the row
+    interchanges and L's multipliers column by column, then U's back substitution
+    (``dtbsv``). Compiled, so that a layer's columns are solved in one call (one ``dgbtrs``
+    per column from Python cost 16 us)."""
     size = x.size
     diagonal = kl + ku
     for j in range(size - 1):
