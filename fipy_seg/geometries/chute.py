@@ -589,7 +589,7 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
                          label=label, trackers=trackers)
     parameters = dict(p.record, solve=f"{'marching' if marching else 'periodic'}-transient",
                       engine=engine, **{name: t_end}, steady_tol=steady_tol,
-                      tol=settings.stage_tol if engine == "numpy" else settings.sweep_tol)
+                      tol=settings.engine_tol(engine))
     counts = (StageCounts(newton_iterations=system.iterations) if engine == "numpy"
               else system.counts())
     diagnostics = rep.diagnostics(counts)

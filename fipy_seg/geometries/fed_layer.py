@@ -710,7 +710,7 @@ def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = N
     g, n = problem.geometry, problem.classes.n
     y0 = problem.initial_state(initial)
     parameters = dict(problem.record, solve=f"{problem.kind}-transient", engine=engine,
-                      tol=settings.stage_tol if engine == "numpy" else settings.sweep_tol,
+                      tol=settings.engine_tol(engine),
                       t_end=t_end, steady_tol=steady_tol)
     system = (LayerTransient(problem, settings.stage_tol, resolved_rate(steady_tol))
               if engine == "numpy"

@@ -157,6 +157,11 @@ class MarchSettings:
         return min(max(min(self.rtol, self.atol) / TOLERANCE_MARGIN, STAGE_TOL_FLOOR),
                    STAGE_TOL_CEILING)
 
+    def engine_tol(self, engine: str) -> float:
+        """The stage tolerance of ``engine``: :attr:`stage_tol` on "numpy", ``sweep_tol`` on
+        "fipy"."""
+        return self.sweep_tol if engine == "fipy" else self.stage_tol
+
 
 def _breakpoints(value: Any) -> tuple[float, ...]:
     """``breakpoints`` as sorted times: one number is one breakpoint."""

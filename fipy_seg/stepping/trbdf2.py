@@ -251,8 +251,7 @@ def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
                    is_root=bool(getattr(system, "is_root", True)))
     feed = _FeedScan.create(system, settings, t_end, label)
     stage_name = "sweep_tol" if system.engine == "fipy" else "tol"
-    stage_tol = settings.sweep_tol if system.engine == "fipy" else settings.stage_tol
-    check_feasible(settings, t_end, stage_tol, stage_name,
+    check_feasible(settings, t_end, settings.engine_tol(system.engine), stage_name,
                    "x_end" if label == "x" else "t_end", samples_feed=feed is not None)
     # the feed scan rides along as a tracker so that a resumed run lands on the same jumps
     trackers = run_trackers(settings, steady_tol, key, on_output,
