@@ -98,13 +98,13 @@ def test_automatic_grading_starts_at_the_inlet_sublayer_thickness(default_steady
 
 
 # the largest overshoot of 1, error of the sum of the classes, and mass balance measured:
-# 3.5e-13, 1.2e-12, 1.7e-11 | 3.4e-12, 5.1e-11, 1.6e-11 | none, 2.4e-13, 3.0e-11 |
-# 7.0e-13, 2.5e-10, 4.2e-11
+# 3.5e-13, 1.2e-12, 3.4e-11 | 3.4e-12, 5.1e-11, 2.6e-11 | none, 1.0e-13, 1.0e-10 |
+# 7.0e-13, 2.6e-11, 4.4e-12
 @pytest.mark.parametrize("D, nx, nz, over, total, balance", [
     (1e-7, 200, 40, 3e-12, 1e-11, 1e-10),
     (1e-9, 200, 40, 3e-11, 5e-10, 1e-10),
-    (1.4e-6, 12, 4, 0.0, 2e-12, 3e-10),
-    (1e-9, 12, 4, 7e-12, 2e-9, 3e-10)])
+    (1.4e-6, 12, 4, 0.0, 1e-12, 3e-10),
+    (1e-9, 12, 4, 7e-12, 3e-10, 5e-11)])
 def test_bounded_at_any_diffusivity_and_grid(D, nx, nz, over, total, balance):
     """The scheme's M-matrix property: no undershoot or overshoot (the unbounded central
     mean flow of the earlier scheme gave -0.011..1.011 at D = 1e-7, -0.047 at 1e-9); what
@@ -192,6 +192,17 @@ def test_krylov_and_direct_column_solvers_solve_the_same_equations():
     # measured 1.2e-10 apart
     np.testing.assert_allclose(krylov.phi, direct.phi, rtol=0, atol=1e-9)
     assert krylov.parameters["column_solver"] == "krylov"
+
+
+def test_the_march_guesses_each_column_from_the_columns_before_it(default_steady):
+    """The columns' Newton solves start from the polynomial through five upstream columns
+    or the line through two, whichever guessed the column before better (not an accuracy
+    test: the steps the march takes). Measured: the figure-1 heap 237 Newton steps (the line
+    alone 414); two classes at D = 1e-9 on 12 x 4, whose front moves across the layer, 175
+    (the line alone 174, the polynomial alone 409)."""
+    assert default_steady.diagnostics["newton_iterations"] <= 260
+    sharp = heap.solve_steady(A[:2], [0.5, 0.5], **{**FIG1, "D": 1e-9}, nx=12, nz=4)
+    assert sharp.diagnostics["newton_iterations"] <= 200
 
 
 def test_graded_grid_conserves_and_converges():
@@ -400,7 +411,8 @@ FLAT_B = TabulatedB([1e-4, 10.0], [0.26, 0.26])                  # uniform by co
 def test_the_paper_closures_give_the_numbers_of_the_release_before_them(default_steady):
     """The default closures (ConstantB(0.26), a constant D), by keyword or as objects, against
     the figure-1 heap's deposit as the release before the closures computed it (recorded to
-    17 digits; measured 0 apart, bit for bit)."""
+    17 digits; 0 apart, bit for bit, until the march's columns started from a better guess:
+    since then 5.4e-11 apart, both solutions within the columns' Newton tolerance)."""
     before = [[0.341735796226817, 0.7438447097037522, 0.18941593109655086,
                0.0006918972622482189, 1.8862449992009814e-05],
               [0.333791925842007, 0.21271672020524207, 0.7416514391150295,
@@ -408,7 +420,7 @@ def test_the_paper_closures_give_the_numbers_of_the_release_before_them(default_
               [0.32447227793100275, 0.04343857009100193, 0.0689326297884187,
                0.9298776538400594, 0.9948871941377702]]
     columns = [0, 60, 120, 180, 210]
-    np.testing.assert_allclose(default_steady.deposit[:, columns], before, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(default_steady.deposit[:, columns], before, rtol=0, atol=5e-10)
     objects = heap.solve_steady(A, THIRDS, **FLOW, diffusion=ConstantDiffusion(FIG1["D"]),
                                 segregation=ConstantB(0.26))
     np.testing.assert_array_equal(objects.phi, default_steady.phi)

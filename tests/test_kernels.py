@@ -183,6 +183,35 @@ def test_the_sum_check_is_numpys_and_fails_on_nan():
     assert np.isnan(_sum_error(c))
 
 
+def test_a_column_is_guessed_by_the_polynomial_through_the_columns_before_it():
+    """Against a closed form: two classes whose profiles along a graded row are polynomials
+    in x (summing to 1). Through five columns a quartic is extrapolated to round-off
+    (measured 7.8e-16) and a quintic is not (1.2e-3 off); the second column takes the first,
+    the third the line through two; a guess below half the column before is raised to it
+    and the cells rescaled to sum to 1."""
+    from fipy_seg.schemes.flowing_layer import extrapolated_column
+
+    x = np.cumsum(np.linspace(1.0, 2.0, 9))            # a graded row of centres
+    t = x / x[-1]
+
+    def columns(profile):
+        return np.stack([np.stack([profile, 1 - profile])] * 3, axis=1)   # (2, 3, 9)
+
+    quartic = columns(0.3 + 0.1 * t + 0.1 * t**2 - 0.05 * t**3 + 0.15 * t**4)
+    assert np.abs(extrapolated_column(quartic, x, 8) - quartic[:, :, 8]).max() < 1e-14
+    quintic = columns(0.3 + 0.1 * t + 0.2 * t**5)
+    assert 1e-4 < np.abs(extrapolated_column(quintic, x, 8) - quintic[:, :, 8]).max() < 1e-2
+    assert np.array_equal(extrapolated_column(quartic, x, 1), quartic[:, :, 0])
+    line = columns(0.1 + 0.6 * t + 0.8 * t**2)
+    straight = line[:, :, 1] + (line[:, :, 1] - line[:, :, 0]) * (x[2] - x[1]) / (x[1] - x[0])
+    assert np.abs(extrapolated_column(line, x, 2) - straight).max() < 1e-15
+    falling = columns(np.array([0.8, 0.4, 0.1] + [0.1] * 6))  # the line goes below 0
+    guess = extrapolated_column(falling, x, 3)
+    rising = np.polyval(np.polyfit(x[:3], falling[1, 0, :3], 2), x[3])
+    expected = np.array([0.05, rising])                # half the column before, the parabola
+    assert np.allclose(guess[:, 0], expected / expected.sum(), rtol=0, atol=1e-14)
+
+
 def _scheme(method="krylov", B=0.26, nx=24, nz=8):
     problem = HeapProblem(D5, F5, **FIGURE1_HEAP, nx=nx, nz=nz, grading="uniform",
                           method=method, B=B)

@@ -65,6 +65,7 @@ preconditioner): this module never imports FiPy.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,6 +96,16 @@ STREAMWISE_SWEEPS = 200
 GMRES_FLOOR = 1e-10
 """The most accurate GMRES solve a Krylov Newton step asks for."""
 
+GUESS_COLUMNS = 5
+"""A steady column's Newton solve starts from the polynomial through this many upstream
+columns (fewer near the inlet), or the line through two, extrapolated to it
+(:func:`extrapolated_column`): whichever would have guessed the column before better.
+Measured, Newton steps of the march against the line alone (one after the other): the
+figure-1 heap (200 x 40), 3 classes 414 -> 237, 50 bins 417 -> 233 (0.39 -> 0.23 s); the
+README's cone, 20 bins, 448 -> 281; two classes at D = 1e-9 m^2/s (fronts that move
+across the layer), 540 -> 627 on 200 x 40 and 174 -> 175 on 12 x 4 (the polynomial alone:
+903 and 409). Four columns took 2-10 % more Newton steps than five on the first three."""
+
 SUM_TOLERANCE = 1e-10
 """A Newton solve of the layer converges only once its classes sum to 1 within this in
 every cell, as well as its scaled residual being below its tolerance: the residual hardly
@@ -102,6 +113,25 @@ sees the sum (inexact Krylov steps met it with the sum off by up to 1e-7 on fine
 before each step's sum was made exact, :meth:`_KrylovColumns.solve`; a step cut back to
 keep the cells positive moves it on either path: 3.7e-8 on a direct stage solved to 1e-8).
 A tenth of :data:`fipy_seg.results.result.BOUND_TOLERANCE`."""
+
+
+def extrapolated_column(columns: NDArray, x: NDArray, i: int, points: int = GUESS_COLUMNS
+                        ) -> NDArray:
+    """Column i of ``columns`` (n, nz, nx) guessed from the ``points`` columns before it (all
+    of them near the inlet), i >= 1: Lagrange's polynomial through them at their centres
+    ``x`` (nx,), evaluated at x[i], kept at least half the column before (a guess need not
+    be accurate, but must be positive) and scaled to sum to 1 in each cell."""
+    known = range(i - 1, max(i - points, 0) - 1, -1)
+    last = columns[:, :, i - 1]
+    guess = last.copy()
+    for a in known[1:]:
+        # the weights sum to 1: added as differences from the last column, a layer that does
+        # not change along the flow is extrapolated exactly (a mixture that does not
+        # segregate stays its feed to the bit)
+        weight = math.prod((x[i] - x[b]) / (x[a] - x[b]) for b in known if b != a)
+        guess += weight * (columns[:, :, a] - last)
+    guess = np.maximum(guess, 0.5 * last)
+    return guess / guess.sum(axis=0)
 
 
 def _sums_to_one(c: NDArray) -> bool:
@@ -838,21 +868,24 @@ class LayerScheme:
         report = report if report is not None else MarchReport()
         previous = inflow
         x = np.cumsum(self.fluxes.widths) - 0.5 * self.fluxes.widths
+        points = GUESS_COLUMNS
         for i in range(nx):
             guess = previous
             if before is not None:
                 guess = before[:, :, i]
-            elif i >= 2:
-                # Newton starts from the two upstream columns extrapolated (kept positive
-                # and summing to 1): about one Newton step per column less than from the
-                # upstream column alone
-                slope = (x[i] - x[i - 1]) / (x[i - 1] - x[i - 2])
-                guess = np.maximum(previous + slope * (previous - phi[:, :, i - 2]),
-                                   0.5 * previous)
-                guess /= guess.sum(axis=0)
+            elif i >= 1:
+                guess = extrapolated_column(phi, x, i, points)
             ahead = None if before is None or i == nx - 1 else before[:, :, i + 1]
             c = self.solve_column(i, guess, inflow, previous, report, ahead)
             phi[:, :, i] = c
+            if i >= 2 and before is None:
+                # the next column takes whichever of the line and the polynomial would have
+                # guessed this one better: a front that moves across the layer along the
+                # flow (a small D) is overshot by the polynomial and followed by the line
+                other = 2 if points != 2 else GUESS_COLUMNS
+                if (np.abs(extrapolated_column(phi, x, i, other) - c).max()
+                        < np.abs(guess - c).max()):
+                    points = other
             inflow = outflow_faces(c, previous, self.g[i])[0]
             previous = c
         report.repaired_columns += int(np.any(self.g * (self.upstream(phi) - phi) > 0.5 * phi,
