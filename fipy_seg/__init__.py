@@ -39,7 +39,10 @@ from fipy_seg.physics.sizes import (  # noqa: E402
     discrete,
     distribution,
 )
+from fipy_seg.stepping.engines import FipyEngine, NumpyEngine  # noqa: E402
+from fipy_seg.stepping.settings import MarchSettings  # noqa: E402
 
 __all__ = ["ConvergenceError", "LogRatioLaw", "PercolationWarning", "TabulatedLaw", "s_matrix",
            "SizeClasses", "TabulatedDistribution", "bin_distribution", "discrete",
-           "distribution", "chute", "cone", "heap", "solve", "solve_steady", "__version__"]
+           "distribution", "chute", "cone", "heap", "solve", "solve_steady", "FipyEngine",
+           "NumpyEngine", "MarchSettings", "__version__"]

@@ -16,6 +16,7 @@ from fipy_seg.geometries import cone, heap
 from fipy_seg.geometries.fed_layer import LayerTransient, _fipy_system
 from fipy_seg.physics.closures import ShearDiffusion, TabulatedB
 from fipy_seg.schemes.flowing_layer import LayerFluxes
+from fipy_seg.stepping.engines import FipyEngine, NumpyEngine
 from fipy_seg.stepping.settings import MarchSettings
 
 A = [1e-3, 2e-3, 3e-3]
@@ -30,7 +31,7 @@ def _random_state(problem, seed=1):
 
 def _residuals(problem, y, t=0.0):
     numpy = LayerTransient(problem, 1e-10).residual(y, t)
-    fipy = _fipy_system(problem, MarchSettings()).residual(y, t)
+    fipy = _fipy_system(problem, FipyEngine()).residual(y, t)
     return numpy, fipy
 
 
@@ -57,7 +58,7 @@ def test_a_fed_layer_stage_converges_in_a_few_newton_sweeps(make, bound):
     deferred correction 17, and no convergence in 60), to the numpy engine's stage solution
     (measured 3e-16 and 7e-15 apart)."""
     p = make()
-    fipy = _fipy_system(p, MarchSettings())
+    fipy = _fipy_system(p, FipyEngine())
     numpy = LayerTransient(p, 1e-12)
     old = np.broadcast_to(np.asarray(FEED)[:, None, None], fipy.mass.shape)
     sigma = 1e3
@@ -170,12 +171,36 @@ def test_the_engines_agree_on_the_40_by_8_heap_with_a_switch():
 
 def test_an_option_of_the_other_engine_is_an_error():
     """max_sweeps and sweep_tol belong to the FiPy stages, tol to the numpy Newton solves:
-    none is silently ignored."""
+    none is silently ignored, and an engine object holds its own settings (one given beside
+    it is refused, not merged)."""
     run = dict(**FIGURE1_HEAP, t_end=0.1, nx=8, nz=4, progress=False)
     with pytest.raises(TypeError, match="max_sweeps only applies to engine='fipy'"):
         heap.solve_transient(A, FEED, **run, max_sweeps=5)
     with pytest.raises(TypeError, match="tol only applies to engine='numpy'"):
         heap.solve_transient(A, FEED, **run, engine="fipy", tol=1e-8)
+    with pytest.raises(TypeError, match="tol given beside engine=NumpyEngine"):
+        heap.solve_transient(A, FEED, **run, engine=NumpyEngine(), tol=1e-8)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'tol'"):
+        MarchSettings(tol=1e-8)                          # not a setting of the controller
+    with pytest.raises(ValueError, match="engine must be one of"):
+        heap.solve_transient(A, FEED, **run, engine="petsc")
+    for bad, match in [(dict(sweep_tol=0.0), "sweep_tol"), (dict(max_sweeps=0), "max_sweeps")]:
+        with pytest.raises(ValueError, match=match):
+            FipyEngine(**bad)
+    with pytest.raises(ValueError, match="tol"):
+        NumpyEngine(tol=-1.0)
+
+
+def test_an_engine_object_is_its_name_with_its_settings():
+    """``engine=NumpyEngine(tol=...)`` runs what ``tol=...`` runs, to the bit, and records the
+    same stage tolerance."""
+    run = dict(**FIGURE1_HEAP, t_end=0.05, nx=8, nz=4, progress=False)
+    by_name = heap.solve_transient(A, FEED, **run, tol=1e-10)
+    by_object = heap.solve_transient(A, FEED, **run, engine=NumpyEngine(tol=1e-10))
+    np.testing.assert_array_equal(by_object.phi, by_name.phi)
+    assert by_object.parameters["tol"] == by_name.parameters["tol"] == 1e-10
+    assert by_object.parameters["engine"] == "numpy"
+    assert heap.solve_transient(A, FEED, **run).parameters["tol"] == 1e-8     # derived
 
 
 @pytest.mark.fipy

@@ -21,6 +21,7 @@ from fipy_seg.geometries.chute import solve_periodic
 from fipy_seg.geometries.fed_layer import LayerTransient
 from fipy_seg.geometries.heap import HeapProblem
 from fipy_seg.results.pvd import SeriesWriter, read_pvd
+from fipy_seg.stepping.engines import FipyEngine, NumpyEngine
 from fipy_seg.stepping.settings import MarchSettings
 from fipy_seg.stepping.trbdf2 import integrate
 
@@ -120,7 +121,7 @@ def test_the_controller_dates_every_layer_after_a_pause():
     problem = HeapProblem(A, F, **FIGURE1_HEAP, nx=20, nz=6, rate=_paused)
     settings = MarchSettings(breakpoints=(1, 2, 3), output_every=0.5, progress=False)
     _, report = integrate(LayerTransient(problem, 1e-10), problem.initial_state(None), 3.0,
-                          None, settings, key="")
+                          None, settings, NumpyEngine(tol=1e-10), key="")
     assert [(x.start, x.end) for x in report.layers] == [(0, 0.5), (0.5, 1), (1, 2), (2, 2.5),
                                                       (2.5, 3)]
     assert [bool(x.volume.any()) for x in report.layers] == [True, True, False, True, True]
@@ -265,17 +266,23 @@ def test_the_stage_tolerance_follows_the_time_tolerances_and_never_refuses_them(
     formula, written out); every rtol or atol it follows is accepted: 100 times a
     hundredth of a value can land an ulp above it (atol = 1.1e-7 and 127 more of these 2001
     values were refused before the check allowed for it)."""
-    from fipy_seg.stepping.settings import MarchSettings, check_feasible
+    from fipy_seg.stepping.settings import check_feasible
 
-    assert MarchSettings().stage_tol == 1e-8
-    assert MarchSettings(rtol=1e-7).stage_tol == pytest.approx(1e-9, rel=1e-15)
-    assert MarchSettings(atol=1e-9).stage_tol == 1e-10        # the floor
-    assert MarchSettings(rtol=1.0, atol=1.0).stage_tol == 1e-8  # the ceiling
-    assert MarchSettings(tol=1e-12).stage_tol == 1e-12        # given, it wins
+    def derived(**times):
+        settings = MarchSettings(**times)
+        return NumpyEngine().stage_tol(settings.rtol, settings.atol)
+
+    assert derived() == 1e-8
+    assert derived(rtol=1e-7) == pytest.approx(1e-9, rel=1e-15)
+    assert derived(atol=1e-9) == 1e-10                        # the floor
+    assert derived(rtol=1.0, atol=1.0) == 1e-8                # the ceiling
+    assert NumpyEngine(tol=1e-12).stage_tol(1e-3, 1e-6) == 1e-12      # given, it wins
+    assert FipyEngine(sweep_tol=1e-9).stage_tol(1e-3, 1e-3) == 1e-9
     for value in np.geomspace(1e-8, 1e-6, 2001):
         for name in ("rtol", "atol"):
-            settings = MarchSettings(**{name: value})
-            check_feasible(settings, 1.0, settings.stage_tol, "tol")
+            check_feasible(MarchSettings(**{name: value}), 1.0, NumpyEngine())
+    with pytest.raises(ValueError, match="each implicit stage is solved to sweep_tol = 1e-09"):
+        check_feasible(MarchSettings(atol=1e-8), 1.0, FipyEngine(sweep_tol=1e-9))
 
 
 class _Forced:

@@ -68,6 +68,7 @@ from fipy_seg.schemes.chute_cells import (
     layer_peclet,
     solve_zero_flux,
 )
+from fipy_seg.stepping.engines import Engine, NumpyEngine, engine_from
 from fipy_seg.stepping.settings import (
     MarchSettings,
     check_run_length,
@@ -79,13 +80,10 @@ from fipy_seg.stepping.trackers import Tracker
 from fipy_seg.stepping.trbdf2 import StageCounts, fingerprint, integrate
 
 __all__ = ["ChuteProblem", "steady", "transient", "solve_steady", "solve_periodic",
-           "solve_marching", "gamma_number", "CONSTRAINTS", "MIN_CELLS", "ENGINES"]
+           "solve_marching", "gamma_number", "CONSTRAINTS", "MIN_CELLS"]
 
 CONSTRAINTS = ("mass", "flux")
 """``"mass"``: eq. 3.9, a periodic chute; ``"flux"``: eq. 3.7, a long chute with inflow."""
-
-ENGINES = ("numpy", "fipy")
-"""Transient engines: the adaptive TR-BDF2 engine, or FiPy's sweeps."""
 
 MIN_CELLS = 8
 """Fewest cells across the layer any chute solver accepts."""
@@ -562,7 +560,7 @@ def steady(problem: ChuteProblem, tol: float = 1e-10) -> ChuteResult:
 
 
 def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
-              engine: str = "numpy", settings: MarchSettings | None = None,
+              engine: str | Engine = "numpy", settings: MarchSettings | None = None,
               trackers: Iterable[Tracker] = (), **options: Any) -> ChuteResult:
     """A transient of ``problem`` from well mixed: with the mass constraint a periodic chute
     in time t [delta^2/D] (no-flux walls; :func:`solve_periodic`), with the flux constraint a
@@ -571,26 +569,28 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
     marching = problem.constraint == "flux"
     unit, name = ("u_s delta^2/D", "x_end") if marching else ("delta^2/D", "t_end")
     t_end, steady_tol = check_run_length(t_end, steady_tol, unit, name)
-    check.choice("engine", engine, ENGINES)
-    settings = march_settings(settings, engine=engine, **options)
+    engine, options = engine_from(engine, options)
+    settings = march_settings(settings, **options)
     p, n = problem, problem.classes.n
     weight = p.weight()
     initial = np.repeat(p.classes.fractions[:, None], p.cells, axis=1)
-    if engine == "numpy":
-        system = p.cell_system(weight, settings.stage_tol, resolved_rate(steady_tol))
+    stage_tol = engine.stage_tol(settings.rtol, settings.atol)
+    if isinstance(engine, NumpyEngine):
+        system = p.cell_system(weight, stage_tol, resolved_rate(steady_tol))
     else:
         from fipy_seg.backends.fipy.engine import chute_stages
 
         system = chute_stages(p.classes, p.s, p.shear, p.Gamma, p.cells, weight, p.fitted,
-                              p.column_solver == "krylov", settings.sweep_tol,
-                              settings.max_sweeps, p.diffusion_profile)
+                              p.column_solver == "krylov", engine.sweep_tol,
+                              engine.max_sweeps, p.diffusion_profile)
     label = "x" if marching else "t"
-    phi, rep = integrate(system, initial, t_end, steady_tol, settings, key=p.fingerprint(),
-                         label=label, trackers=trackers)
+    phi, rep = integrate(system, initial, t_end, steady_tol, settings, engine,
+                         key=p.fingerprint(), label=label, trackers=trackers)
     parameters = dict(p.record, solve=f"{'marching' if marching else 'periodic'}-transient",
-                      engine=engine, **{name: t_end}, steady_tol=steady_tol,
-                      tol=settings.engine_tol(engine))
-    counts = (StageCounts(newton_iterations=system.iterations) if engine == "numpy"
+                      engine=engine.name, **{name: t_end}, steady_tol=steady_tol,
+                      tol=stage_tol)
+    counts = (StageCounts(newton_iterations=system.iterations)
+              if isinstance(engine, NumpyEngine)
               else system.counts())
     diagnostics = rep.diagnostics(counts)
     if marching and rep.frames:
@@ -631,17 +631,19 @@ def _fixed_constraint(problem: dict, name: str, constraint: str) -> None:
 
 def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None, *,
                    t_end: float | None = None, steady_tol: float | None = 1e-9,
-                   engine: str = "numpy", settings: MarchSettings | None = None,
+                   engine: str | Engine = "numpy", settings: MarchSettings | None = None,
                    **options: Any) -> ChuteResult:
     """Transient periodic chute: well mixed at t = 0, no-flux base and surface.
 
     Time is in units of delta^2 / D. Runs to ``t_end`` or until the steady residual
     max |dphi/dt| falls below ``steady_tol`` (the default: steady state, which satisfies the
     mass constraint eq. 3.9). ``engine``: the stage solver of the adaptive TR-BDF2 steps,
-    "numpy" (the default) or "fipy" (FiPy sweeps). ``options``: the :class:`ChuteProblem`'s
+    "numpy" (the default) or "fipy" (FiPy sweeps), or an engine object with its settings
+    (:mod:`fipy_seg.stepping.engines`). ``options``: the :class:`ChuteProblem`'s
     parameters (``Gamma``, ``cells``, ``profile``, ``B``, ``law``, ``segregation``,
     ``diffusion``, ``flow``, ``fitted``, ``method``;
-    the constraint is "mass") and the fields of
+    the constraint is "mass"), the engine's settings (``tol``; ``sweep_tol``,
+    ``max_sweeps``) and the fields of
     :class:`~fipy_seg.stepping.settings.MarchSettings` (``record``, ``output_every``,
     ``dt0``, ``checkpoint``, ``resume``, ``progress`` ...). The mass of each class is
     conserved to round-off; ``diagnostics["mass_error"]`` reports the largest relative
@@ -655,7 +657,7 @@ def solve_periodic(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
 
 def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | None = None, *,
                    x_end: float | None = None, steady_tol: float | None = 1e-9,
-                   development: float = 0.95, engine: str = "numpy",
+                   development: float = 0.95, engine: str | Engine = "numpy",
                    settings: MarchSettings | None = None, **options: Any) -> ChuteResult:
     """March down a long chute from a well-mixed inlet (x plays the role of time).
 
@@ -674,7 +676,8 @@ def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
     _fixed_constraint(problem, "solve_marching", "flux")
     p = ChuteProblem(diameters, fractions, **problem, constraint="flux")
     trackers = options.pop("trackers", ())
-    settings = march_settings(settings, engine=engine, **options)
+    engine, options = engine_from(engine, options)
+    settings = march_settings(settings, **options)
     res = transient(p, x_end, steady_tol, engine, march_settings(settings, record=True),
                     trackers)
     # the limit on the march's own discretisation

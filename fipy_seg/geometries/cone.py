@@ -43,6 +43,7 @@ from fipy_seg.physics.percolation import PercolationLaw
 from fipy_seg.physics.species import SizeDensityLaw, SpeciesMixture
 from fipy_seg.results.result import ConeResult
 from fipy_seg.results.vtu import ANGLE_OF_REPOSE
+from fipy_seg.stepping.engines import Engine
 from fipy_seg.stepping.settings import MarchSettings, split_run_options
 
 __all__ = ["ConeGeometry", "ConeProblem", "solve_steady", "solve_transient"]
@@ -175,7 +176,7 @@ def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike | None = None, 
 def solve_transient(diameters: ArrayLike,
                     feed_fractions: ArrayLike | Callable[[float], ArrayLike] | None = None, *,
                     t_end: float | None, steady_tol: float | None = None,
-                    initial: NDArray | None = None, engine: str = "numpy",
+                    initial: NDArray | None = None, engine: str | Engine = "numpy",
                     settings: MarchSettings | None = None, **options: Any) -> ConeResult:
     """Transient conical heap; arguments as in
     :func:`fipy_seg.geometries.heap.solve_transient` with the :class:`ConeProblem`'s

@@ -56,6 +56,7 @@ from fipy_seg.results.result import Bed, LayerResult, mixture_diagnostics
 from fipy_seg.schemes.flowing_layer import FaceClosures, LayerFluxes, LayerScheme, MarchReport
 from fipy_seg.schemes.grading import refined_sizes
 from fipy_seg.schemes.pairflux import s_bound
+from fipy_seg.stepping.engines import Engine, FipyEngine, NumpyEngine, engine_from
 from fipy_seg.stepping.settings import (MarchSettings, check_run_length, march_settings,
                                        resolved_rate)
 from fipy_seg.stepping.trackers import LaidLayer, Tracker
@@ -63,9 +64,6 @@ from fipy_seg.stepping.trbdf2 import StageCounts, fingerprint, integrate
 
 MIN_CELLS = 4
 """Fewest cells accepted along each axis."""
-
-ENGINES = ("numpy", "fipy")
-"""Stage solvers of the transients: the numpy column solver, or FiPy sweeps."""
 
 METHODS = ("auto", "direct", "krylov")
 """Column solvers (``"auto"``: :func:`choose_method`)."""
@@ -622,7 +620,6 @@ class LayerTransient:
     to the scaled residual ``tol`` and, with ``rate`` > 0, to a residual of at most ``rate``
     V in every cell (:func:`~fipy_seg.stepping.settings.resolved_rate`)."""
 
-    engine = "numpy"
     is_root = True
 
     def __init__(self, problem: LayerProblem, tol: float, rate: float = 0.0) -> None:
@@ -654,13 +651,13 @@ class LayerTransient:
                            gmres_iterations=self.report.gmres_iterations)
 
 
-def _fipy_system(problem: LayerProblem, settings: MarchSettings):
+def _fipy_system(problem: LayerProblem, engine: FipyEngine):
     from fipy_seg.backends.fipy.engine import layer_stages
 
     g = problem.geometry
     system = layer_stages(g.edges, g.z_edges, problem.kind == "cone", problem.s,
                           problem.fluxes, problem.face_closures, problem.feed, problem.fitted,
-                          problem.along, settings.sweep_tol, settings.max_sweeps,
+                          problem.along, engine.sweep_tol, engine.max_sweeps,
                           problem.outflow, problem.inflow,
                           problem.closures.diffusion.D if problem.streamwise else None)
     system.time_dependent_feed = problem.time_dependent
@@ -695,26 +692,27 @@ def bed_from_layers(geom: LayerGeometry, layers: list[LaidLayer]) -> Bed | None:
 
 
 def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = None,
-                          initial: Any = None, engine: str = "numpy",
+                          initial: Any = None, engine: str | Engine = "numpy",
                           settings: MarchSettings | None = None,
                           trackers: Iterable[Tracker] = (), **options: Any) -> LayerResult:
     """Transient of a fed layer from ``initial`` (default: the feed everywhere) to ``t_end``
     [s] or until max |dc/dt| < ``steady_tol`` [1/s], on the ``engine``'s stage solver
-    ("numpy" or "fipy"), with ``settings`` and ``options`` (fields of
+    ("numpy" or "fipy", or an engine object of :mod:`fipy_seg.stepping.engines`), with
+    ``settings`` and ``options`` (the engine's settings and fields of
     :class:`~fipy_seg.stepping.settings.MarchSettings`) and a user's own ``trackers``
     (:class:`~fipy_seg.stepping.trackers.Tracker`). The result's grid holds the kinematics
     of the nominal feed (rate 1)."""
     t_end, steady_tol = check_run_length(t_end, steady_tol, "s")
-    check.choice("engine", engine, ENGINES)
-    settings = march_settings(settings, engine=engine, **options)
+    engine, options = engine_from(engine, options)
+    settings = march_settings(settings, **options)
     g, n = problem.geometry, problem.classes.n
     y0 = problem.initial_state(initial)
-    parameters = dict(problem.record, solve=f"{problem.kind}-transient", engine=engine,
-                      tol=settings.engine_tol(engine),
-                      t_end=t_end, steady_tol=steady_tol)
-    system = (LayerTransient(problem, settings.stage_tol, resolved_rate(steady_tol))
-              if engine == "numpy"
-              else _fipy_system(problem, settings))
+    stage_tol = engine.stage_tol(settings.rtol, settings.atol)
+    parameters = dict(problem.record, solve=f"{problem.kind}-transient", engine=engine.name,
+                      tol=stage_tol, t_end=t_end, steady_tol=steady_tol)
+    system = (LayerTransient(problem, stage_tol, resolved_rate(steady_tol))
+              if isinstance(engine, NumpyEngine)
+              else _fipy_system(problem, engine))
     writer = None
     if settings.series is not None and system.is_root:
         template = problem.result(y0, parameters, {})
@@ -727,8 +725,8 @@ def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = N
         if writer is not None:
             writer.write_frame(t, mesh, template.cell_data(y, problem.feed(t)))
 
-    y, rep = integrate(system, y0, t_end, steady_tol, settings, key=problem.fingerprint(),
-                       on_output=on_output, trackers=trackers)
+    y, rep = integrate(system, y0, t_end, steady_tol, settings, engine,
+                       key=problem.fingerprint(), on_output=on_output, trackers=trackers)
     diagnostics = rep.diagnostics(system.counts())
     inventory = [(v * g.volumes.T).sum(axis=(1, 2)) for v in (y0, y)]
     fed = np.array(diagnostics["fed_volume"])

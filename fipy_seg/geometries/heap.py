@@ -49,6 +49,7 @@ from fipy_seg.physics.percolation import PercolationLaw
 from fipy_seg.physics.species import SizeDensityLaw, SpeciesMixture
 from fipy_seg.results.result import HeapResult
 from fipy_seg.results.vtu import ANGLE_OF_REPOSE
+from fipy_seg.stepping.engines import Engine
 from fipy_seg.stepping.settings import MarchSettings, split_run_options
 
 __all__ = ["HeapGeometry", "HeapProblem", "solve_steady", "solve_transient"]
@@ -225,20 +226,23 @@ def solve_steady(diameters: ArrayLike, feed_fractions: ArrayLike | None = None, 
 def solve_transient(diameters: ArrayLike,
                     feed_fractions: ArrayLike | Callable[[float], ArrayLike] | None = None, *,
                     t_end: float | None, steady_tol: float | None = None,
-                    initial: NDArray | None = None, engine: str = "numpy",
+                    initial: NDArray | None = None, engine: str | Engine = "numpy",
                     settings: MarchSettings | None = None, **options: Any) -> HeapResult:
     """Transient heap from ``initial`` (default: the feed everywhere).
 
     ``options`` are the :class:`HeapProblem`'s parameters (``L``, ``delta``, ``q`` and
     ``D`` or ``diffusion`` required; ``feed_fractions`` may be a function of time t [s]
-    returning the feed composition, ``rate(t)`` >= 0 a factor on q) and the fields of
+    returning the feed composition, ``rate(t)`` >= 0 a factor on q), the engine's settings
+    (``tol``; ``sweep_tol``, ``max_sweeps``) and the fields of
     :class:`~fipy_seg.stepping.settings.MarchSettings` (``output_every`` [s], ``record``,
     ``series`` (a path: a PVD time series written while the run goes), ``checkpoint``,
     ``resume``, ``progress``, ``dt0``, ``rtol`` ...). Runs to ``t_end`` [s], or with
     ``t_end=None`` until the steady residual max |dc/dt| falls below ``steady_tol`` [1/s].
     ``engine``: the stage solver of the adaptive TR-BDF2 steps, "numpy" (the default) or
-    "fipy" (FiPy sweeps; the MPI route); both take the same steps under the same error
-    control.
+    "fipy" (FiPy sweeps; the MPI route), or an engine object holding its settings
+    (:class:`~fipy_seg.stepping.engines.NumpyEngine`,
+    :class:`~fipy_seg.stepping.engines.FipyEngine`); both take the same steps under the
+    same error control.
 
     The result carries ``.bed`` (:class:`~fipy_seg.results.result.Bed`): the layers laid
     down, one per output interval, and ``diagnostics`` the fed and deposited volumes per

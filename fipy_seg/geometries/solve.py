@@ -14,6 +14,7 @@ from typing import Any
 from fipy_seg.geometries import chute
 from fipy_seg.geometries.fed_layer import LayerProblem, solve_layer_steady, solve_layer_transient
 from fipy_seg.results.result import Result
+from fipy_seg.stepping.engines import Engine
 from fipy_seg.stepping.settings import MarchSettings
 from fipy_seg.stepping.trackers import Tracker
 
@@ -39,14 +40,17 @@ def solve_steady(problem: Problem, *, tol: float | None = None) -> Result:
 
 
 def solve(problem: Problem, t_end: float | None = None, *, steady_tol: float | None = None,
-          initial: Any = None, engine: str = "numpy", settings: MarchSettings | None = None,
+          initial: Any = None, engine: str | Engine = "numpy",
+          settings: MarchSettings | None = None,
           trackers: Iterable[Tracker] = (), **options: Any) -> Result:
     """A transient of ``problem`` to ``t_end`` or until max |dc/dt| < ``steady_tol``.
 
     Fed layers: time in s from ``initial`` (default: the feed everywhere). Chute: from well
     mixed, in delta^2/D with the mass constraint (a periodic chute) or, with the flux
     constraint, down the chute in u_s delta^2/D (``initial`` does not apply). ``engine`` is
-    the stage solver ("numpy" or "fipy"); ``settings`` and ``options`` are fields of
+    the stage solver ("numpy" or "fipy", or an engine object of
+    :mod:`fipy_seg.stepping.engines` holding its settings); ``options`` are the engine's
+    settings (``tol``; ``sweep_tol``, ``max_sweeps``) and, with ``settings``, fields of
     :class:`~fipy_seg.stepping.settings.MarchSettings`; ``trackers`` are a user's own
     :class:`~fipy_seg.stepping.trackers.Tracker` objects, called after every accepted step
     (after the run's own: steady stop, frames, bed, progress; before its checkpoint).

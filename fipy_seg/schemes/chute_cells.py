@@ -487,7 +487,6 @@ class ChuteCells:
         :func:`~fipy_seg.linalg.newton.rate_scale`).
     """
 
-    engine = "numpy"
     is_root = True
 
     def __init__(self, system: ZeroFluxSystem, weight: NDArray, tol: float = 1e-10,

@@ -4,7 +4,8 @@
 ``chute.solve_marching`` take ``settings=MarchSettings(...)`` and/or any of its fields as
 keyword options (``record=True, output_every=0.5``); :func:`march_settings` merges and checks
 them. Times are in the problem's time unit: seconds for heaps and cones, delta^2/D for the
-periodic chute, u_s delta^2/D (distance) for the marching chute.
+periodic chute, u_s delta^2/D (distance) for the marching chute. How each implicit stage is
+solved is the engine's (:mod:`fipy_seg.stepping.engines`), with its own settings.
 
 Plain Python: this module never imports FiPy.
 """
@@ -19,6 +20,7 @@ from os import PathLike
 from typing import Any
 
 from fipy_seg.base import checks as check
+from fipy_seg.stepping.engines import ENGINE_OPTIONS, TOLERANCE_MARGIN, Engine
 
 FEED_RESOLUTION = 1e-4
 """Default ``feed_resolution`` as a fraction of the run's length (when marching to steady
@@ -28,23 +30,9 @@ MAX_FEED_SAMPLES = 10_000_000
 """Most feed samples a run may need at its ``feed_resolution`` (about 40 us each on a heap:
 400 s) before it is refused."""
 
-STAGE_TOL_FLOOR = 1e-10
-"""The smallest stage tolerance the numpy engine derives from the time tolerances (``tol``
-None): the scaled residual its Newton solves reach on every problem measured."""
-
-STAGE_TOL_CEILING = 1e-8
-"""The largest stage tolerance derived from the time tolerances: loose ones (an rtol of 1
-to take fixed steps, say) still get stages whose error stays far below a step's, so that
-the order in time is the scheme's."""
-
 STEADY_RESOLUTION = 0.1
 """A run to steady state solves its stages to a residual of at most this fraction of
 ``steady_tol`` per unit mass as well (:func:`resolved_rate`)."""
-
-TOLERANCE_MARGIN = 100.0
-"""``rtol`` and ``atol`` must be at least this many times the stage tolerance (``tol`` on the
-numpy engine, ``sweep_tol`` on FiPy): the local error estimate differences the stage
-solutions, so below that it measures how well the stages converged, not the step."""
 
 
 @dataclass(frozen=True)
@@ -63,17 +51,8 @@ class MarchSettings:
     rtol, atol : float
         Local error tolerances of the adaptive TR-BDF2 steps on the concentrations:
         |error| <= atol + rtol |c| in every cell (both engines); each at least
-        :data:`TOLERANCE_MARGIN` (100) times the stage tolerance (``tol`` or ``sweep_tol``).
-    tol : float or None
-        Convergence of each implicit stage on the numpy engine: the scaled residual of its
-        Newton solves. None: from the time tolerances, min(rtol, atol) / 100 kept between
-        :data:`STAGE_TOL_FLOOR` and :data:`STAGE_TOL_CEILING` (1e-10 and 1e-8; 1e-8 at the
-        default rtol and atol): :attr:`stage_tol`.
-    sweep_tol : float
-        Convergence of each implicit stage on the FiPy engine: the largest change of a
-        concentration between two sweeps.
-    max_sweeps : int
-        Sweeps a stage may take on the FiPy engine (else the step is retried shorter).
+        :data:`~fipy_seg.stepping.engines.TOLERANCE_MARGIN` (100) times the engine's stage
+        tolerance (``tol`` or ``sweep_tol``).
     max_steps : int
         Steps before the run gives up.
     output_every : float or None
@@ -114,9 +93,6 @@ class MarchSettings:
     dt_min: float = 1e-12
     rtol: float = 1e-3
     atol: float = 1e-6
-    tol: float | None = None
-    sweep_tol: float = 1e-10
-    max_sweeps: int = 60
     max_steps: int = 100_000
     output_every: float | None = None
     record: bool = False
@@ -130,11 +106,11 @@ class MarchSettings:
     progress: bool | None = None
 
     def __post_init__(self) -> None:
-        for name in ("dt0", "dt_max", "output_every", "feed_resolution", "tol"):
+        for name in ("dt0", "dt_max", "output_every", "feed_resolution"):
             check.optional(check.positive, name, getattr(self, name))
-        for name in ("dt_min", "rtol", "atol", "sweep_tol", "feed_tol"):
+        for name in ("dt_min", "rtol", "atol", "feed_tol"):
             check.positive(name, getattr(self, name))
-        for name in ("max_sweeps", "max_steps", "checkpoint_every"):
+        for name in ("max_steps", "checkpoint_every"):
             check.integer(name, getattr(self, name), 1)
         for name in ("record", "resume"):
             check.flag(name, getattr(self, name))
@@ -143,24 +119,6 @@ class MarchSettings:
         object.__setattr__(self, "breakpoints", _breakpoints(self.breakpoints))
         if self.dt0 is not None and self.dt_max is not None and self.dt0 > self.dt_max:
             raise ValueError(f"dt0 ({self.dt0:g}) must not exceed dt_max ({self.dt_max:g})")
-
-    @property
-    def stage_tol(self) -> float:
-        """The numpy engine's stage tolerance: ``tol``, or if None the largest the time
-        tolerances allow (:data:`TOLERANCE_MARGIN` below the smaller of rtol and atol),
-        between :data:`STAGE_TOL_FLOOR` and :data:`STAGE_TOL_CEILING`. A stage solved far
-        below the local error the step may make buys nothing: at 1e-8 instead of 1e-10, a
-        50-class cone took 16 % fewer Newton and 24 % fewer GMRES iterations, and its
-        state moved 1.6e-8."""
-        if self.tol is not None:
-            return self.tol
-        return min(max(min(self.rtol, self.atol) / TOLERANCE_MARGIN, STAGE_TOL_FLOOR),
-                   STAGE_TOL_CEILING)
-
-    def engine_tol(self, engine: str) -> float:
-        """The stage tolerance of ``engine``: :attr:`stage_tol` on "numpy", ``sweep_tol`` on
-        "fipy"."""
-        return self.sweep_tol if engine == "fipy" else self.stage_tol
 
 
 def _breakpoints(value: Any) -> tuple[float, ...]:
@@ -177,48 +135,33 @@ def _breakpoints(value: Any) -> tuple[float, ...]:
 OPTION_NAMES = tuple(f.name for f in fields(MarchSettings))
 
 
-ENGINE_ONLY = {"numpy": ("tol",), "fipy": ("sweep_tol", "max_sweeps")}
-"""Settings that only one engine's stage solver reads: setting one for the other engine is an
-error, never silently ignored."""
-
-
-def march_settings(settings: MarchSettings | None = None, engine: str | None = None,
-                   **options: Any) -> MarchSettings:
+def march_settings(settings: MarchSettings | None = None, **options: Any) -> MarchSettings:
     """``settings`` (default ``MarchSettings()``) with ``options`` (its fields by name)
-    replaced; ``TypeError`` naming any unknown option, or any option (given here or changed
-    in ``settings``) that only the other ``engine`` reads (:data:`ENGINE_ONLY`)."""
+    replaced; ``TypeError`` naming any unknown option."""
     if settings is not None and not isinstance(settings, MarchSettings):
         raise TypeError(f"settings must be a MarchSettings, got {type(settings).__name__}")
     unknown = sorted(set(options) - set(OPTION_NAMES))
     if unknown:
         raise TypeError(f"unknown marching option{'s' * (len(unknown) > 1)} "
                         f"{', '.join(unknown)}; MarchSettings takes {', '.join(OPTION_NAMES)}")
-    out = replace(settings or MarchSettings(), **options)
-    if engine is not None:
-        default = MarchSettings()
-        for other, names in ENGINE_ONLY.items():
-            if other == engine:
-                continue
-            wrong = [k for k in names if k in options or getattr(out, k) != getattr(default, k)]
-            if wrong:
-                raise TypeError(f"{', '.join(wrong)} only applies to engine={other!r}; this "
-                                f"run uses engine={engine!r}")
-    return out
+    return replace(settings or MarchSettings(), **options)
 
 
 def split_run_options(problem_type: type, options: dict[str, Any]
                   ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Keyword arguments of a convenience ``solve_*`` split into the parameters of
-    ``problem_type``'s constructor and the run's options (``trackers`` and the fields of
-    :class:`MarchSettings`, checked by :func:`march_settings`); ``TypeError`` naming any
-    argument that is neither."""
+    ``problem_type``'s constructor and the run's options (``trackers``, the engines'
+    settings and the fields of :class:`MarchSettings`, checked by
+    :func:`~fipy_seg.stepping.engines.engine_from` and :func:`march_settings`);
+    ``TypeError`` naming any argument that is none of these."""
     names = [k for k in inspect.signature(problem_type).parameters
              if k not in ("diameters", "feed_fractions", "fractions")]
-    unknown = sorted(set(options) - set(names) - set(OPTION_NAMES) - {"trackers"})
+    run = (*ENGINE_OPTIONS, *OPTION_NAMES)
+    unknown = sorted(set(options) - set(names) - set(run) - {"trackers"})
     if unknown:
         raise TypeError(f"unknown argument{'s' * (len(unknown) > 1)} {', '.join(unknown)}; "
                         f"{problem_type.__name__} takes {', '.join(names)}, and the run "
-                        f"takes trackers and {', '.join(OPTION_NAMES)}")
+                        f"takes trackers and {', '.join(run)}")
     return ({k: v for k, v in options.items() if k in names},
             {k: v for k, v in options.items() if k not in names})
 
@@ -267,14 +210,15 @@ def feed_spacing(settings: MarchSettings, t_end: float | None, t: float) -> floa
     return FEED_RESOLUTION * (t_end if t_end is not None else max(t, 1.0))
 
 
-def check_feasible(settings: MarchSettings, t_end: float | None, stage_tol: float,
-                   stage_name: str, end_name: str = "t_end", samples_feed: bool = True
-                   ) -> None:
+def check_feasible(settings: MarchSettings, t_end: float | None, engine: Engine,
+                   end_name: str = "t_end", samples_feed: bool = True) -> None:
     """Refuse, before any work, a run that cannot be done as asked: tolerances below what
-    the stages resolve (:data:`TOLERANCE_MARGIN` times ``stage_tol``, the option called
-    ``stage_name``), and more landings (``t_end / dt_max``, ``t_end / output_every``,
-    breakpoints) or, if the run ``samples_feed``, feed samples (:data:`MAX_FEED_SAMPLES`)
-    than the run allows; the run's end ``t_end`` is called ``end_name`` in the messages."""
+    the ``engine``'s stages resolve (:data:`~fipy_seg.stepping.engines.TOLERANCE_MARGIN`
+    times its stage tolerance), and more landings (``t_end / dt_max``, ``t_end /
+    output_every``, breakpoints) or, if the run ``samples_feed``, feed samples
+    (:data:`MAX_FEED_SAMPLES`) than the run allows; the run's end ``t_end`` is called
+    ``end_name`` in the messages."""
+    stage_tol, stage_name = engine.stage_tol(settings.rtol, settings.atol), engine.stage_option
     floor = TOLERANCE_MARGIN * stage_tol
     for name in ("rtol", "atol"):
         value = getattr(settings, name)

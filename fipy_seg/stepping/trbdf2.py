@@ -82,6 +82,7 @@ from numpy.typing import NDArray
 
 from fipy_seg.base.versions import NO_SUITE
 from fipy_seg.linalg.newton import ConvergenceError
+from fipy_seg.stepping.engines import Engine
 from fipy_seg.stepping.settings import (
     MarchSettings,
     check_feasible,
@@ -129,8 +130,6 @@ class TransientSystem(Protocol):
     (:class:`fipy_seg.backends.fipy.engine.FipyStages`)."""
 
     mass: NDArray
-    engine: str
-    """Name of the stage solver ("numpy", "fipy"), recorded in the diagnostics."""
     is_root: bool
     """Whether this process writes files and shows progress (False on MPI ranks but the
     first)."""
@@ -228,7 +227,8 @@ def fingerprint(problem: dict[str, Any]) -> str:
 
 
 def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
-              steady_tol: float | None, settings: MarchSettings, key: str = "",
+              steady_tol: float | None, settings: MarchSettings, engine: Engine,
+              key: str = "",
               on_output: Callable[[float, NDArray], None] | None = None,
               label: str = "t", trackers: Iterable[Tracker] = ()
               ) -> tuple[NDArray, TransientReport]:
@@ -250,9 +250,8 @@ def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
     run = RunState(y=np.array(y0, dtype=float), t_end=t_end, label=label,
                    is_root=bool(getattr(system, "is_root", True)))
     feed = _FeedScan.create(system, settings, t_end, label)
-    stage_name = "sweep_tol" if system.engine == "fipy" else "tol"
-    check_feasible(settings, t_end, settings.engine_tol(system.engine), stage_name,
-                   "x_end" if label == "x" else "t_end", samples_feed=feed is not None)
+    check_feasible(settings, t_end, engine, "x_end" if label == "x" else "t_end",
+                   samples_feed=feed is not None)
     # the feed scan rides along as a tracker so that a resumed run lands on the same jumps
     trackers = run_trackers(settings, steady_tol, key, on_output,
                             [feed, *trackers] if feed is not None else trackers)
@@ -342,7 +341,7 @@ def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
         tracker.finish(run)
     frames = next(k for k in trackers if isinstance(k, Frames))
     bed = next(k for k in trackers if isinstance(k, BedLayers))
-    report = TransientReport(engine=system.engine, steps=run.steps, rejected=run.rejected,
+    report = TransientReport(engine=engine.name, steps=run.steps, rejected=run.rejected,
                              stage_solves=run.stage_solves, time=t, rate=run.rate,
                              steady=run.steady, fed=run.fed, deposited=bed.deposited,
                              layers=bed.layers, times=frames.times, frames=frames.frames)

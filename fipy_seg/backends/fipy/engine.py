@@ -60,7 +60,6 @@ class FipyStages:
         from the feed, for the bed and conservation accounting (None: neither).
     """
 
-    engine = "fipy"
     time_dependent_feed = True
     """Whether ``inflow(t)`` depends on t (the controller then samples the feed in each
     step); the fed-layer solve sets it from its problem."""
