@@ -49,14 +49,16 @@ def test_the_fipy_terms_have_the_numpy_residual(make):
 
 @pytest.mark.fipy
 @pytest.mark.parametrize("make, bound", [
-    (lambda: heap.HeapProblem(A, FEED, **FIGURE1_HEAP, nx=24, nz=6), 6),
-    (lambda: cone.ConeProblem(A, FEED, **CONE, nr=24, nz=6), 10)], ids=["heap", "cone"])
+    (lambda: heap.HeapProblem(A, FEED, **FIGURE1_HEAP, nx=24, nz=6), 3),
+    (lambda: cone.ConeProblem(A, FEED, **CONE, nr=24, nz=6), 4)], ids=["heap", "cone"])
 def test_a_fed_layer_stage_converges_in_a_few_newton_sweeps(make, bound):
     """The face values along the layer are in the implicit system, so each FiPy sweep is a
     full Newton step: a stage of 1e-3 s from the feed everywhere (graded 46 x 23 heap,
-    57 x 45 cone) converges quadratically, in 3 and 5 sweeps (measured; with the earlier
+    57 x 45 cone) converges quadratically, in 3 and 4 sweeps (measured; with the earlier
     deferred correction 17, and no convergence in 60), to the numpy engine's stage solution
-    (measured 3e-16 and 7e-15 apart)."""
+    (measured 3e-16 and 7e-15 apart). The cone's sweeps stop on the estimated distance to the
+    stage (changes 0.29, 3.1e-2, 1.2e-4, 1.1e-9: 1e-14 to come), where its last change alone,
+    above the sweep tolerance 1e-10, asked for a fifth sweep."""
     p = make()
     fipy = _fipy_system(p, FipyEngine())
     numpy = LayerTransient(p, 1e-12)

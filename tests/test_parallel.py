@@ -54,7 +54,7 @@ def test_heap_case_under_mpirun_matches_the_serial_transient(tmp_path):
                                   engine="fipy", **GRID)
     assert serial.diagnostics["ranks"] == 1
     assert serial.diagnostics["steps"] == parallel.diagnostics["steps"]
-    # each stage's sweeps stop at a change below 1e-10, GMRES at a relative residual of
+    # each stage's sweeps stop at an estimated distance below 1e-10, GMRES at a relative residual of
     # 1e-12 against LU serially: the two runs take the same steps and part by less than
     # 5e-7 (6.8e-8 measured with the former class-by-class sweeps; the Newton sweeps
     # converge faster, so a stage's error is at most its last change)

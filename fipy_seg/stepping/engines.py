@@ -85,8 +85,9 @@ class FipyEngine:
     Attributes
     ----------
     sweep_tol : float
-        Convergence of each stage: the largest change of a concentration between two
-        sweeps.
+        Convergence of each stage: the distance of any concentration from the converged
+        stage, estimated from the sweeps' changes (the last change, or once they contract
+        at a rate theta, that change times theta / (1 - theta)).
     max_sweeps : int
         Sweeps a stage may take (else the step is retried shorter).
     """

@@ -47,8 +47,9 @@ class FipyStages:
         M of M dc/dt + R(c) = 0 (cell volumes times the transient coefficient), in the shape
         of the controller's states, (n, global cells) in FiPy's global cell order.
     tol : float
-        A stage converges when the largest change of a concentration between two Newton
-        sweeps is below this.
+        A stage converges when the distance to its converged state, as the Newton sweeps'
+        changes estimate it (:meth:`~fipy_seg.backends.fipy.terms.SegregationProblem.stage`), is
+        below this.
     max_sweeps : int
         Sweeps a stage may take before it counts as failed (the step is then retried
         shorter).
@@ -97,7 +98,8 @@ class FipyStages:
         self.max_sweeps_used = max(self.max_sweeps_used, sweeps)
         if not change < self.tol:
             raise ConvergenceError(f"FiPy sweeps did not converge in {self.max_sweeps} "
-                                   f"(last change {change:.3g}, tolerance {self.tol:g})")
+                                   f"(distance to the stage estimated {change:.3g}, "
+                                   f"tolerance {self.tol:g})")
         return self.problem.global_values.reshape(self.mass.shape)
 
     def outflow(self, y: NDArray, t: float) -> NDArray | None:

@@ -386,19 +386,31 @@ class SegregationProblem:
     def stage(self, dt: float, old: NDArray, guess: NDArray, tol: float,
               max_sweeps: int) -> tuple[int, float]:
         """Solve the implicit stage a_t V (c - old) / dt + R(c) = 0 by Newton sweeps from
-        ``guess`` (both (n, global cells)) until the largest change of any concentration
-        falls below ``tol``; returns (sweeps, last change). A TR-BDF2 stage
-        R(c) + sigma M c = rhs is this with dt = 1 / sigma and old = rhs / (sigma M)."""
+        ``guess`` (both (n, global cells)) until the distance to the converged stage, as
+        the sweeps' changes estimate it, falls below ``tol``; returns (sweeps, that
+        estimate). A TR-BDF2 stage R(c) + sigma M c = rhs is this with dt = 1 / sigma and
+        old = rhs / (sigma M).
+
+        The estimate is the largest change of any concentration in the last sweep, or, once
+        the sweeps contract (rate theta = this change / the one before < 1), that change
+        times theta / (1 - theta): the sum of the changes still to come at that rate
+        (Hairer & Wanner, Solving ODEs II, IV.8). Newton's sweeps contract quadratically,
+        so the sweep that only confirms a converged stage is left out: changes of 1e-3,
+        1e-5, 1e-9 stop at the third (1e-13 to come) rather than sweeping a fourth time
+        for a change below tol."""
         self.set_global_values(old)
         self.var.updateOld()
         self.set_global_values(guess)
         self.update_coefficients()
-        change = np.inf
+        change = previous = distance = np.inf
         for sweep in range(1, max_sweeps + 1):
             before = self.values
             self.equation.sweep(var=self.var, dt=dt, solver=self.solver)
-            change = self.max_change(before)
+            previous, change = change, self.max_change(before)
             self.update_coefficients()
-            if change < tol:
-                return sweep, change
-        return max_sweeps, change
+            # the first sweep has no rate yet (previous is inf), a diverging one no bound
+            theta = change / previous if np.isfinite(previous) else 1.0
+            distance = change * theta / (1.0 - theta) if theta < 1.0 else change
+            if min(change, distance) < tol:
+                return sweep, min(change, distance)
+        return max_sweeps, distance
