@@ -65,7 +65,6 @@ preconditioner): this module never imports FiPy.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,18 +119,39 @@ def extrapolated_column(columns: NDArray, x: NDArray, i: int, points: int = GUES
     """Column i of ``columns`` (n, nz, nx) guessed from the ``points`` columns before it (all
     of them near the inlet), i >= 1: Lagrange's polynomial through them at their centres
     ``x`` (nx,), evaluated at x[i], kept at least half the column before (a guess need not
-    be accurate, but must be positive) and scaled to sum to 1 in each cell."""
-    known = range(i - 1, max(i - points, 0) - 1, -1)
-    last = columns[:, :, i - 1]
-    guess = last.copy()
-    for a in known[1:]:
-        # the weights sum to 1: added as differences from the last column, a layer that does
-        # not change along the flow is extrapolated exactly (a mixture that does not
-        # segregate stays its feed to the bit)
-        weight = math.prod((x[i] - x[b]) / (x[a] - x[b]) for b in known if b != a)
-        guess += weight * (columns[:, :, a] - last)
-    guess = np.maximum(guess, 0.5 * last)
-    return guess / guess.sum(axis=0)
+    be accurate, but must be positive) and scaled to sum to 1 in each cell. Compiled
+    (:func:`_extrapolate`): in numpy its dozen calls were a quarter of a 3-class march."""
+    return _extrapolate(np.ascontiguousarray(columns), np.asarray(x, dtype=float), i, points)
+
+
+@njit(cache=True)
+def _extrapolate(columns, x, i, points):
+    n, nz = columns.shape[0], columns.shape[1]
+    lo = max(i - points, 0)
+    weights = np.zeros(i - 1 - lo)
+    for a in range(i - 1 - lo):
+        w = 1.0
+        for b in range(lo, i):
+            if b != lo + a:
+                w *= (x[i] - x[b]) / (x[lo + a] - x[b])
+        weights[a] = w
+    guess = np.empty((n, nz))
+    for j in range(nz):
+        total = 0.0
+        for k in range(n):
+            last = columns[k, j, i - 1]
+            # the weights sum to 1: added as differences from the last column, a layer that
+            # does not change along the flow is extrapolated exactly (a mixture that does not
+            # segregate stays its feed to the bit)
+            value = last
+            for a in range(i - 1 - lo):
+                value += weights[a] * (columns[k, j, lo + a] - last)
+            value = max(value, 0.5 * last)
+            guess[k, j] = value
+            total += value
+        for k in range(n):
+            guess[k, j] /= total
+    return guess
 
 
 def _sums_to_one(c: NDArray) -> bool:
