@@ -328,9 +328,10 @@ class ConcentrationPairFlux:
 
     def _terms(self) -> NDArray:
         """gammadot (s0, h, h own, h other) on the faces (4, n, n, F), made on first use: a
-        layer's flux may only ever be cut into columns (:meth:`take`)."""
+        layer's flux may only ever be cut into columns (:meth:`take`). C-ordered: a column's
+        shear is a strided slice of the layer's, and the compiled face loops read this flat."""
         if self._m is None:
-            self._m = self._s * self.shear
+            self._m = np.ascontiguousarray(self._s * self.shear)
         return self._m
 
     def _weights(self, w: NDArray) -> None:
@@ -497,35 +498,27 @@ class SharedWeightConcentrationFlux(ConcentrationPairFlux):
         self._last: dict[str, Any] | None = None
 
     def _face_state(self, sides: NDArray) -> dict[str, Any]:
-        """On the faces for concentrations ``sides`` = (lower, upper), (2, n, F): (m+, m-)
-        (2, n, n, F), (q, p) (2, n, F), the coefficients (A_L, A_U) (2, n, F), and a place
-        for the slope terms (made on first use)."""
-        terms = self._terms()
-        m = terms[0] + terms[1] * (sides[0] + sides[1]).take(self.small, axis=0)
-        parts = np.empty((2,) + m.shape)
-        np.maximum(m, 0.0, out=parts[0])
-        np.minimum(m, 0.0, out=parts[1])
-        qp = np.einsum("ts...,s...->t...", self._w[::-1], sides)
-        # (A_L, A_U) = ((w, 1 - w), (1 - w, w)) (X, Y) in one call: the calls cost, not the
-        # products
-        return {"sides": sides, "parts": parts, "qp": qp, "e": None,
-                "coefficients": np.einsum("ts...,sij...,sj...->ti...", self._w, parts, qp)}
+        """On the faces for concentrations ``sides`` = (lower, upper), (2, n, F): m =
+        gammadot S_ij (n, n, F), (q, p) (2, n, F) and the coefficients (A_L, A_U) (2, n, F),
+        in one compiled pass over the faces (:func:`_shared_state`; in numpy, its einsums,
+        gathers and temporaries made a species heap 1.4x a size-class one)."""
+        face = sides.shape[2:]
+        n, flat = sides.shape[1], int(np.prod(face, dtype=int))
+        m, qp, a = _shared_state(self._terms().reshape(4, n, n, flat),
+                                 self.small, self._w.reshape(2, 2, flat),
+                                 np.ascontiguousarray(sides).reshape(2, n, flat))
+        return {"sides": sides, "m": m, "qp": qp, "face": face,
+                "coefficients": a.reshape((2, n) + face)}
 
-    def _slope_terms(self, state: dict[str, Any]) -> tuple[NDArray, NDArray]:
-        if state["e"] is None:
-            q, p = state["qp"]
-            pq = p[:, None] * q[None, :]                                   # p_i q_j
-            # the rising member's face value is p: that of i where m > 0, else of j
-            state["e"] = self._split_slope(np.where(state["parts"][0] > 0, pq,
-                                                    pq.swapaxes(0, 1)))
-        return state["e"]
-
-    def _pair_derivatives(self, state: dict[str, Any]) -> NDArray:
-        # (1 - w) p_i m+_ij + w q_i m-_ij below, w p_i m+_ij + (1 - w) q_i m-_ij above
-        d = np.einsum("ts...,si...,sij...->tij...", self._w[::-1], state["qp"][::-1],
-                      state["parts"])
-        np.einsum("tii...->ti...", d)[...] += state["coefficients"]
-        return d
+    def _jacobian(self, state: dict[str, Any]) -> NDArray:
+        """(dJ/d lower, dJ/d upper) (2, n, n, F): the pair products' derivatives, the
+        coefficients on the diagonal and the slope terms in column small(ij), compiled
+        (:func:`_shared_jacobian`)."""
+        n = state["m"].shape[0]
+        d = _shared_jacobian(self._terms().reshape(4, n, n, -1),
+                             self.small, self._w.reshape(2, 2, -1), state["m"], state["qp"],
+                             state["coefficients"].reshape(2, n, -1))
+        return d.reshape((2, n, n) + state["face"])
 
 
 class SharedWeightLogFlux:
@@ -638,6 +631,76 @@ class SharedWeightLogFlux:
         out.a = self.a.reshape((-1,) + trailing)
         out.ell = self.ell.reshape((-1,) + trailing)
         return out
+
+
+@njit(cache=True)
+def _shared_state(terms, small, w, sides):
+    """:meth:`SharedWeightConcentrationFlux._face_state` on flat faces: terms (4, n, n, F)
+    gammadot (s0, h, ...), small (n, n), w (2, 2, F) = ((w, 1 - w), (1 - w, w)), sides (2,
+    n, F). Returns m_ij = gammadot (s0_ij + h_ij (c_L + c_U)_small(ij)) (n, n, F), (q, p)
+    (2, n, F), q = (1 - w) c_L + w c_U, p = w c_L + (1 - w) c_U, and (A_L, A_U) = ((w,
+    1 - w), (1 - w, w)) (X, Y) with X_i = sum_j m+_ij q_j, Y_i = sum_j m-_ij p_j."""
+    n, faces = sides.shape[1], sides.shape[2]
+    m = np.empty((n, n, faces))
+    qp = np.empty((2, n, faces))
+    a = np.empty((2, n, faces))
+    for i in range(n):
+        for f in range(faces):
+            qp[0, i, f] = w[1, 0, f] * sides[0, i, f] + w[1, 1, f] * sides[1, i, f]
+            qp[1, i, f] = w[0, 0, f] * sides[0, i, f] + w[0, 1, f] * sides[1, i, f]
+    x = np.empty(faces)
+    y = np.empty(faces)
+    for i in range(n):
+        x[:] = 0.0
+        y[:] = 0.0
+        for j in range(n):
+            s = small[i, j]
+            for f in range(faces):
+                value = terms[0, i, j, f] + terms[1, i, j, f] * (sides[0, s, f] + sides[1, s, f])
+                m[i, j, f] = value
+                if value > 0.0:
+                    x[f] += value * qp[0, j, f]
+                else:
+                    y[f] += value * qp[1, j, f]
+        for f in range(faces):
+            a[0, i, f] = w[0, 0, f] * x[f] + w[0, 1, f] * y[f]
+            a[1, i, f] = w[1, 0, f] * x[f] + w[1, 1, f] * y[f]
+    return m, qp, a
+
+
+@njit(cache=True)
+def _shared_jacobian(terms, small, w, m, qp, a):
+    """:meth:`SharedWeightConcentrationFlux._jacobian` on flat faces (the arrays of
+    :func:`_shared_state`): d[t, i, j] = w'_t0 p_i m+_ij + w'_t1 q_i m-_ij (w' the weights'
+    rows swapped: (1 - w, w) below the face, (w, 1 - w) above) plus A_t,i on the diagonal,
+    and the slope terms E_ij = gammadot h_ij P_ij, P_ij = p_i q_j where m_ij > 0 (i rises)
+    else p_j q_i, in column small(ij): in place where that is j, summed onto the diagonal
+    where it is i (terms[3] and terms[2]), on both sides of the face alike."""
+    n, faces = m.shape[0], m.shape[2]
+    d = np.empty((2, n, n, faces))
+    diagonal = np.empty(faces)
+    for i in range(n):
+        diagonal[:] = 0.0
+        for j in range(n):
+            for f in range(faces):
+                value = m[i, j, f]
+                q, p = qp[0, i, f], qp[1, i, f]
+                if value > 0.0:
+                    below = w[1, 0, f] * p * value
+                    above = w[0, 0, f] * p * value
+                    product = p * qp[0, j, f]
+                else:
+                    below = w[1, 1, f] * q * value
+                    above = w[0, 1, f] * q * value
+                    product = qp[1, j, f] * q
+                e = terms[3, i, j, f] * product
+                d[0, i, j, f] = below + e
+                d[1, i, j, f] = above + e
+                diagonal[f] += terms[2, i, j, f] * product
+        for f in range(faces):
+            d[0, i, i, f] += diagonal[f] + a[0, i, f]
+            d[1, i, i, f] += diagonal[f] + a[1, i, f]
+    return d
 
 
 @njit(cache=True)
