@@ -10,8 +10,8 @@ is solved:
   each step by the problem's column solver (band LU or GMRES), to the scaled residual
   ``tol``;
 - :class:`FipyEngine` (``engine="fipy"``, which runs under MPI): FiPy's terms built from the
-  same scheme, swept until no concentration changes by more than ``sweep_tol``, at most
-  ``max_sweeps`` times.
+  same scheme, swept until the distance to the converged stage, as the sweeps' changes
+  estimate it, is below ``sweep_tol``, at most ``max_sweeps`` times.
 
 An engine is given by name (its settings then come from the run's keywords: ``tol=1e-10``)
 or as an object (``engine=FipyEngine(max_sweeps=80)``). A setting of the engine the run does
