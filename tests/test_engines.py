@@ -182,6 +182,9 @@ def test_an_option_of_the_other_engine_is_an_error():
         heap.solve_transient(A, FEED, **run, engine="fipy", tol=1e-8)
     with pytest.raises(TypeError, match="tol given beside engine=NumpyEngine"):
         heap.solve_transient(A, FEED, **run, engine=NumpyEngine(), tol=1e-8)
+    with pytest.raises(TypeError, match="max_sweeps only applies to engine='fipy'; this run "
+                                        "uses engine=NumpyEngine"):
+        heap.solve_transient(A, FEED, **run, engine=NumpyEngine(), max_sweeps=5)
     with pytest.raises(TypeError, match="unexpected keyword argument 'tol'"):
         MarchSettings(tol=1e-8)                          # not a setting of the controller
     with pytest.raises(ValueError, match="engine must be one of"):

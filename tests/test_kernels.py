@@ -186,7 +186,7 @@ def test_the_sum_check_is_numpys_and_fails_on_nan():
 def test_a_column_is_guessed_by_the_polynomial_through_the_columns_before_it():
     """Against a closed form: two classes whose profiles along a graded row are polynomials
     in x (summing to 1). Through five columns a quartic is extrapolated to round-off
-    (measured 7.8e-16) and a quintic is not (1.2e-3 off); the second column takes the first,
+    (measured 2.2e-16) and a quintic is not (1.2e-3 off); the second column takes the first,
     the third the line through two; a guess below half the column before is raised to it
     and the cells rescaled to sum to 1."""
     from fipy_seg.schemes.flowing_layer import extrapolated_column
@@ -205,11 +205,14 @@ def test_a_column_is_guessed_by_the_polynomial_through_the_columns_before_it():
     line = columns(0.1 + 0.6 * t + 0.8 * t**2)
     straight = line[:, :, 1] + (line[:, :, 1] - line[:, :, 0]) * (x[2] - x[1]) / (x[1] - x[0])
     assert np.abs(extrapolated_column(line, x, 2) - straight).max() < 1e-15
-    falling = columns(np.array([0.8, 0.4, 0.1] + [0.1] * 6))  # the line goes below 0
+    falling = columns(np.array([0.8, 0.4, 0.1] + [0.1] * 6))  # the parabola goes below 0
     guess = extrapolated_column(falling, x, 3)
     rising = np.polyval(np.polyfit(x[:3], falling[1, 0, :3], 2), x[3])
     expected = np.array([0.05, rising])                # half the column before, the parabola
     assert np.allclose(guess[:, 0], expected / expected.sum(), rtol=0, atol=1e-14)
+    for i in (0, 9):                                   # no column before it / none there
+        with pytest.raises(ValueError, match="1 <= i < 9"):
+            extrapolated_column(quartic, x, i)
 
 
 def _scheme(method="krylov", B=0.26, nx=24, nz=8):

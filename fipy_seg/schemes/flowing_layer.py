@@ -95,6 +95,10 @@ STREAMWISE_SWEEPS = 200
 GMRES_FLOOR = 1e-10
 """The most accurate GMRES solve a Krylov Newton step asks for."""
 
+GMRES_NONLINEAR = 10.0
+"""Far from the solution a Krylov Newton step's GMRES is asked for a relative residual of
+this many times the scaled residual (:func:`gmres_tolerance`)."""
+
 GUESS_COLUMNS = 5
 """A steady column's Newton solve starts from the polynomial through this many upstream
 columns (fewer near the inlet), or the line through two, extrapolated to it
@@ -121,6 +125,10 @@ def extrapolated_column(columns: NDArray, x: NDArray, i: int, points: int = GUES
     ``x`` (nx,), evaluated at x[i], kept at least half the column before (a guess need not
     be accurate, but must be positive) and scaled to sum to 1 in each cell. Compiled
     (:func:`_extrapolate`): in numpy its dozen calls were a quarter of a 3-class march."""
+    columns = np.asarray(columns)
+    if not 1 <= i < columns.shape[2] or points < 1:
+        raise ValueError(f"extrapolated_column needs 1 <= i < {columns.shape[2]} (the columns "
+                         f"given) and points >= 1, got i = {i}, points = {points}")
     return _extrapolate(np.ascontiguousarray(columns), np.asarray(x, dtype=float), i, points)
 
 
@@ -174,11 +182,6 @@ def _sum_error(c):
             return error
         worst = max(worst, error)
     return worst
-
-
-GMRES_NONLINEAR = 10.0
-"""Far from the solution a Krylov Newton step's GMRES is asked for a relative residual of
-this many times the scaled residual (:func:`gmres_tolerance`)."""
 
 
 def gmres_tolerance(error: float, tol: float) -> float:
@@ -910,10 +913,11 @@ class LayerScheme:
             ahead = None if before is None or i == nx - 1 else before[:, :, i + 1]
             c = self.solve_column(i, guess, inflow, previous, report, ahead)
             phi[:, :, i] = c
-            if i >= 2 and before is None:
+            if i >= 3 and before is None:
                 # the next column takes whichever of the line and the polynomial would have
                 # guessed this one better: a front that moves across the layer along the
                 # flow (a small D) is overshot by the polynomial and followed by the line
+                # (from the fourth column: before it the two guesses are one line)
                 other = 2 if points != 2 else GUESS_COLUMNS
                 if (np.abs(extrapolated_column(phi, x, i, other) - c).max()
                         < np.abs(guess - c).max()):

@@ -22,7 +22,9 @@ Algebraically J_i = phi_i,L A_L,i + phi_i,U A_U,i with coefficients that depend 
 classes only, so each class's equation is linear in its own concentration given the others:
 the form a FiPy convection and diffusion term can carry (see :mod:`fipy_seg.backends.fipy.terms`).
 
-Plain numpy, with numba for the log-ratio flux's product: this module never imports FiPy.
+Plain numpy, with numba for the face loops (the log-ratio flux and its product, the pair
+sums and Jacobian, the shared-weight species flux's state and Jacobian): this module never
+imports FiPy.
 """
 
 from __future__ import annotations
@@ -503,12 +505,15 @@ class SharedWeightConcentrationFlux(ConcentrationPairFlux):
         in one compiled pass over the faces (:func:`_shared_state`; in numpy, its einsums,
         gathers and temporaries made a species heap 1.4x a size-class one)."""
         face = sides.shape[2:]
+        if face != self.shear.shape:
+            raise ValueError(f"concentrations on faces of shape {face} for a flux whose shear "
+                             f"is on faces of shape {self.shear.shape} (give the shear on "
+                             f"every face; take() cuts a flux to a subset of them)")
         n, flat = sides.shape[1], int(np.prod(face, dtype=int))
         m, qp, a = _shared_state(self._terms().reshape(4, n, n, flat),
                                  self.small, self._w.reshape(2, 2, flat),
                                  np.ascontiguousarray(sides).reshape(2, n, flat))
-        return {"sides": sides, "m": m, "qp": qp, "face": face,
-                "coefficients": a.reshape((2, n) + face)}
+        return {"m": m, "qp": qp, "face": face, "coefficients": a.reshape((2, n) + face)}
 
     def _jacobian(self, state: dict[str, Any]) -> NDArray:
         """(dJ/d lower, dJ/d upper) (2, n, n, F): the pair products' derivatives, the

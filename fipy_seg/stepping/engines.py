@@ -87,7 +87,7 @@ class FipyEngine:
     sweep_tol : float
         Convergence of each stage: the distance of any concentration from the converged
         stage, estimated from the sweeps' changes (the last change, or once they contract
-        at a rate theta, that change times theta / (1 - theta)).
+        at a rate theta, the smaller of it and the change times theta / (1 - theta)).
     max_sweeps : int
         Sweeps a stage may take (else the step is retried shorter).
     """
@@ -126,10 +126,15 @@ def engine_from(engine: Any, options: dict[str, Any]) -> tuple[Engine, dict[str,
     given = {k: options[k] for k in ENGINE_OPTIONS if k in options}
     rest = {k: v for k, v in options.items() if k not in given}
     if isinstance(engine, (NumpyEngine, FipyEngine)):
+        own = {f.name for f in fields(engine)}
+        other = [k for k in given if k not in own]
+        if other:
+            raise TypeError(f"{', '.join(other)} only applies to engine={_other(engine.name)!r}; "
+                            f"this run uses engine={engine!r}")
         if given:
             raise TypeError(f"{', '.join(given)} given beside engine={engine!r}: an engine "
                             f"object holds its own settings ({type(engine).__name__}("
-                            f"{', '.join(f.name for f in fields(engine))}))")
+                            f"{', '.join(sorted(own))}))")
         return engine, rest
     if not isinstance(engine, str) or engine not in ENGINES:
         raise ValueError(f"engine must be one of {tuple(ENGINES)} or an engine object "
@@ -138,7 +143,11 @@ def engine_from(engine: Any, options: dict[str, Any]) -> tuple[Engine, dict[str,
     own = {f.name for f in fields(kind)}
     wrong = [k for k in given if k not in own]
     if wrong:
-        other = next(name for name, e in ENGINES.items() if e is not kind)
-        raise TypeError(f"{', '.join(wrong)} only applies to engine={other!r}; this run uses "
-                        f"engine={engine!r}")
+        raise TypeError(f"{', '.join(wrong)} only applies to engine={_other(engine)!r}; this "
+                        f"run uses engine={engine!r}")
     return kind(**given), rest
+
+
+def _other(name: str) -> str:
+    """The name of the engine that is not ``name``."""
+    return next(other for other in ENGINES if other != name)

@@ -26,8 +26,8 @@ shorter. The run is steady when max |dy/dt| = max |R(y) / M| < ``steady_tol``: a
 the distance from steady state through the residual, not one step's change. R is read from
 the stage equation (R3 = rhs3 - sigma M Y3), so a run to steady state on the numpy engine has
 its stages also solved to a residual below a tenth of ``steady_tol`` times M (the system is
-built with :func:`fipy_seg.stepping.settings.resolved_rate`; FiPy's sweeps stop on a change
-of ``sweep_tol`` instead).
+built with :func:`fipy_seg.stepping.settings.resolved_rate`; FiPy's sweeps stop on their
+estimated distance to the stage, ``sweep_tol``, instead).
 
 Stage guesses. The first implicit stage's Newton solve starts from the explicit Euler step
 y_n + gamma dt f1, the second's from the quadratic through y_n with slope f1 and through Y2,
@@ -236,11 +236,13 @@ def integrate(system: TransientSystem, y0: NDArray, t_end: float | None,
 
     The controller steps; the run's trackers (:func:`~fipy_seg.stepping.trackers.run_trackers`:
     steady stop, frames, bed layers, progress, then ``trackers``, then the checkpoint) do the
-    rest. ``key`` (the problem's fingerprint) is stored in the checkpoint, so that a resume
-    with another problem is refused; ``on_output(t, y)`` is called at t = 0 and every output
-    time (every step without ``settings.output_every``). Returns the final state and the
-    report. Every MPI rank runs this loop on whole fields and takes the same steps; only the
-    root rank (``system.is_root``) writes checkpoints and shows progress.
+    rest. ``engine`` (:mod:`fipy_seg.stepping.engines`) is the one ``system`` was built for:
+    its stage tolerance bounds ``settings``' rtol and atol before any work, and its name goes
+    into the report. ``key`` (the problem's fingerprint) is stored in the checkpoint, so that
+    a resume with another problem is refused; ``on_output(t, y)`` is called at t = 0 and
+    every output time (every step without ``settings.output_every``). Returns the final state
+    and the report. Every MPI rank runs this loop on whole fields and takes the same steps;
+    only the root rank (``system.is_root``) writes checkpoints and shows progress.
 
     Raises ``ValueError`` before any work for a run that cannot be done as asked
     (:func:`~fipy_seg.stepping.settings.check_feasible`), a feed that is not a function of

@@ -392,8 +392,9 @@ class SegregationProblem:
         old = rhs / (sigma M).
 
         The estimate is the largest change of any concentration in the last sweep, or, once
-        the sweeps contract (rate theta = this change / the one before < 1), that change
-        times theta / (1 - theta): the sum of the changes still to come at that rate
+        the sweeps contract (rate theta = this change / the one before < 1), the smaller of
+        that change and the change times theta / (1 - theta): the sum of the changes still
+        to come at that rate
         (Hairer & Wanner, Solving ODEs II, IV.8). Newton's sweeps contract quadratically,
         so the sweep that only confirms a converged stage is left out: changes of 1e-3,
         1e-5, 1e-9 stop at the third (1e-13 to come) rather than sweeping a fourth time
@@ -409,8 +410,10 @@ class SegregationProblem:
             previous, change = change, self.max_change(before)
             self.update_coefficients()
             # the first sweep has no rate yet (previous is inf), a diverging one no bound
-            theta = change / previous if np.isfinite(previous) else 1.0
-            distance = change * theta / (1.0 - theta) if theta < 1.0 else change
-            if min(change, distance) < tol:
-                return sweep, min(change, distance)
+            theta = change / previous if 0.0 < previous < np.inf else 1.0
+            # never more sweeps than the change alone would take: where the sweeps contract
+            # slowly (theta >= 1/2) the estimate exceeds the change, and the change decides
+            distance = min(change, change * theta / (1.0 - theta)) if theta < 1.0 else change
+            if distance < tol:
+                return sweep, distance
         return max_sweeps, distance
