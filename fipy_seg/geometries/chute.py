@@ -68,12 +68,13 @@ from fipy_seg.schemes.chute_cells import (
     layer_peclet,
     solve_zero_flux,
 )
-from fipy_seg.stepping.engines import Engine, NumpyEngine, engine_from
+from fipy_seg.stepping.engines import Engine, NumpyEngine
 from fipy_seg.stepping.settings import (
     MarchSettings,
     check_run_length,
     march_settings,
     resolved_rate,
+    run_settings,
     split_run_options,
 )
 from fipy_seg.stepping.trackers import Tracker
@@ -569,8 +570,7 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
     marching = problem.constraint == "flux"
     unit, name = ("u_s delta^2/D", "x_end") if marching else ("delta^2/D", "t_end")
     t_end, steady_tol = check_run_length(t_end, steady_tol, unit, name)
-    engine, options = engine_from(engine, options)
-    settings = march_settings(settings, **options)
+    engine, settings = run_settings(engine, settings, options)
     p, n = problem, problem.classes.n
     weight = p.weight()
     initial = np.repeat(p.classes.fractions[:, None], p.cells, axis=1)
@@ -676,8 +676,7 @@ def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
     _fixed_constraint(problem, "solve_marching", "flux")
     p = ChuteProblem(diameters, fractions, **problem, constraint="flux")
     trackers = options.pop("trackers", ())
-    engine, options = engine_from(engine, options)
-    settings = march_settings(settings, **options)
+    engine, settings = run_settings(engine, settings, options)
     res = transient(p, x_end, steady_tol, engine, march_settings(settings, record=True),
                     trackers)
     # the limit on the march's own discretisation

@@ -56,9 +56,9 @@ from fipy_seg.results.result import Bed, LayerResult, mixture_diagnostics
 from fipy_seg.schemes.flowing_layer import FaceClosures, LayerFluxes, LayerScheme, MarchReport
 from fipy_seg.schemes.grading import refined_sizes
 from fipy_seg.schemes.pairflux import s_bound
-from fipy_seg.stepping.engines import Engine, FipyEngine, NumpyEngine, engine_from
-from fipy_seg.stepping.settings import (MarchSettings, check_run_length, march_settings,
-                                       resolved_rate)
+from fipy_seg.stepping.engines import Engine, FipyEngine, NumpyEngine
+from fipy_seg.stepping.settings import (MarchSettings, check_run_length, resolved_rate,
+                                       run_settings)
 from fipy_seg.stepping.trackers import LaidLayer, Tracker
 from fipy_seg.stepping.trbdf2 import StageCounts, fingerprint, integrate
 
@@ -703,8 +703,7 @@ def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = N
     (:class:`~fipy_seg.stepping.trackers.Tracker`). The result's grid holds the kinematics
     of the nominal feed (rate 1)."""
     t_end, steady_tol = check_run_length(t_end, steady_tol, "s")
-    engine, options = engine_from(engine, options)
-    settings = march_settings(settings, **options)
+    engine, settings = run_settings(engine, settings, options)
     g, n = problem.geometry, problem.classes.n
     y0 = problem.initial_state(initial)
     stage_tol = engine.stage_tol(settings.rtol, settings.atol)

@@ -20,7 +20,7 @@ from os import PathLike
 from typing import Any
 
 from fipy_seg.base import checks as check
-from fipy_seg.stepping.engines import ENGINE_OPTIONS, TOLERANCE_MARGIN, Engine
+from fipy_seg.stepping.engines import ENGINE_OPTIONS, TOLERANCE_MARGIN, Engine, engine_from
 
 FEED_RESOLUTION = 1e-4
 """Default ``feed_resolution`` as a fraction of the run's length (when marching to steady
@@ -147,12 +147,20 @@ def march_settings(settings: MarchSettings | None = None, **options: Any) -> Mar
     return replace(settings or MarchSettings(), **options)
 
 
+def run_settings(engine: Any, settings: MarchSettings | None, options: dict[str, Any]
+                 ) -> tuple[Engine, MarchSettings]:
+    """A run's engine object (:func:`~fipy_seg.stepping.engines.engine_from`: ``engine`` by
+    name or as an object, with its settings among ``options``) and its controller's settings
+    (:func:`march_settings`: ``settings`` with the rest of ``options``)."""
+    engine, options = engine_from(engine, options)
+    return engine, march_settings(settings, **options)
+
+
 def split_run_options(problem_type: type, options: dict[str, Any]
                   ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Keyword arguments of a convenience ``solve_*`` split into the parameters of
     ``problem_type``'s constructor and the run's options (``trackers``, the engines'
-    settings and the fields of :class:`MarchSettings`, checked by
-    :func:`~fipy_seg.stepping.engines.engine_from` and :func:`march_settings`);
+    settings and the fields of :class:`MarchSettings`, checked by :func:`run_settings`);
     ``TypeError`` naming any argument that is none of these."""
     names = [k for k in inspect.signature(problem_type).parameters
              if k not in ("diameters", "feed_fractions", "fractions")]

@@ -92,13 +92,14 @@ class FipyStages:
     def stage(self, sigma: float, rhs: NDArray, guess: NDArray, t: float) -> NDArray:
         if self._forcing is not None:
             self._forcing(t)
-        sweeps, change = self.problem.stage(1.0 / sigma, self._flat(rhs / (sigma * self.mass)),
-                                            self._flat(guess), self.tol, self.max_sweeps)
+        sweeps, distance = self.problem.stage(1.0 / sigma,
+                                              self._flat(rhs / (sigma * self.mass)),
+                                              self._flat(guess), self.tol, self.max_sweeps)
         self.sweeps += sweeps
         self.max_sweeps_used = max(self.max_sweeps_used, sweeps)
-        if not change < self.tol:
+        if not distance < self.tol:
             raise ConvergenceError(f"FiPy sweeps did not converge in {self.max_sweeps} "
-                                   f"(distance to the stage estimated {change:.3g}, "
+                                   f"(distance to the stage estimated {distance:.3g}, "
                                    f"tolerance {self.tol:g})")
         return self.problem.global_values.reshape(self.mass.shape)
 

@@ -394,11 +394,10 @@ class SegregationProblem:
         The estimate is the largest change of any concentration in the last sweep, or, once
         the sweeps contract (rate theta = this change / the one before < 1), the smaller of
         that change and the change times theta / (1 - theta): the sum of the changes still
-        to come at that rate
-        (Hairer & Wanner, Solving ODEs II, IV.8). Newton's sweeps contract quadratically,
-        so the sweep that only confirms a converged stage is left out: changes of 1e-3,
-        1e-5, 1e-9 stop at the third (1e-13 to come) rather than sweeping a fourth time
-        for a change below tol."""
+        to come at that rate (Hairer & Wanner, Solving ODEs II, IV.8). Newton's sweeps
+        contract quadratically, so the sweep that only confirms a converged stage is left
+        out: changes of 1e-3, 1e-5, 1e-9 stop at the third (1e-13 to come) rather than
+        sweeping a fourth time for a change below tol."""
         self.set_global_values(old)
         self.var.updateOld()
         self.set_global_values(guess)
