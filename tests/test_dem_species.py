@@ -339,3 +339,26 @@ def test_the_species_figure_is_written(tmp_path):
               if len(set(line.get_xdata())) == 1]
     assert fitted == pytest.approx(0.899, abs=5e-4)
     assert any(x == pytest.approx(fitted, rel=1e-12) for x in marked)
+
+
+def test_an_immovable_base_meets_a_heavy_grain_with_its_own_mass():
+    """``base_contact="immovable"``: against the base a grain's spring is k_n = m (pi^2 +
+    ln^2 e) / t_c^2 with the grain's own mass (closed form); with the reduced mass with a base
+    grain (the default) 10,000 kg/m^3 grains on 1.0-1.5 mm lattice grains at 2,500 meet a
+    spring 50 times softer and sink through the base (LIGGGHTS stopped on lost atoms)."""
+    setup = _setup(densities=(2500.0, 10000.0), base_contact="immovable")
+    kn = contact_tables(setup)["kn"]
+    reduced = contact_tables(_setup(densities=(2500.0, 10000.0)))["kn"]
+    np.testing.assert_array_equal(kn[1:, 1:], reduced[1:, 1:])
+    k = (math.pi**2 + math.log(setup.restitution) ** 2) / setup.t_c**2
+    np.testing.assert_allclose(kn[0, 1:], setup.masses[1:] * k, rtol=1e-14)
+    np.testing.assert_allclose(kn[1:, 0], setup.masses[1:] * k, rtol=1e-14)
+    # the default, the reduced mass with a base grain: 3 mm at 10,000 on a 3 mm base at 2,500
+    assert reduced[2, 0] / kn[2, 0] == pytest.approx(2500 / 12500, rel=1e-12)
+
+
+def test_base_contact_is_checked():
+    with pytest.raises(ValueError, match="base_contact must be one of"):
+        _setup(base_contact="frozen")
+    with pytest.raises(ValueError, match="contact='hooke' only"):
+        _setup(base_contact="immovable", contact="hertz")

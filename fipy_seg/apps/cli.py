@@ -178,9 +178,9 @@ def _cmd_dem(args, rest) -> int:
 
 
 DEM_FIELDS = ("depth", "box", "angle", "density", "densities", "contact", "contact_time",
-              "youngs_modulus", "poisson", "restitution", "friction", "base_diameter", "base",
-              "base_size_range", "sidewall_friction", "timestep", "settle_time", "flow_time",
-              "chunk_time", "dump_interval", "seed")
+              "youngs_modulus", "poisson", "restitution", "friction", "base", "base_contact",
+              "base_diameter", "base_size_range", "sidewall_friction", "timestep",
+              "settle_time", "flow_time", "chunk_time", "dump_interval", "seed")
 """Inputs of a DEM chute that ``fipy-seg dem chute --set`` can change."""
 
 

@@ -25,10 +25,16 @@ with v_i = pi a_i^3 / 6 and phi0 = 0.6, so ``depth`` is the settled bed depth ab
 Contacts (atom type 1 for the base grains, the floor and the ceiling, type i + 2 for class i,
 type n + 2 for the sidewalls when there are any):
 
-* ``contact="hooke"`` (default; the model of the paper's DEM): linear spring-dashpot with the
-  same binary collision time t_c and restitution e for every pair, k_n = m_eff (pi^2 +
-  ln^2 e) / t_c^2, damping gamma_n = -2 ln(e) / t_c per unit effective mass, tangential spring
-  k_t = 2 k_n / 7 with Coulomb friction, no tangential damping (LIGGGHTS ``hooke/stiffness``).
+* ``contact="hooke"`` (default; the model of the paper's DEM): linear spring-dashpot with
+  k_n = m_eff (pi^2 + ln^2 e) / t_c^2, damping gamma_n = -2 ln(e) / t_c per unit effective
+  mass, tangential spring k_t = 2 k_n / 7 with Coulomb friction, no tangential damping
+  (LIGGGHTS ``hooke/stiffness``): the binary collision time t_c and restitution e of every
+  pair of grains, m_eff = m_i m_j / (m_i + m_j), and of a grain against a sidewall (m_eff its
+  own mass). Against type 1 (the frozen base, the floor) ``base_contact`` chooses:
+  ``"reduced"`` (default, what LIGGGHTS's own hooke law does with frozen grains, and the
+  recorded runs) takes the reduced mass with a base grain, so the contact lasts longer than
+  t_c; ``"immovable"`` the grain's own mass, as for a wall (needed where heavy grains flow over
+  small base grains: with the reduced mass they sink through it).
 * ``contact="hertz"``: Hertz with history from Young's modulus and Poisson's ratio
   (LIGGGHTS ``hertz``).
 
@@ -65,6 +71,7 @@ BASE_COVER = 1.4
 CONTACTS = ("hooke", "hertz")
 
 BASES = ("poured", "lattice")
+BASE_CONTACTS = ("reduced", "immovable")
 
 
 def _flow_group(setup: "ChuteSetup") -> str:
@@ -115,6 +122,9 @@ class ChuteSetup:
         for grain-grain and grain-base contacts.
     base : {"poured", "lattice"}
         How the frozen base is made (module docstring).
+    base_contact : {"reduced", "immovable"}
+        The effective mass of a grain's contact with type 1 (the base, the floor and the
+        ceiling; module docstring, hooke only).
     base_diameter : float or None
         Diameter of the poured base grains [m]; None: the largest class.
     base_size_range : (float, float) or None
@@ -144,6 +154,7 @@ class ChuteSetup:
     restitution: float = 0.8
     friction: float = 0.4
     base: str = "poured"
+    base_contact: str = "reduced"
     base_diameter: float | None = None
     base_size_range: tuple[float, float] | None = None
     sidewall_friction: float | None = None
@@ -197,6 +208,12 @@ class ChuteSetup:
             raise ValueError(f"contact must be one of {CONTACTS}, got {self.contact!r}")
         if self.base not in BASES:
             raise ValueError(f"base must be one of {BASES}, got {self.base!r}")
+        if self.base_contact not in BASE_CONTACTS:
+            raise ValueError(f"base_contact must be one of {BASE_CONTACTS}, "
+                             f"got {self.base_contact!r}")
+        if self.base_contact != "reduced" and self.contact != "hooke":
+            raise ValueError(f"base_contact={self.base_contact!r} applies to contact='hooke' "
+                             f"only, got contact={self.contact!r}")
         if self.base_diameter is not None:
             check.positive("base_diameter", self.base_diameter)
         if self.base == "lattice":
@@ -404,6 +421,12 @@ def contact_tables(setup: ChuteSetup) -> dict[str, NDArray]:
     # a wall (infinite mass) against a grain: the grain's own mass
     with np.errstate(invalid="ignore"):
         m_eff = np.where(np.isinf(a), b, np.where(np.isinf(b), a, a * b / (a + b)))
+    # "immovable": type 1 (the frozen base, the floor, the ceiling) does not move when a
+    # grain hits it, so the grain's own mass too; with the reduced mass a heavy grain on
+    # small base grains meets a spring softer by their mass ratio and sinks through the base
+    if setup.base_contact == "immovable":
+        m_eff[0, 1:] = m[1:]
+        m_eff[1:, 0] = m[1:]
     m_eff[~np.isfinite(m_eff)] = m[np.isfinite(m)].max()
     ln_e = math.log(setup.restitution)
     kn = m_eff * (math.pi**2 + ln_e**2) / setup.t_c**2
