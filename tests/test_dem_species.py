@@ -61,8 +61,19 @@ def test_bad_densities_are_refused_naming_the_class(densities, match):
 
 
 ROOT = Path(__file__).resolve().parents[1]
-DENSITY_RECORDS = sorted(p.parent for p in (ROOT / "validation" / "dem" / "density")
-                         .glob("*/summary.json"))
+DENSITY_RECORDS = sorted(p.parent for base in ("density", "density_lattice")
+                         for p in (ROOT / "validation" / "dem" / base).glob("*/summary.json"))
+"""The size-and-density chutes: ``density/`` on a poured base of the large grains, without
+sidewalls; ``density_lattice/`` on the paper's base (a lattice of 1.0-1.5 mm grains that do
+not move) between its sidewalls."""
+
+
+def _record(folder: Path) -> str:
+    """A record's name: its set and regime, ``density/line`` say."""
+    return f"{folder.parent.name}/{folder.name}"
+
+
+RECORD_IDS = [_record(p) for p in DENSITY_RECORDS]
 EXPECTED = {"size": "large species rises", "line": "large species sinks",
             "density": "large species sinks"}
 PREDICTED = {"size": "large species rises", "line": "no segregation (on the line)",
@@ -73,7 +84,7 @@ grains still sink (top half 0.31, bottom half 0.68), where the heap-fitted condi
 predicts no segregation at c_l = 0.5."""
 
 
-@pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=[p.name for p in DENSITY_RECORDS])
+@pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=RECORD_IDS)
 def test_the_size_and_density_records_are_reproduced(folder):
     """Each recorded size-and-density chute: its set-up deck is what the package writes for
     its setup.json, and today's analysis of its profiles.npz gives its summary (to 1e-12):
@@ -131,7 +142,7 @@ def test_the_size_and_density_records_are_reproduced(folder):
             old["model_calibrated_pair"]["L1_max_core"] - 1e-4
 
 
-@pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=[p.name for p in DENSITY_RECORDS])
+@pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=RECORD_IDS)
 def test_the_lithostatic_pressure_weighs_each_class_at_its_own_density(folder):
     """p(z) with one density per class: at the base it carries the weight of every grain,
     sum_i N_i m_i g cos(theta) / (Lx Ly), from the set-up's counts and masses (independent
@@ -153,8 +164,11 @@ def test_the_lithostatic_pressure_weighs_each_class_at_its_own_density(folder):
     np.testing.assert_allclose(same, profiles.pressure(2500.0, setup.angle), rtol=1e-15)
     mid = np.argmin(np.abs(profiles.zeta + 0.5))
     ratio = p[mid] / profiles.pressure(setup.bulk_density, setup.angle)[mid]
-    assert ratio == pytest.approx({"size": 1.039, "line": 0.806, "density": 0.618}
-                                  [folder.name], abs=0.002)
+    assert ratio == pytest.approx({"density/size": 1.039, "density/line": 0.806,
+                                   "density/density": 0.618, "density_lattice/size": 1.042,
+                                   "density_lattice/line": 0.785,
+                                   "density_lattice/density": 0.632}[_record(folder)],
+                                  abs=0.002)
 
 
 # -- the model against the DEM (fipy_seg.dem.species_compare) ------------------------------
@@ -265,21 +279,30 @@ def test_the_pair_calibration_recovers_a_profile_made_by_the_model(factor, no_se
     assert not cal.at_bound
 
 
-RECORDED_L1 = {"size": (0.985, 0.382, 0.138), "line": (1.019, 0.994, 0.05),
-               "density": (0.549, 0.496, 0.441)}
+RECORDED_L1 = {"density/size": (0.985, 0.382, 0.138), "density/line": (1.019, 0.994, 0.05),
+               "density/density": (0.549, 0.496, 0.441),
+               "density_lattice/size": (0.984, 0.367, 0.127),
+               "density_lattice/line": (0.982, 0.982, 1.172),
+               "density_lattice/density": (0.263, 0.182, 1.355)}
 """(L1 max with no fitting, calibrated, fitted k) of each recorded regime
-(validation/dem/density/*/summary.json, docs/density.md): on the line the model with
+(validation/dem/density*/*/summary.json, docs/density.md): on the line the model with
 Duan's coefficients predicts no segregation where the DEM's heavy large grains sink, and
-the calibration can only weaken the model's segregation (k at its lower bound 0.05)."""
+no factor helps (on the poured base k runs to its lower bound 0.05); on the paper's base the
+density-dominated chute is within 0.3 with no fitting."""
 
-RECORDED_PAIR = {"size": (0.118, 0.856, 2.10, 0.454), "line": (0.120, 0.914, 1.03, 0.699),
-                 "density": (0.069, 0.692, 0.880, 0.899)}
+RECORDED_PAIR = {"density/size": (0.118, 0.856, 2.10, 0.454),
+                 "density/line": (0.120, 0.914, 1.03, 0.699),
+                 "density/density": (0.069, 0.692, 0.880, 0.899),
+                 "density_lattice/size": (0.175, 0.816, 1.526, 0.428),
+                 "density_lattice/line": (0.090, 0.838, 1.032, 0.699),
+                 "density_lattice/density": (0.036, 0.262, 1.201, 0.857)}
 """(L1 max over the core, over the whole layer, fitted k on Duan's B, fitted c_l,eq) with
 both coefficients calibrated to the core: within 0.3 in every regime over the core, where
-the whole layer's max is set by the slabs at the base (docs/density.md)."""
+the whole layer's max is set by the slabs at the base and, on the line, at the surface
+(docs/density.md)."""
 
 
-@pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=[p.name for p in DENSITY_RECORDS])
+@pytest.mark.parametrize("folder", DENSITY_RECORDS, ids=RECORD_IDS)
 def test_the_recorded_summaries_hold_the_model_comparison(folder):
     sd = json.loads((folder / "summary.json").read_text())["size_and_density"]
     assert "model" not in sd                                   # no "not compared" string
@@ -293,12 +316,12 @@ def test_the_recorded_summaries_hold_the_model_comparison(folder):
     assert fitted["L1_max"] <= plain["L1_max"]
     assert pair["L1_max_core"] <= min(plain["L1_max_core"], fitted["L1_max_core"])
     assert plain["factor"] == 1.0 and fitted["factor_bounds"] == [0.05, 20.0]
-    expected = RECORDED_L1[folder.name]
+    expected = RECORDED_L1[_record(folder)]
     assert (plain["L1_max"], fitted["L1_max"], fitted["factor"]) == pytest.approx(
         expected, abs=1e-3)
-    assert fitted["factor_at_bound"] == (folder.name == "line")
+    assert fitted["factor_at_bound"] == (_record(folder) == "density/line")
     assert (pair["L1_max_core"], pair["L1_max"], pair["factor"],
-            pair["no_segregation_concentration"]) == pytest.approx(RECORDED_PAIR[folder.name],
+            pair["no_segregation_concentration"]) == pytest.approx(RECORDED_PAIR[_record(folder)],
                                                                    abs=5e-3)
     assert pair["no_segregation_concentration"] == pytest.approx(1 + pair["A"] / pair["B"],
                                                                  rel=1e-12)
