@@ -8,6 +8,8 @@ Newton), not with an exact solution; the verification against closed forms and t
 independent references lives beside each geometry's tests.
 """
 
+import math
+
 import numpy as np
 import pytest
 
@@ -98,12 +100,13 @@ def test_the_fipy_terms_have_the_numpy_residual_with_closures_per_face(make):
 def test_the_engines_agree_through_a_stop_with_closures_per_face():
     """12 x 5 heap with the closures that follow the flow, fed for 0.3 s and then stopped
     (D and the shear vanish): the same steps, the fields within the stage tolerances (both
-    1e-10) carried through them (measured 1.9e-10), and on FiPy too the standing layer
-    keeps its field (measured 0 apart from 0.3 s to 1 s)."""
+    1e-10, every numpy stage solved to it: ``settle=0``) carried through them (measured
+    1.9e-10), and on FiPy too the standing layer keeps its field (measured 0 apart from
+    0.3 s to 1 s)."""
     run = dict(**HEAP_FLOW, **LOCAL, nx=12, nz=5, grading="uniform",
                rate=lambda t: 1.0 if t < 0.3 else 0.0, t_end=1.0, breakpoints=(0.3,),
                output_every=0.3, record=True, progress=False)
-    numpy = heap.solve_transient(A, FEED, **run, tol=1e-10)
+    numpy = heap.solve_transient(A, FEED, **run, tol=1e-10, settle=0.0)
     fipy = heap.solve_transient(A, FEED, **run, engine="fipy")
     assert fipy.diagnostics["steps"] == numpy.diagnostics["steps"]
     np.testing.assert_allclose(fipy.phi, numpy.phi, rtol=0, atol=2e-9)
@@ -142,11 +145,12 @@ def _switch(t):
 def test_the_two_engines_take_the_same_steps_through_a_feed_switch():
     """20 x 6 heap, 0.6 s with a composition switch at 0.5 s: the same accepted and
     rejected steps, the fields within 1e-8 (measured 7e-11: the stage tolerances, both 1e-10
-    here, carried through the steps; 5.6e-9 with the numpy stages at their default 1e-8),
+    here, every numpy stage solved to it, carried through the steps; 5.6e-9 with the numpy
+    stages at their default 1e-8),
     the bed and the fed volume alike."""
     run = dict(**FIGURE1_HEAP, t_end=0.6, nx=20, nz=6, grading="uniform", breakpoints=(0.5,),
                output_every=0.3, progress=False)
-    numpy = heap.solve_transient(A, _switch, **run, tol=1e-10)
+    numpy = heap.solve_transient(A, _switch, **run, tol=1e-10, settle=0.0)
     fipy = heap.solve_transient(A, _switch, **run, engine="fipy")
     for key in ("steps", "rejected_steps"):
         assert fipy.diagnostics[key] == numpy.diagnostics[key]
@@ -162,10 +166,11 @@ def test_the_two_engines_take_the_same_steps_through_a_feed_switch():
 @pytest.mark.fipy
 def test_the_engines_agree_on_the_40_by_8_heap_with_a_switch():
     """The issue's case: 40 x 8 heap, 1 s, switch at 0.5 s, the numpy stages to 1e-10 as
-    FiPy's: 1.2e-10 apart (measured), within the engines' stated agreement of 1e-8."""
+    FiPy's (``settle=0``): 1.2e-10 apart (measured), within the engines' stated agreement of
+    1e-8."""
     run = dict(**FIGURE1_HEAP, t_end=1.0, nx=40, nz=8, grading="uniform", breakpoints=(0.5,),
                progress=False)
-    numpy = heap.solve_transient(A, _switch, **run, tol=1e-10)
+    numpy = heap.solve_transient(A, _switch, **run, tol=1e-10, settle=0.0)
     fipy = heap.solve_transient(A, _switch, **run, engine="fipy")
     assert fipy.diagnostics["steps"] == numpy.diagnostics["steps"]
     np.testing.assert_allclose(fipy.phi, numpy.phi, rtol=0, atol=1e-8)
@@ -194,6 +199,11 @@ def test_an_option_of_the_other_engine_is_an_error():
             FipyEngine(**bad)
     with pytest.raises(ValueError, match="tol"):
         NumpyEngine(tol=-1.0)
+    with pytest.raises(TypeError, match="settle only applies to engine='numpy'"):
+        heap.solve_transient(A, FEED, **run, engine="fipy", settle=0.0)
+    for bad in (1.0, -0.1, math.nan):
+        with pytest.raises(ValueError, match="settle must"):
+            NumpyEngine(settle=bad)
 
 
 def test_an_engine_object_is_its_name_with_its_settings():
@@ -204,6 +214,7 @@ def test_an_engine_object_is_its_name_with_its_settings():
     by_object = heap.solve_transient(A, FEED, **run, engine=NumpyEngine(tol=1e-10))
     np.testing.assert_array_equal(by_object.phi, by_name.phi)
     assert by_object.parameters["tol"] == by_name.parameters["tol"] == 1e-10
+    assert by_object.parameters["settle"] == by_name.parameters["settle"] == 0.01
     assert by_object.parameters["engine"] == "numpy"
     assert heap.solve_transient(A, FEED, **run).parameters["tol"] == 1e-8     # derived
 

@@ -364,3 +364,30 @@ def test_a_streamed_frame_is_measured_against_the_feed_entering_at_its_time(tmp_
         if t > 1.0:
             against_start = 0.5 * np.abs(c - np.array(feed(0.0))[:, None]).sum(axis=0)
             assert np.abs(against_start - expected).max() > 0.1
+
+
+def test_first_stages_that_settle_cost_fewer_newton_steps_and_no_accuracy():
+    """A 60 x 12 heap through a composition switch (2 s): with each step's first stage
+    allowed to stop within a hundredth of the time tolerances (``settle``, the default)
+    against every stage solved to its tolerance (``settle=0``): the same 78 steps, 291
+    Newton steps against 323 (measured), each class conserved alike (9.9e-12 both), and the
+    two 1.1e-5 apart where both are 7.2e-3 from a run at tolerances 1000 and 100 times
+    tighter (the same scheme refined in time): the settled stages' error is 650 times
+    below the time error."""
+    run = dict(**FIGURE1_HEAP, t_end=2.0, nx=60, nz=12, breakpoints=(0.5,), progress=False)
+    switch = functools.partial(_switch_at, 0.5)
+    settled = heap.solve_transient(A, switch, **run)
+    exact = heap.solve_transient(A, switch, **run, settle=0.0)
+    fine = heap.solve_transient(A, switch, **run, rtol=1e-6, atol=1e-8, settle=0.0)
+    s, e = settled.diagnostics, exact.diagnostics
+    assert s["steps"] == e["steps"] and s["rejected_steps"] == e["rejected_steps"]
+    assert s["newton_iterations"] < 0.95 * e["newton_iterations"]            # 291 / 323
+    for d in (s, e):
+        assert max(map(abs, d["conservation_error"])) < 1e-10                 # 9.9e-12
+    apart = np.abs(settled.phi - exact.phi).max()                            # 1.1e-5
+    error = np.abs(exact.phi - fine.phi).max()                               # 7.2e-3
+    assert apart < 1e-4 and error > 3e-3 and apart < error / 100
+
+
+def _switch_at(at: float, t: float) -> list[float]:
+    return [0.6, 0.3, 0.1] if t < at else [0.1, 0.3, 0.6]

@@ -431,15 +431,16 @@ def test_the_paper_closures_give_the_numbers_of_the_release_before_them(default_
 def test_a_transient_with_the_paper_closures_is_unchanged():
     """12 x 4 cells, a switch at 0.25 s and the rate halved at 0.4 s: against the release
     before the closures (recorded to 17 digits with the stages solved to 1e-10, the
-    default then; measured 0 apart until the stages started from predictions, 9.6e-12
-    since: a Newton solve from another guess, within its tolerance)."""
+    default then, as ``settle=0`` solves every stage now; measured 0 apart until the stages
+    started from predictions, 9.6e-12 since: a Newton solve from another guess, within its
+    tolerance)."""
     before = [[0.5942624283120173, 0.6216915351092231, 0.6019983470857614],
               [0.27947635643977387, 0.2882833663545105, 0.2989449468348698],
               [0.12626121524821124, 0.09002509853626432, 0.0990567060793686]]
     r = heap.solve_transient(A, lambda t: [0.6, 0.3, 0.1] if t < 0.25 else [0.1, 0.3, 0.6],
                              **FIG1, nx=12, nz=4, grading="uniform", t_end=0.5,
                              breakpoints=(0.25,), rate=lambda t: 1.0 if t < 0.4 else 0.5,
-                             tol=1e-10, progress=False)
+                             tol=1e-10, settle=0.0, progress=False)
     np.testing.assert_allclose(r.phi[:, 0, [0, 6, 11]], before, rtol=0, atol=1e-10)
 
 

@@ -380,3 +380,55 @@ def test_newton_gives_up_when_no_step_lowers_the_residual():
     with pytest.raises(ConvergenceError, match="stalled"):
         newton(residual, lambda x, r: np.ones_like(x), np.zeros(3), 1.0, 1e-10, 40, "test")
     assert len(calls) == 12
+
+
+def test_newton_stops_where_the_caller_says_the_solve_has_settled():
+    """x^2 = 2 from x0 = 1 (closed form): asked after each step, a ``settled`` that holds
+    from the first step on ends the solve at x1 = (x0 + 2 / x0) / 2 = 1.5 with its residual
+    0.25 far above rtol; never asked at x0 (no step taken yet), and not asked once the
+    residual is within rtol (4 Newton steps without it, to 1.4142135623746899)."""
+    asked = []
+
+    def settled(x, r):
+        asked.append(float(x[0]))
+        return True
+
+    def residual(x):
+        return x**2 - 2.0
+
+    def step(x, r):
+        return -r / (2 * x)
+
+    x, it, err = newton(residual, step, np.ones(1), 1.0, 1e-12, 40, "test", settled=settled)
+    assert (float(x[0]), it, err) == (1.5, 1, 0.25) and asked == [1.5]
+    x, it, err = newton(residual, step, np.ones(1), 1.0, 1e-12, 40, "test",
+                        settled=lambda x, r: False)
+    assert it == 5 and x[0] == pytest.approx(np.sqrt(2), rel=1e-15)
+
+
+@pytest.mark.parametrize("method", ["direct", "krylov"])
+def test_a_settled_stage_returns_its_own_r_and_lies_within_its_tolerance(method):
+    """``settled_stage`` on a stage whose solution is known (rhs made from it, a short step:
+    sigma = 2000 1/s), from a guess 1e-2 off: it stops after one Newton step (the exact
+    stage takes two), returns R at the state it returns (the scheme's own residual there:
+    measured 0 apart on both paths), and lies well within its tolerances of the solution
+    (RMS over atol + rtol |c| of the distance, measured 9.5e-5 direct and 6.8e-3 Krylov, of
+    the 1 asked); with tolerances it cannot meet it is the exact stage."""
+    s = _scheme(method)
+    c, sigma = _state(s), 2000.0
+    rhs = s.residual(c, F5, sigma)
+    guess = c.copy()
+    guess[0] += 1e-2 * c[0]
+    guess[1] -= 1e-2 * c[0]
+    report = MarchReport()
+    x, R = s.settled_stage(F5, sigma, rhs, guess, (1e-8, 1e-5), report)
+    assert report.iterations == 1
+    np.testing.assert_allclose(R, s.residual(x, F5), rtol=0,
+                               atol=1e-15 * np.abs(R).max())
+    distance = np.sqrt(np.mean(((x - c) / (1e-8 + 1e-5 * np.abs(x))) ** 2))
+    assert 1e-5 < distance < 0.05
+    exact = MarchReport()
+    y, R_y = s.settled_stage(F5, sigma, rhs, guess, (1e-20, 1e-20), exact)
+    np.testing.assert_array_equal(y, s.stage(F5, sigma, rhs, guess))
+    np.testing.assert_array_equal(R_y, rhs - sigma * s.volume * y)
+    assert exact.iterations == 2

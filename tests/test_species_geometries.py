@@ -270,8 +270,10 @@ def test_fipy_engine_heap_of_species_matches_numpy():
     mix = SpeciesMixture([1e-3, 1.5e-3, 1.5e-3], [2500.0, 2500.0, 6000.0], [0.4, 0.3, 0.3])
     p = HeapProblem(mix, L=0.4, delta=0.012, q=8e-4, D=2e-6, nx=30, nz=12)
     ours = solve_layer_transient(p, 2.0, engine="fipy", progress=False)
-    np.testing.assert_allclose(ours.phi, solve_layer_transient(p, 2.0, progress=False).phi,
-                               atol=1e-9)                                 # 8.1e-11
+    # every numpy stage to its tolerance, as FiPy's (settle=0: the first stages may stop
+    # within a hundredth of the time tolerances otherwise)
+    numpy = solve_layer_transient(p, 2.0, progress=False, settle=0.0)
+    np.testing.assert_allclose(ours.phi, numpy.phi, atol=1e-9)            # 8.1e-11
 
 
 def test_heap_checkpoints_tell_species_of_other_densities_apart():

@@ -44,7 +44,9 @@ def test_the_steady_march_and_the_transient_reach_one_state_and_conserve_every_c
 ])
 def test_fipy_solves_the_same_streamwise_equations(module, args, grid):
     run = dict(**args, **grid, grading="uniform", t_end=1.0, progress=False)
-    ours = module.solve_transient(A, F, **run, streamwise=True)
+    # every numpy stage solved to its tolerance, as FiPy's are (the default lets the first
+    # stage of a step stop within a hundredth of the time tolerances: 2e-6 apart)
+    ours = module.solve_transient(A, F, **run, streamwise=True, settle=0.0)
     fipy = module.solve_transient(A, F, **run, streamwise=True, engine="fipy")
     plain = module.solve_transient(A, F, **run)
     np.testing.assert_allclose(ours.phi, fipy.phi, atol=3e-9)              # 3e-10

@@ -618,13 +618,17 @@ class LayerTransient:
     V dc/dt + R(c, t) = 0 with the feed composition and rate of time t; each implicit stage
     is one Newton solve of the layer (:meth:`~fipy_seg.schemes.flowing_layer.LayerScheme.stage`)
     to the scaled residual ``tol`` and, with ``rate`` > 0, to a residual of at most ``rate``
-    V in every cell (:func:`~fipy_seg.stepping.settings.resolved_rate`)."""
+    V in every cell (:func:`~fipy_seg.stepping.settings.resolved_rate`); with ``tolerances``
+    (atol, rtol: the engine's ``settle`` times the run's), each step's first stage may stop
+    once it is within them
+    (:meth:`~fipy_seg.schemes.flowing_layer.LayerScheme.settled_stage`)."""
 
     is_root = True
 
-    def __init__(self, problem: LayerProblem, tol: float, rate: float = 0.0) -> None:
+    def __init__(self, problem: LayerProblem, tol: float, rate: float = 0.0,
+                 tolerances: tuple[float, float] | None = None) -> None:
         g = problem.geometry
-        self.problem, self.rate = problem, rate
+        self.problem, self.rate, self.tolerances = problem, rate, tolerances
         self.time_dependent_feed = problem.time_dependent
         self.mass = np.broadcast_to(g.volumes.T, (problem.classes.n, g.nz, g.nx))
         # the kinematics scale with the feed rate: one scheme per rate met (cached)
@@ -639,6 +643,17 @@ class LayerTransient:
         p = self.problem
         return self._scheme(p.rate(t)).stage(p.feed(t), sigma, rhs, guess, self.report,
                                              self.rate)
+
+    def settled_stage(self, sigma: float, rhs: NDArray, guess: NDArray, t: float
+                      ) -> tuple[NDArray, NDArray]:
+        """(y, R(y, t)) of a stage that may stop within ``tolerances`` of its solution; the
+        exact stage and its R without them."""
+        p = self.problem
+        if self.tolerances is None:
+            y = self.stage(sigma, rhs, guess, t)
+            return y, rhs - sigma * self.mass * y
+        return self._scheme(p.rate(t)).settled_stage(p.feed(t), sigma, rhs, guess,
+                                                     self.tolerances, self.report, self.rate)
 
     def outflow(self, y: NDArray, t: float) -> NDArray:
         return self.problem.outflow(y, t)
@@ -708,8 +723,11 @@ def solve_layer_transient(problem: LayerProblem, t_end: Any, steady_tol: Any = N
     y0 = problem.initial_state(initial)
     stage_tol = engine.stage_tol(settings.rtol, settings.atol)
     parameters = dict(problem.record, solve=f"{problem.kind}-transient", engine=engine.name,
-                      tol=stage_tol, t_end=t_end, steady_tol=steady_tol)
-    system = (LayerTransient(problem, stage_tol, resolved_rate(steady_tol))
+                      tol=stage_tol, t_end=t_end, steady_tol=steady_tol,
+                      **({"settle": engine.settle} if isinstance(engine, NumpyEngine) else {}))
+    system = (LayerTransient(problem, stage_tol, resolved_rate(steady_tol),
+                             (engine.settle * settings.atol, engine.settle * settings.rtol)
+                             if engine.settle > 0 else None)
               if isinstance(engine, NumpyEngine)
               else _fipy_system(problem, engine))
     writer = None

@@ -74,21 +74,25 @@ def _scaled_norms(r, scale):
 
 def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDArray], NDArray],
            x0: NDArray, scale: NDArray | Callable[[NDArray], NDArray], rtol: float,
-           max_iter: int, what: str, also: Callable[[NDArray], bool] | None = None
+           max_iter: int, what: str, also: Callable[[NDArray], bool] | None = None,
+           settled: Callable[[NDArray, NDArray], bool] | None = None
            ) -> tuple[NDArray, int, float]:
     """Damped Newton from ``x0``; returns (x, Newton steps, max |F / scale|).
 
     ``step(x, F(x))`` returns the Newton update; ``scale`` is an array or a function of x;
     ``what`` names the system in the error; ``also(x)``, if given, must hold too for
     convergence (a constraint the residual hardly sees), unless the residual is below
-    ``rtol`` and no step lowers it further.
+    ``rtol`` and no step lowers it further. ``settled(x, F(x))``, if given, is asked after
+    every step whose residual is still above ``rtol``: True ends the solve there (the
+    caller's own estimate of the distance from the solution is small enough for its use).
     """
     size = scale if callable(scale) else (lambda _: scale)  # noqa: E731
     x = np.array(x0, dtype=float)
     r = residual(x)
     err, norm = _measure(r, size(x))
     for it in range(max_iter + 1):
-        if err <= rtol and (also is None or also(x)):
+        done = err <= rtol or (it > 0 and settled is not None and settled(x, r))
+        if done and (also is None or also(x)):
             return x, it, err
         if it == max_iter or not np.isfinite(err):
             break

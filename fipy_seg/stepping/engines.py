@@ -8,7 +8,8 @@ is solved:
 
 - :class:`NumpyEngine` (``engine="numpy"``, the default): Newton on the scheme's residual,
   each step by the problem's column solver (band LU or GMRES), to the scaled residual
-  ``tol``;
+  ``tol`` (a heap's or cone's first stage of each step may stop sooner, within ``settle``
+  of the time tolerances);
 - :class:`FipyEngine` (``engine="fipy"``, which runs under MPI): FiPy's terms built from the
   same scheme, swept until the distance to the converged stage, as the sweeps' changes
   estimate it, is below ``sweep_tol``, at most ``max_sweeps`` times.
@@ -54,9 +55,16 @@ class NumpyEngine:
         run's time tolerances, min(rtol, atol) / 100 kept between :data:`STAGE_TOL_FLOOR`
         and :data:`STAGE_TOL_CEILING` (1e-10 and 1e-8; 1e-8 at the default rtol and atol):
         :meth:`stage_tol`.
+    settle : float
+        A fed layer's (heap's, cone's) first stage of each TR-BDF2 step may stop once its
+        residual r, as e = r / (sigma V), is within ``settle`` times the time tolerances:
+        sqrt(mean((e / (atol + rtol |c|))^2)) <= settle
+        (:meth:`~fipy_seg.schemes.flowing_layer.LayerScheme.settled_stage`); 0: every stage
+        to ``tol``. The chute's stages always go to ``tol``.
     """
 
     tol: float | None = None
+    settle: float = 0.01
 
     name: ClassVar[str] = "numpy"
     stage_option: ClassVar[str] = "tol"
@@ -64,6 +72,9 @@ class NumpyEngine:
 
     def __post_init__(self) -> None:
         check.optional(check.positive, "tol", self.tol)
+        if not 0 <= check.nonnegative("settle", self.settle) < 1:
+            raise ValueError(f"settle must lie in [0, 1) (a fraction of the time tolerances), "
+                             f"got {self.settle!r}")
 
     def stage_tol(self, rtol: float, atol: float) -> float:
         """The stage tolerance of a run whose time tolerances are ``rtol`` and ``atol``:

@@ -50,7 +50,8 @@ class MarchSettings:
         Smallest step before the run gives up (``ConvergenceError``).
     rtol, atol : float
         Local error tolerances of the adaptive TR-BDF2 steps on the concentrations:
-        |error| <= atol + rtol |c| in every cell (both engines); each at least
+        the root mean square over every cell and class of error / (atol + rtol |c|) at
+        most 1 (both engines); each at least
         :data:`~fipy_seg.stepping.engines.TOLERANCE_MARGIN` (100) times the engine's stage
         tolerance (``tol`` or ``sweep_tol``).
     max_steps : int

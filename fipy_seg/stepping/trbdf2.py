@@ -20,11 +20,12 @@ The step size follows the local error estimate of Bank et al.,
     LTE = 2 k dt (-f1 / gamma + f2 / (gamma (1 - gamma)) - f3 / (1 - gamma)),
     k = (-3 gamma^2 + 4 gamma - 2) / (12 (2 - gamma)),   f = -R / M,
 
-held to |LTE| <= atol + rtol |y| in every cell. A step whose stages do not converge, whose
-error is too large, or that leaves a concentration below -1e-12 is rejected and retried
-shorter. The run is steady when max |dy/dt| = max |R(y) / M| < ``steady_tol``: a bound on
-the distance from steady state through the residual, not one step's change. R is read from
-the stage equation (R3 = rhs3 - sigma M Y3), so a run to steady state on the numpy engine has
+held to sqrt(mean((LTE / (atol + rtol |y|))^2)) <= 1 (the mean over every cell and class).
+A step whose stages do not converge, whose error is too large, or that leaves a
+concentration below -1e-12 is rejected and retried shorter. The run is steady when
+max |dy/dt| = max |R(y) / M| < ``steady_tol``: a bound on the distance from steady state
+through the residual, not one step's change. R is read from the last stage's equation
+(R3 = rhs3 - sigma M Y3), so a run to steady state on the numpy engine has
 its stages also solved to a residual below a tenth of ``steady_tol`` times M (the system is
 built with :func:`fipy_seg.stepping.settings.resolved_rate`; FiPy's sweeps stop on their
 estimated distance to the stage, ``sweep_tol``, instead).
@@ -39,6 +40,20 @@ Newton steps on a 20-bin heap whose feed switches (854 -> 736; 47.7 -> 39.0 s), 
 50-bin cone to t = 1 s (212 -> 198; 51.9 -> 43.0 s) and 13 % on a 3-class heap (281 -> 245),
 with the same steps, and moved the deposits by 3e-10 (the cone) to 3e-8 (the switching heap),
 well inside the time tolerances.
+
+Stages that settle. A system with ``settled_stage`` (the numpy engine's heaps and cones) may
+stop a step's first implicit stage short of its residual tolerance, once its residual r, as
+r / (sigma M), is within ``settle`` (0.01) of the time tolerances in the error's own measure
+(:meth:`fipy_seg.schemes.flowing_layer.LayerScheme.settled_stage`). The last stage then takes
+the first's R at the state Y2 itself, so the step conserves each class as the exact method
+does (the bed's stage quadrature reads the outflow at Y2 too); the error estimate reads f2
+from the stage equation, as f3, so that a stage stopped short by d moves it by about
+sigma d dt = d / d_coef and never by dt J d (which at steps of 1e6 s kept runs from growing
+their steps). The last stage is always solved to its tolerance: its state is the step's
+result, and R at a state off its stage equation enters the next step's estimate dt times.
+On a 20-bin heap through a feed switch (60 s) 104 of 184 first stages stopped after one
+Newton step: 739 -> 635 Newton steps, the same 181 steps, the deposit 6e-8 from the exact
+stages'; 11-22 % less wall time measured one after the other in one process.
 
 Feed events. The error estimate sees the feed only through the state, so a feed that is
 off during a step and on inside the next could be stepped over, and a jump inside a step is
@@ -147,7 +162,10 @@ class TransientSystem(Protocol):
         """Volume flux of each class fed in (n,), or None."""
 
     # optional: ``time_dependent_feed: bool``, False when inflow(t) does not depend on t,
-    # so that :func:`integrate` need not sample the feed inside every step
+    # so that :func:`integrate` need not sample the feed inside every step; and
+    # ``settled_stage(sigma, rhs, guess, t) -> (y, R(y, t))``, a stage that may stop short of
+    # its solution (within a fraction of the time tolerances) with R at the state it
+    # returns, which the first stage of each step then uses (module docstring)
 
 
 @dataclass
@@ -545,8 +563,13 @@ def _step(system: TransientSystem, y: NDArray, R1: NDArray, t: float, dt: float,
     try:
         rhs2 = sigma * mass * y - R1
         # each stage starts from a prediction (the module docstring's "Stage guesses")
-        y2 = system.stage(sigma, rhs2, np.clip(y + (GAMMA * dt) * f1, 0.0, 1.0), t2)
-        R2 = rhs2 - sigma * mass * y2
+        guess = np.clip(y + (GAMMA * dt) * f1, 0.0, 1.0)
+        settled = getattr(system, "settled_stage", None)
+        if settled is None:
+            y2 = system.stage(sigma, rhs2, guess, t2)
+            R2 = rhs2 - sigma * mass * y2
+        else:
+            y2, R2 = settled(sigma, rhs2, guess, t2)
         rhs3 = sigma * mass * y - (W_COEF / D_COEF) * (R1 + R2)
         guess = y + dt * f1 + (y2 - y - (GAMMA * dt) * f1) / GAMMA ** 2
         y3 = system.stage(sigma, rhs3, np.clip(guess, 0.0, 1.0), t3)
@@ -555,7 +578,11 @@ def _step(system: TransientSystem, y: NDArray, R1: NDArray, t: float, dt: float,
     if float(y3.min()) < -NEGATIVE_TOL or float(y2.min()) < -NEGATIVE_TOL:
         return None
     R3 = rhs3 - sigma * mass * y3
-    f2, f3 = -R2 / mass, -R3 / mass
+    # the error estimate reads R2 from the stage equation, as R3: a stage that stopped short
+    # by d has R(Y2) off its equation's value by about J d, which dt times would reach the
+    # estimate (a run to t = 1e300, steps of 1e11 s, stopped growing), where the equation's
+    # value is off by sigma M d only
+    f2, f3 = (sigma * mass * y2 - rhs2) / mass, -R3 / mass
     lte = 2 * K_LTE * dt * (-f1 / GAMMA + f2 / (GAMMA * (1 - GAMMA)) - f3 / (1 - GAMMA))
     scale = settings.atol + settings.rtol * np.maximum(np.abs(y), np.abs(y3))
     err = float(np.sqrt(np.mean((lte / scale) ** 2)))
