@@ -165,9 +165,9 @@ def test_the_lithostatic_pressure_weighs_each_class_at_its_own_density(folder):
     mid = np.argmin(np.abs(profiles.zeta + 0.5))
     ratio = p[mid] / profiles.pressure(setup.bulk_density, setup.angle)[mid]
     assert ratio == pytest.approx({"density/size": 1.039, "density/line": 0.806,
-                                   "density/density": 0.618, "density_lattice/size": 1.042,
-                                   "density_lattice/line": 0.785,
-                                   "density_lattice/density": 0.632}[_record(folder)],
+                                   "density/density": 0.618, "density_lattice/size": 1.049,
+                                   "density_lattice/line": 0.818,
+                                   "density_lattice/density": 0.625}[_record(folder)],
                                   abs=0.002)
 
 
@@ -281,9 +281,9 @@ def test_the_pair_calibration_recovers_a_profile_made_by_the_model(factor, no_se
 
 RECORDED_L1 = {"density/size": (0.985, 0.382, 0.138), "density/line": (1.019, 0.994, 0.05),
                "density/density": (0.549, 0.496, 0.441),
-               "density_lattice/size": (0.984, 0.367, 0.127),
-               "density_lattice/line": (0.982, 0.982, 1.172),
-               "density_lattice/density": (0.263, 0.182, 1.355)}
+               "density_lattice/size": (0.914, 0.331, 0.140),
+               "density_lattice/line": (0.968, 0.968, 1.233),
+               "density_lattice/density": (0.274, 0.223, 1.598)}
 """(L1 max with no fitting, calibrated, fitted k) of each recorded regime
 (validation/dem/density*/*/summary.json, docs/density.md): on the line the model with
 Duan's coefficients predicts no segregation where the DEM's heavy large grains sink, and
@@ -293,9 +293,9 @@ density-dominated chute is within 0.3 with no fitting."""
 RECORDED_PAIR = {"density/size": (0.118, 0.856, 2.10, 0.454),
                  "density/line": (0.120, 0.914, 1.03, 0.699),
                  "density/density": (0.069, 0.692, 0.880, 0.899),
-                 "density_lattice/size": (0.175, 0.816, 1.526, 0.428),
-                 "density_lattice/line": (0.090, 0.838, 1.032, 0.699),
-                 "density_lattice/density": (0.036, 0.262, 1.201, 0.857)}
+                 "density_lattice/size": (0.142, 0.777, 1.552, 0.408),
+                 "density_lattice/line": (0.104, 0.910, 1.089, 0.678),
+                 "density_lattice/density": (0.054, 0.294, 1.050, 0.871)}
 """(L1 max over the core, over the whole layer, fitted k on Duan's B, fitted c_l,eq) with
 both coefficients calibrated to the core: within 0.3 in every regime over the core, where
 the whole layer's max is set by the slabs at the base and, on the line, at the surface
@@ -364,20 +364,29 @@ def test_the_species_figure_is_written(tmp_path):
     assert any(x == pytest.approx(fitted, rel=1e-12) for x in marked)
 
 
-def test_an_immovable_base_meets_a_heavy_grain_with_its_own_mass():
-    """``base_contact="immovable"``: against the base a grain's spring is k_n = m (pi^2 +
-    ln^2 e) / t_c^2 with the grain's own mass (closed form); with the reduced mass with a base
-    grain (the default) 10,000 kg/m^3 grains on 1.0-1.5 mm lattice grains at 2,500 meet a
-    spring 50 times softer and sink through the base (LIGGGHTS stopped on lost atoms)."""
+def test_an_immovable_base_meets_a_heavy_grain_as_a_wall():
+    """``base_contact="immovable"``: a grain hitting the base, which does not move, obeys
+    m x'' + m_red gamma_n x' + k_n x = 0 (LIGGGHTS damps with the reduced mass m_red of the
+    two atoms, the base grains being left out of the integration, not frozen): with the
+    tables' k_n and gamma_n its collision lasts t_c with restitution e, as against a wall
+    (closed form: t_c = pi / sqrt(k_n / m - (m_red gamma_n / m)^2 / 4), e = exp(-m_red
+    gamma_n t_c / (2 m))). With the reduced mass (the default) 10,000 kg/m^3 grains on 1.0-1.5
+    mm lattice grains at 2,500 met a spring 50 times softer and sank through the base
+    (LIGGGHTS stopped on lost atoms); grain-grain contacts are the same either way."""
     setup = _setup(densities=(2500.0, 10000.0), base_contact="immovable")
-    kn = contact_tables(setup)["kn"]
-    reduced = contact_tables(_setup(densities=(2500.0, 10000.0)))["kn"]
-    np.testing.assert_array_equal(kn[1:, 1:], reduced[1:, 1:])
-    k = (math.pi**2 + math.log(setup.restitution) ** 2) / setup.t_c**2
-    np.testing.assert_allclose(kn[0, 1:], setup.masses[1:] * k, rtol=1e-14)
-    np.testing.assert_allclose(kn[1:, 0], setup.masses[1:] * k, rtol=1e-14)
+    t = contact_tables(setup)
+    reduced = contact_tables(_setup(densities=(2500.0, 10000.0)))
+    for key in ("kn", "gamman"):
+        np.testing.assert_array_equal(t[key][1:, 1:], reduced[key][1:, 1:])
+        np.testing.assert_array_equal(t[key][1:, 0], t[key][0, 1:])
+    m = setup.masses
+    m_red = m[0] * m[1:] / (m[0] + m[1:])
+    damping = m_red * t["gamman"][0, 1:] / m[1:]
+    omega = np.sqrt(t["kn"][0, 1:] / m[1:] - damping**2 / 4)
+    np.testing.assert_allclose(np.pi / omega, setup.t_c, rtol=1e-12)
+    np.testing.assert_allclose(np.exp(-damping * setup.t_c / 2), setup.restitution, rtol=1e-12)
     # the default, the reduced mass with a base grain: 3 mm at 10,000 on a 3 mm base at 2,500
-    assert reduced[2, 0] / kn[2, 0] == pytest.approx(2500 / 12500, rel=1e-12)
+    assert reduced["kn"][2, 0] / t["kn"][2, 0] == pytest.approx(2500 / 12500, rel=1e-12)
 
 
 def test_base_contact_is_checked():

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from fipy_seg.base.paper import CONE, FIGURE1_HEAP
-from fipy_seg.geometries import cone, heap
+from fipy_seg.geometries import chute, cone, heap
 from fipy_seg.geometries.fed_layer import LayerTransient, _fipy_system
 from fipy_seg.physics.closures import ShearDiffusion, TabulatedB
 from fipy_seg.schemes.flowing_layer import LayerFluxes
@@ -145,8 +145,8 @@ def _switch(t):
 def test_the_two_engines_take_the_same_steps_through_a_feed_switch():
     """20 x 6 heap, 0.6 s with a composition switch at 0.5 s: the same accepted and
     rejected steps, the fields within 1e-8 (measured 7e-11: the stage tolerances, both 1e-10
-    here, every numpy stage solved to it, carried through the steps; 5.6e-9 with the numpy
-    stages at their default 1e-8),
+    here, every numpy stage solved to it, carried through the steps; 9.6e-9 with the numpy
+    stages at their default 1e-8, 4e-7 with the first stages settling, the default),
     the bed and the fed volume alike."""
     run = dict(**FIGURE1_HEAP, t_end=0.6, nx=20, nz=6, grading="uniform", breakpoints=(0.5,),
                output_every=0.3, progress=False)
@@ -204,6 +204,9 @@ def test_an_option_of_the_other_engine_is_an_error():
     for bad in (1.0, -0.1, math.nan):
         with pytest.raises(ValueError, match="settle must"):
             NumpyEngine(settle=bad)
+    with pytest.raises(TypeError, match="settle=0.0 applies to heaps and cones"):
+        chute.solve_periodic([1, 2], [0.5, 0.5], Gamma=10.0, cells=16, t_end=0.1,
+                             settle=0.0, progress=False)
 
 
 def test_an_engine_object_is_its_name_with_its_settings():
@@ -225,7 +228,6 @@ def test_both_engines_report_the_same_diagnostics_fields():
     has no such count (Newton iterations on FiPy, sweeps on numpy)."""
     from dataclasses import fields
 
-    from fipy_seg.geometries import chute
     from fipy_seg.stepping.trbdf2 import RunDiagnostics
 
     run = dict(Gamma=5.0, cells=16, t_end=0.05, progress=False)

@@ -386,7 +386,8 @@ def test_newton_stops_where_the_caller_says_the_solve_has_settled():
     """x^2 = 2 from x0 = 1 (closed form): asked after each step, a ``settled`` that holds
     from the first step on ends the solve at x1 = (x0 + 2 / x0) / 2 = 1.5 with its residual
     0.25 far above rtol; never asked at x0 (no step taken yet), and not asked once the
-    residual is within rtol (4 Newton steps without it, to 1.4142135623746899)."""
+    residual is within rtol (5 Newton steps without it: the fourth, 1.4142135623746899,
+    leaves 4.5e-12)."""
     asked = []
 
     def settled(x, r):

@@ -33,8 +33,11 @@ type n + 2 for the sidewalls when there are any):
   own mass). Against type 1 (the frozen base, the floor) ``base_contact`` chooses:
   ``"reduced"`` (default, what LIGGGHTS's own hooke law does with frozen grains, and the
   recorded runs) takes the reduced mass with a base grain, so the contact lasts longer than
-  t_c; ``"immovable"`` the grain's own mass, as for a wall (needed where heavy grains flow over
-  small base grains: with the reduced mass they sink through it).
+  t_c; ``"immovable"`` the grain's own mass for the spring and the damping (gamma_n raised
+  by m_i / m_eff, LIGGGHTS damping with the reduced mass of the two atoms), so that a grain
+  meets the base as a wall, with t_c and e (needed where heavy grains flow over small base
+  grains: with the reduced mass they sink through it). Type 1 is also the floor and ceiling,
+  which no flowing grain reaches through a base.
 * ``contact="hertz"``: Hertz with history from Young's modulus and Poisson's ratio
   (LIGGGHTS ``hertz``).
 
@@ -421,16 +424,21 @@ def contact_tables(setup: ChuteSetup) -> dict[str, NDArray]:
     # a wall (infinite mass) against a grain: the grain's own mass
     with np.errstate(invalid="ignore"):
         m_eff = np.where(np.isinf(a), b, np.where(np.isinf(b), a, a * b / (a + b)))
-    # "immovable": type 1 (the frozen base, the floor, the ceiling) does not move when a
-    # grain hits it, so the grain's own mass too; with the reduced mass a heavy grain on
-    # small base grains meets a spring softer by their mass ratio and sinks through the base
-    if setup.base_contact == "immovable":
-        m_eff[0, 1:] = m[1:]
-        m_eff[1:, 0] = m[1:]
     m_eff[~np.isfinite(m_eff)] = m[np.isfinite(m)].max()
     ln_e = math.log(setup.restitution)
+    gamma = np.full_like(m_eff, -2 * ln_e / setup.t_c)
+    if setup.base_contact == "immovable":
+        # type 1 (the frozen base) does not move when a grain hits it: the spring and the
+        # damping of the grain's own mass (with the reduced mass a heavy grain on small base
+        # grains meets a spring softer by their mass ratio and sinks through the base).
+        # LIGGGHTS still damps with gamma_n times the reduced mass of the two atoms, so
+        # gamma_n is raised by m / m_eff to damp with the grain's mass
+        classes = slice(1, setup.n + 1)             # not the sidewalls' type, if any
+        gamma[0, classes] *= m[classes] / m_eff[0, classes]
+        gamma[classes, 0] = gamma[0, classes]
+        m_eff[0, classes] = m[classes]
+        m_eff[classes, 0] = m[classes]
     kn = m_eff * (math.pi**2 + ln_e**2) / setup.t_c**2
-    gamma = np.full_like(kn, -2 * ln_e / setup.t_c)
     return {"kn": kn, "kt": 2.0 / 7.0 * kn, "gamman": gamma, "gammat": np.zeros_like(kn)}
 
 

@@ -560,6 +560,13 @@ def steady(problem: ChuteProblem, tol: float = 1e-10) -> ChuteResult:
                     grids=report.grids)
 
 
+
+def _no_settle(engine: Engine) -> None:
+    """Refuse a ``settle`` the chute would not use: its stages always go to ``tol``."""
+    if isinstance(engine, NumpyEngine) and engine.settle != NumpyEngine().settle:
+        raise TypeError(f"settle={engine.settle!r} applies to heaps and cones (their first "
+                        f"stages); the chute's stages are always solved to tol")
+
 def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
               engine: str | Engine = "numpy", settings: MarchSettings | None = None,
               trackers: Iterable[Tracker] = (), **options: Any) -> ChuteResult:
@@ -571,6 +578,7 @@ def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
     unit, name = ("u_s delta^2/D", "x_end") if marching else ("delta^2/D", "t_end")
     t_end, steady_tol = check_run_length(t_end, steady_tol, unit, name)
     engine, settings = run_settings(engine, settings, options)
+    _no_settle(engine)
     p, n = problem, problem.classes.n
     weight = p.weight()
     initial = np.repeat(p.classes.fractions[:, None], p.cells, axis=1)
@@ -677,6 +685,7 @@ def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
     p = ChuteProblem(diameters, fractions, **problem, constraint="flux")
     trackers = options.pop("trackers", ())
     engine, settings = run_settings(engine, settings, options)
+    _no_settle(engine)
     res = transient(p, x_end, steady_tol, engine, march_settings(settings, record=True),
                     trackers)
     # the limit on the march's own discretisation

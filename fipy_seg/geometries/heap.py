@@ -241,8 +241,9 @@ def solve_transient(diameters: ArrayLike,
     ``engine``: the stage solver of the adaptive TR-BDF2 steps, "numpy" (the default) or
     "fipy" (FiPy sweeps; the MPI route), or an engine object holding its settings
     (:class:`~fipy_seg.stepping.engines.NumpyEngine`,
-    :class:`~fipy_seg.stepping.engines.FipyEngine`); both take the same steps under the
-    same error control.
+    :class:`~fipy_seg.stepping.engines.FipyEngine`); both march under the same error
+    control, and take the same steps with every numpy stage solved to its tolerance
+    (``settle=0``).
 
     The result carries ``.bed`` (:class:`~fipy_seg.results.result.Bed`): the layers laid
     down, one per output interval, and ``diagnostics`` the fed and deposited volumes per

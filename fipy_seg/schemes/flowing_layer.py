@@ -968,8 +968,8 @@ class LayerScheme:
         stage moves in the step's error estimate (dt times the change of R, which the last
         stage carries; a bound on the distance alone let runs to t = 1e300 stall at steps
         of 1e6 s). The first implicit stage of a TR-BDF2 step may stop there: the last stage
-        takes the first's R at its state, so the step conserves each class as the exact
-        method does. Measured on a 20-bin heap whose feed switches (60 s): after the first
+        takes the first's R at its state, so each class keeps its balance as with exact
+        stages. Measured on a 20-bin heap whose feed switches (60 s): after the first
         Newton step 79 % of its first stages lay within 0.01 of their solution (RMS in these
         units; their largest cell error, median 0.16 of its tolerance); 57 % of them
         stopped there (104 of 184), the step sizes unchanged.

@@ -60,7 +60,7 @@ class NumpyEngine:
         residual r, as e = r / (sigma V), is within ``settle`` times the time tolerances:
         sqrt(mean((e / (atol + rtol |c|))^2)) <= settle
         (:meth:`~fipy_seg.schemes.flowing_layer.LayerScheme.settled_stage`); 0: every stage
-        to ``tol``. The chute's stages always go to ``tol``.
+        to ``tol``. The chute's stages always go to ``tol`` (it refuses any other value).
     """
 
     tol: float | None = None

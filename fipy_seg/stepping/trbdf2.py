@@ -25,8 +25,8 @@ A step whose stages do not converge, whose error is too large, or that leaves a
 concentration below -1e-12 is rejected and retried shorter. The run is steady when
 max |dy/dt| = max |R(y) / M| < ``steady_tol``: a bound on the distance from steady state
 through the residual, not one step's change. R is read from the last stage's equation
-(R3 = rhs3 - sigma M Y3), so a run to steady state on the numpy engine has
-its stages also solved to a residual below a tenth of ``steady_tol`` times M (the system is
+(R3 = rhs3 - sigma M Y3), so a run to steady state on the numpy engine has its last
+stages also solved to a residual below a tenth of ``steady_tol`` times M (the system is
 built with :func:`fipy_seg.stepping.settings.resolved_rate`; FiPy's sweeps stop on their
 estimated distance to the stage, ``sweep_tol``, instead).
 
@@ -45,15 +45,17 @@ Stages that settle. A system with ``settled_stage`` (the numpy engine's heaps an
 stop a step's first implicit stage short of its residual tolerance, once its residual r, as
 r / (sigma M), is within ``settle`` (0.01) of the time tolerances in the error's own measure
 (:meth:`fipy_seg.schemes.flowing_layer.LayerScheme.settled_stage`). The last stage then takes
-the first's R at the state Y2 itself, so the step conserves each class as the exact method
-does (the bed's stage quadrature reads the outflow at Y2 too); the error estimate reads f2
+the first's R at the state Y2 itself, so each class keeps its balance to round-off and the
+last stage's tolerance, as with exact stages (the bed's stage quadrature reads the outflow at
+Y2 too); the error estimate reads f2
 from the stage equation, as f3, so that a stage stopped short by d moves it by about
 sigma d dt = d / d_coef and never by dt J d (which at steps of 1e6 s kept runs from growing
 their steps). The last stage is always solved to its tolerance: its state is the step's
 result, and R at a state off its stage equation enters the next step's estimate dt times.
 On a 20-bin heap through a feed switch (60 s) 104 of 184 first stages stopped after one
-Newton step: 739 -> 635 Newton steps, the same 181 steps, the deposit 6e-8 from the exact
-stages'; 11-22 % less wall time measured one after the other in one process.
+Newton step: 739 (the exact stages) -> 635 Newton steps, the same 181 steps, the deposit
+6e-8 from the exact stages'; 11-22 % less wall time measured one after the other in one
+process.
 
 Feed events. The error estimate sees the feed only through the state, so a feed that is
 off during a step and on inside the next could be stepped over, and a jump inside a step is
