@@ -560,12 +560,12 @@ def steady(problem: ChuteProblem, tol: float = 1e-10) -> ChuteResult:
                     grids=report.grids)
 
 
-
 def _no_settle(engine: Engine) -> None:
     """Refuse a ``settle`` the chute would not use: its stages always go to ``tol``."""
     if isinstance(engine, NumpyEngine) and engine.settle != NumpyEngine().settle:
         raise TypeError(f"settle={engine.settle!r} applies to heaps and cones (their first "
                         f"stages); the chute's stages are always solved to tol")
+
 
 def transient(problem: ChuteProblem, t_end: Any = None, steady_tol: Any = 1e-9,
               engine: str | Engine = "numpy", settings: MarchSettings | None = None,
@@ -684,8 +684,8 @@ def solve_marching(diameters: ArrayLike | SizeClasses, fractions: ArrayLike | No
     _fixed_constraint(problem, "solve_marching", "flux")
     p = ChuteProblem(diameters, fractions, **problem, constraint="flux")
     trackers = options.pop("trackers", ())
+    # transient() refuses a settle the chute does not use
     engine, settings = run_settings(engine, settings, options)
-    _no_settle(engine)
     res = transient(p, x_end, steady_tol, engine, march_settings(settings, record=True),
                     trackers)
     # the limit on the march's own discretisation

@@ -647,11 +647,8 @@ class LayerTransient:
     def settled_stage(self, sigma: float, rhs: NDArray, guess: NDArray, t: float
                       ) -> tuple[NDArray, NDArray]:
         """(y, R(y, t)) of a stage that may stop within ``tolerances`` of its solution; the
-        exact stage and its R without them."""
+        exact stage and its stage equation's R without them."""
         p = self.problem
-        if self.tolerances is None:
-            y = self.stage(sigma, rhs, guess, t)
-            return y, rhs - sigma * self.mass * y
         return self._scheme(p.rate(t)).settled_stage(p.feed(t), sigma, rhs, guess,
                                                      self.tolerances, self.report, self.rate)
 

@@ -166,7 +166,7 @@ def _extrapolate(columns, x, i, points):
 def _weighted_rms(e, c, atol, rtol):
     """sqrt(mean((e / (atol + rtol |c|))^2)) over every entry of e and c (same shape)."""
     total = 0.0
-    for k, (x, y) in enumerate(zip(e.flat, c.flat)):
+    for x, y in zip(e.flat, c.flat):
         q = x / (atol + rtol * abs(y))
         total += q * q
     return np.sqrt(total / e.size)
@@ -951,14 +951,15 @@ class LayerScheme:
         classes (:class:`_KrylovColumns`), to the relative residual
         :func:`gmres_tolerance` asks (inexact Newton: half the GMRES iterations of a fixed
         1e-8, for the same Newton steps)."""
-        return self._stage(feed, sigma, rhs, guess, report, rate, None)[0]
+        return self.settled_stage(feed, sigma, rhs, guess, None, report, rate)[0]
 
     def settled_stage(self, feed: NDArray, sigma: float, rhs: NDArray, guess: NDArray,
-                      tolerances: tuple[float, float], report: MarchReport | None = None,
-                      rate: float = 0.0) -> tuple[NDArray, NDArray]:
-        """(c, R(c)): :meth:`stage`, or once a Newton step leaves the residual r within
-        ``tolerances`` (atol, rtol) in the measure below, c then, with its own R (not the
-        stage equation's rhs - sigma V c).
+                      tolerances: tuple[float, float] | None,
+                      report: MarchReport | None = None, rate: float = 0.0
+                      ) -> tuple[NDArray, NDArray]:
+        """(c, R(c)): :meth:`stage` with the stage equation's R, rhs - sigma V c (always with
+        ``tolerances`` None), or once a Newton step leaves the residual r within
+        ``tolerances`` (atol, rtol) in the measure below, c then, with its own R.
 
         The measure is that of the step's error, sqrt(mean((e / (atol + rtol |c|))^2)) <= 1,
         of e = r / (sigma V) (the engine asks a fraction ``settle`` of the run's time
@@ -974,12 +975,6 @@ class LayerScheme:
         units; their largest cell error, median 0.16 of its tolerance); 57 % of them
         stopped there (104 of 184), the step sizes unchanged.
         """
-        return self._stage(feed, sigma, rhs, guess, report, rate, tolerances)
-
-    def _stage(self, feed: NDArray, sigma: float, rhs: NDArray, guess: NDArray,
-               report: MarchReport | None, rate: float,
-               tolerances: tuple[float, float] | None) -> tuple[NDArray, NDArray]:
-        """(c, R(c)) of :meth:`stage` (``tolerances`` None) or :meth:`settled_stage`."""
         report = report if report is not None else MarchReport()
         scale = self.scale + sigma * self.volume
         scale = rate_scale(scale, self.volume, rate, self.rtol)

@@ -47,10 +47,11 @@ r / (sigma M), is within ``settle`` (0.01) of the time tolerances in the error's
 (:meth:`fipy_seg.schemes.flowing_layer.LayerScheme.settled_stage`). The last stage then takes
 the first's R at the state Y2 itself, so each class keeps its balance to round-off and the
 last stage's tolerance, as with exact stages (the bed's stage quadrature reads the outflow at
-Y2 too); the error estimate reads f2
-from the stage equation, as f3, so that a stage stopped short by d moves it by about
-sigma d dt = d / d_coef and never by dt J d (which at steps of 1e6 s kept runs from growing
-their steps). The last stage is always solved to its tolerance: its state is the step's
+Y2 too); the error estimate reads f2 from the stage equation, as f3, so that a stage stopped
+short by d moves it by about sigma d dt = d / d_coef rather than dt J d. Where dt J is large
+the stage's own test keeps it from stopping: r / (sigma M) bounds dt r / M, what its R
+carries into the last stage (a bound on its distance alone let runs to t = 1e300 stall at
+steps of 1e6 s). The last stage is always solved to its tolerance: its state is the step's
 result, and R at a state off its stage equation enters the next step's estimate dt times.
 On a 20-bin heap through a feed switch (60 s) 104 of 184 first stages stopped after one
 Newton step: 739 (the exact stages) -> 635 Newton steps, the same 181 steps, the deposit
@@ -582,8 +583,7 @@ def _step(system: TransientSystem, y: NDArray, R1: NDArray, t: float, dt: float,
     R3 = rhs3 - sigma * mass * y3
     # the error estimate reads R2 from the stage equation, as R3: a stage that stopped short
     # by d has R(Y2) off its equation's value by about J d, which dt times would reach the
-    # estimate (a run to t = 1e300, steps of 1e11 s, stopped growing), where the equation's
-    # value is off by sigma M d only
+    # estimate, where the equation's value is off by sigma M d only
     f2, f3 = (sigma * mass * y2 - rhs2) / mass, -R3 / mass
     lte = 2 * K_LTE * dt * (-f1 / GAMMA + f2 / (GAMMA * (1 - GAMMA)) - f3 / (1 - GAMMA))
     scale = settings.atol + settings.rtol * np.maximum(np.abs(y), np.abs(y3))
