@@ -9,7 +9,7 @@ from fipy_seg import bin_distribution, distribution, s_matrix
 from fipy_seg.base import paper
 from fipy_seg.geometries.chute import solve_steady
 from fipy_seg.physics.kinematics import chute_profile
-from fipy_seg.schemes.chute_cells import BorderedSteps
+from fipy_seg.schemes.chute_cells import BorderedSteps, KrylovZeroFluxSystem
 
 # docs/model.md (reference values): tridisperse a = 1, 2, 3, equal fractions, mass constraint,
 # Gamma = 10; an independent reference (two other solvers agree to 5 digits).
@@ -326,13 +326,14 @@ def test_bordered_steps_solve_the_plain_newton_system(coupled, atol):
 
 def test_krylov_path_equals_direct_for_two_classes_and_converges_at_second_order():
     """method="krylov" shares one fitted weight per face: for two classes that is exactly the
-    pair weight, so both methods solve the same equations (measured 3.3e-16 apart). For 20
+    pair weight, so both methods solve the same equations, each to the Newton tolerance
+    (scaled residual 1e-10; measured 1.7e-11 apart, the Krylov steps inexact). For 20
     classes, against the same scheme on 800 cells (not independent): L1 errors 6.2e-3,
     1.6e-3, 3.8e-4 at 50, 100, 200 cells, order 2.01; there the direct path (pair weights,
     another second-order scheme) is 2.7e-4 from it, below 2 x 3.8e-4 + 1e-3 = 1.8e-3."""
     d = solve_steady([1.0, 2.0], [0.3, 0.7], Gamma=100.0, cells=80)
     k = solve_steady([1.0, 2.0], [0.3, 0.7], Gamma=100.0, cells=80, method="krylov")
-    np.testing.assert_allclose(k.phi, d.phi, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(k.phi, d.phi, rtol=0, atol=1e-10)
     c = bin_distribution(distribution("lognormal", sigma=0.3), 20, 0.5, 2.0)
     ref = solve_steady(c, None, Gamma=175.0, cells=800, method="krylov").phi
     cells = [50, 100, 200]
@@ -347,6 +348,35 @@ def test_krylov_path_equals_direct_for_two_classes_and_converges_at_second_order
     direct = solve_steady(c, None, Gamma=175.0, cells=200).phi
     assert np.abs(solve_steady(c, None, Gamma=175.0, cells=200, method="krylov").phi
                   - direct).sum(axis=0).max() < 2 * errors[-1] + 1e-3
+
+
+def test_krylov_steps_keep_each_class_mass_and_the_sum_exact():
+    """The inexact Krylov step's correction (``_exact_sum``), against the step's equations
+    written out (independent): summed over the classes the face rows are
+    -D_f/h (s_above - s_below) = -sum_i r_f,i, and each class's constraint row is
+    h sum_k u_k step_i,k = -r_con,i. For a random step and residual the corrected step meets
+    both to round-off (measured 2.9e-14 against face sums up to 5, 3.9e-16) with a correction
+    of the form phi_i,k (alpha_i + e_k) (third singular value 6e-16 of the largest
+    entry), and a step that meets them already is unchanged (7.2e-16)."""
+    rng = np.random.default_rng(3)
+    n, cells = 6, 30
+    system = KrylovZeroFluxSystem(np.linspace(1.0, 2.0, n), 0.26, np.full(n, 1.0 / n), 50.0,
+                                  lambda z: np.ones_like(z), np.ones_like, cells,
+                                  diffusivity=lambda z: 1.0 + 0.5 * z)
+    phi = rng.uniform(0.1, 1.0, (n, cells))
+    phi /= phi.sum(axis=0)
+    step, res = rng.normal(size=(n, cells)), rng.normal(size=n * cells)
+    out = system._exact_sum(phi, step, res)
+    h, conductance = system.h, system.face_diffusivity / system.h
+    faces = res[: n * (cells - 1)].reshape(cells - 1, n).sum(axis=1)
+    total = out.sum(axis=0)
+    np.testing.assert_allclose(-conductance * np.diff(total), -faces, rtol=0, atol=3e-13)
+    np.testing.assert_allclose(h * (out @ system.weights), -res[n * (cells - 1):], rtol=0,
+                               atol=4e-15)
+    # the correction lies in the span phi_i,k (alpha_i + e_k): rank 2 once divided by phi
+    ratio = (out - step) / phi
+    assert np.linalg.svd(ratio - ratio.mean(), compute_uv=False)[2] < 1e-14 * np.abs(ratio).max()
+    np.testing.assert_allclose(system._exact_sum(phi, out, res), out, rtol=0, atol=1e-14)
 
 
 def test_krylov_needs_the_default_law():

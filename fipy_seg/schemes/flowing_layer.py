@@ -72,7 +72,7 @@ from numba import njit
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
-from fipy_seg.linalg.newton import ConvergenceError, gmres, newton, rate_scale
+from fipy_seg.linalg.newton import ConvergenceError, gmres, gmres_tolerance, newton, rate_scale
 from fipy_seg.linalg.tridiagonal import TridiagonalChain, Tridiagonals
 from fipy_seg.schemes.pairflux import (
     ConcentrationPairFlux,
@@ -91,13 +91,6 @@ streamwise diffusion has converged."""
 
 STREAMWISE_SWEEPS = 200
 """Most marches the steady state with streamwise diffusion may take."""
-
-GMRES_FLOOR = 1e-10
-"""The most accurate GMRES solve a Krylov Newton step asks for."""
-
-GMRES_NONLINEAR = 10.0
-"""Far from the solution a Krylov Newton step's GMRES is asked for a relative residual of
-this many times the scaled residual (:func:`gmres_tolerance`)."""
 
 GUESS_COLUMNS = 5
 """A steady column's Newton solve starts from the polynomial through this many upstream
@@ -192,26 +185,6 @@ def _sum_error(c):
             return error
         worst = max(worst, error)
     return worst
-
-
-def gmres_tolerance(error: float, tol: float) -> float:
-    """Relative residual asked of the GMRES solve of a Krylov Newton step (inexact Newton),
-    from the current scaled residual ``error`` and Newton's tolerance ``tol``.
-
-    Far from the solution the step's linearisation error, about C error^2, outweighs any
-    linear residual below C error: on the transients' stages C is 25-35 (a stage predicted
-    to 1.5e-4 lands at 8e-7 after one step, whatever GMRES is asked), so the step asks
-    :data:`GMRES_NONLINEAR` (10) times ``error``. Near the solution a linear residual of
-    ``0.1 tol / error`` (relative) is enough to land below ``tol``. The larger of the two,
-    kept in [:data:`GMRES_FLOOR`, 1e-2]: asking ``error`` instead took 45 % fewer GMRES
-    iterations than a fixed 1e-8 for 3 % more Newton steps (the figure-1 heap, 50 bins);
-    10 ``error`` instead of ``error`` took 9-11 % fewer again on the transients (a 20-bin
-    heap whose feed switches, 4 s: 1328 -> 1203, Newton steps 417 -> 420, 16.4 -> 14.9 s; a
-    50-bin cone, 0.2 s: 485 -> 433) and as many on the steady march; 30 ``error`` took more
-    Newton steps for fewer GMRES iterations and no less time.
-    """
-    return float(np.clip(max(GMRES_NONLINEAR * error, 0.1 * tol / max(error, 1e-300)),
-                         GMRES_FLOOR, 1e-2))
 
 
 @dataclass
