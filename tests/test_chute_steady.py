@@ -379,6 +379,31 @@ def test_krylov_steps_keep_each_class_mass_and_the_sum_exact():
     np.testing.assert_allclose(system._exact_sum(phi, out, res), out, rtol=0, atol=1e-14)
 
 
+def test_the_coarsest_grids_guess_keeps_the_last_fixed_point_iterate_that_has_a_next():
+    """``_fixed_point_guess``: up to FIXED_POINT_GUESS iterations of the frozen-coefficient
+    fixed point, stopping where one has no next iterate. At Gamma 200 on the 19-cell grid
+    of 50 classes the first iterate exists and the second does not (a cell ratio turns
+    negative): the guess is the first iterate, to the bit; at Gamma 10 on 16 cells of three
+    classes all five exist and the guess is the fifth."""
+    from fipy_seg.schemes.chute_cells import FIXED_POINT_GUESS, _fixed_point_guess
+
+    c = bin_distribution(distribution("lognormal", sigma=0.3), 50, 0.5, 2.0)
+    cases = ((19, 200.0, c.diameters, c.fractions, 1),
+             (16, 10.0, np.array([1.0, 1.5, 2.0]), np.array([0.2, 0.3, 0.5]), 5))
+    for n_cells, gamma, d, f, expected in cases:
+        system = KrylovZeroFluxSystem(d, 0.26, f, gamma, lambda z: np.ones_like(z),
+                                      np.ones_like, n_cells)
+        mixed = np.repeat(f[:, None], n_cells, axis=1)
+        iterates = [mixed]
+        while len(iterates) <= FIXED_POINT_GUESS:
+            following = system.fixed_point(iterates[-1])
+            if following is None:
+                break
+            iterates.append(following)
+        assert len(iterates) - 1 == expected
+        np.testing.assert_array_equal(_fixed_point_guess(system, mixed), iterates[-1])
+
+
 def test_krylov_needs_the_default_law():
     from fipy_seg import TabulatedLaw
 

@@ -185,17 +185,15 @@ def fixed_point_chute(classes: Any, gamma: float, cells: int) -> tuple[np.ndarra
     on the direct solver's discretisation (:class:`~fipy_seg.schemes.chute_cells.ZeroFluxSystem`,
     exponentially fitted pair fluxes), from well mixed.
 
-    Each iteration freezes the pair-flux coefficients at the last iterate, J_i = A_L,i
-    phi_i,k + A_U,i phi_i,k+1 on the face above cell k; zero net flux with diffusion d/h then
-    fixes each class's ratio between neighbouring cells, phi_i,k+1 / phi_i,k = (A_L,i + d/h)
-    / (d/h - A_U,i), and the mass constraint its level: every class solved exactly for
-    frozen coefficients, O(n^2 cells) per iteration, no linear system. Each class is scaled
-    on its own, so an iterate's classes need not sum to 1 in a cell; where the layer's
-    Peclet number is large they overshoot, a ratio turns non-positive and the iteration has
-    no next iterate (measured: 10 classes at Gamma >= 300). It is a reference for moderate
-    Peclet numbers (the ``chute target`` row's Gamma 200). Returns (phi (n, cells),
-    iterations); ConvergenceError where a ratio is not positive and finite or after
-    :data:`FIXED_POINT_ITERATIONS`."""
+    Each iteration (:meth:`~fipy_seg.schemes.chute_cells.ZeroFluxSystem.fixed_point`)
+    freezes the pair-flux coefficients at the last iterate and solves every class exactly
+    for them, O(n^2 cells) per iteration, no linear system; where the layer's Peclet number
+    is large a cell ratio turns non-positive and the iteration has no next iterate
+    (measured: 10 classes at Gamma >= 300). The steady solver starts its coarsest grid from
+    at most five of these iterations; the reference iterates to the solution on the finest.
+    It is a reference for moderate Peclet numbers (the ``chute target`` row's Gamma 200).
+    Returns (phi (n, cells), iterations); ConvergenceError where a ratio is not positive
+    and finite or after :data:`FIXED_POINT_ITERATIONS`."""
     from fipy_seg.geometries.chute import ChuteProblem
     from fipy_seg.linalg.newton import ConvergenceError
     from fipy_seg.schemes.chute_cells import ZeroFluxSystem
@@ -204,20 +202,14 @@ def fixed_point_chute(classes: Any, gamma: float, cells: int) -> tuple[np.ndarra
                            method="direct")
     system = ZeroFluxSystem(problem.s, problem.classes.fractions, problem.Gamma,
                             problem.shear, np.ones_like, cells)
-    conductance = system.face_diffusivity / system.h
     phi = np.repeat(problem.classes.fractions[:, None], cells, axis=1)
     for iteration in range(1, FIXED_POINT_ITERATIONS + 1):
-        a_lower, a_upper = system.flux.coefficients(phi[:, :-1], phi[:, 1:])
-        ratio = (a_lower + conductance) / (conductance - a_upper)
-        if not np.all(np.isfinite(ratio) & (ratio > 0)):
+        following = system.fixed_point(phi)
+        if following is None:
             raise ConvergenceError(f"the reference fixed-point iteration has no next iterate "
                                    f"at iteration {iteration} (a cell ratio is not positive: "
                                    f"Gamma {gamma:g} is too strong for it, {cells} cells)")
-        log_ratio = np.log(ratio)
-        log_phi = np.concatenate([np.zeros((phi.shape[0], 1)), np.cumsum(log_ratio, axis=1)],
-                                 axis=1)
-        shape = np.exp(log_phi - log_phi.max(axis=1, keepdims=True))
-        phi = shape * (system.targets / (system.h * (shape @ system.weights)))[:, None]
+        phi = following
         if np.max(np.abs(system.residual(phi)) / system.scale(phi)) < FIXED_POINT_TOL:
             return phi, iteration
     raise ConvergenceError(f"the reference fixed-point iteration did not converge in "

@@ -47,6 +47,7 @@ from numpy.typing import NDArray
 
 from fipy_seg.linalg.newton import ConvergenceError, gmres, gmres_tolerance, newton, rate_scale
 from fipy_seg.linalg.sparse import SparsePattern, block_tridiagonal
+from fipy_seg.linalg.tridiagonal import Tridiagonals
 from fipy_seg.schemes.pairflux import ConcentrationLaw, SharedWeightLogFlux, pair_flux, s_bound
 
 __all__ = ["ConvergenceError", "NewtonReport", "BorderedSteps", "ZeroFluxSystem",
@@ -120,11 +121,19 @@ class BorderedSteps:
     def __init__(self, n: int, cells: int, mass: NDArray, coupled: bool) -> None:
         self.n, self.cells, self.coupled = n, cells, coupled
         faces = cells - 1
-        # unknowns cell by cell: dphi_i,k at 2 n k + i, m_i,k at 2 n k + n + i; the running
-        # mass rows share the indices of dphi, the face rows (and, in the last cell, the
-        # constraint rows) those of m
-        phi = np.arange(cells)[:, None] * 2 * n + np.arange(n)[None, :]
-        run = phi + n
+        # the running mass rows share the indices of dphi, the face rows (and, in the last
+        # cell, the constraint rows) those of m. Coupled, unknowns cell by cell (dphi_i,k at
+        # 2 n k + i, m_i,k at 2 n k + n + i): the band is the blocks'. Uncoupled, class by
+        # class (dphi_i,k at 2 (cells i + k), m_i,k next to it): n separate systems of
+        # bandwidth 2, where cell by cell the band was 2n wide all the same (SuperLU's
+        # factorisation was 42 % of the 50-class chute's solve)
+        if coupled:
+            phi = np.arange(cells)[:, None] * 2 * n + np.arange(n)[None, :]
+            run = phi + n
+        else:
+            phi = 2 * (np.arange(n)[None, :] * cells + np.arange(cells)[:, None])
+            run = phi + 1
+        self._phi, self._run = phi.ravel(), run.ravel()
         if coupled:
             rows = np.broadcast_to(run[:-1, :, None], (faces, n, n)).ravel()
             below = np.broadcast_to(phi[:-1, None, :], (faces, n, n)).ravel()
@@ -144,15 +153,23 @@ class BorderedSteps:
         n)). Returns its solve: a right-hand side with the face rows face by face, then the n
         constraint rows, to the change of phi cell by cell (the ordering of the residual and
         of the unknowns of :meth:`ZeroFluxSystem.residual`)."""
-        lu = spla.splu(self.pattern.matrix(np.concatenate([lower.ravel(), upper.ravel(),
-                                                           self._fixed])),
-                       permc_spec="NATURAL")
-        n, cells = self.n, self.cells
+        matrix = self.pattern.matrix(np.concatenate([lower.ravel(), upper.ravel(),
+                                                     self._fixed]))
+        if self.coupled:
+            solve_all = spla.splu(matrix, permc_spec="NATURAL").solve
+        else:
+            # class by class the matrix is tridiagonal: LAPACK's dgttrf, the partial pivoting
+            # SuperLU did in natural order, without its per-column cost (1.8 ms a factor)
+            lu = Tridiagonals(*(matrix.diagonal(k)[:, None] for k in (-1, 0, 1)))
+
+            def solve_all(full: NDArray) -> NDArray:
+                return lu.solve(full[:, None])[:, 0]
+        size, phi, run = 2 * self.n * self.cells, self._phi, self._run
 
         def solve(rhs: NDArray) -> NDArray:
-            full = np.zeros((cells, 2, n))
-            full[:, 1] = rhs.reshape(cells, n)
-            return lu.solve(full.ravel()).reshape(cells, 2, n)[:, 0].ravel()
+            full = np.zeros(size)
+            full[run] = rhs
+            return solve_all(full)[phi]
         return solve
 
 
@@ -253,6 +270,26 @@ class ZeroFluxSystem:
         whatever the Newton tolerance ``tol``)."""
         d_lower, d_upper = self.face_jacobian(phi)
         return self.steps.factor(np.moveaxis(d_lower, 2, 0), np.moveaxis(d_upper, 2, 0))(-res)
+
+    def fixed_point(self, phi: NDArray) -> NDArray | None:
+        """One iteration of the frozen-coefficient fixed point from phi (n, cells), or None
+        where it has no next iterate.
+
+        The pair-flux coefficients frozen at phi, J_i = A_L,i phi_i,k + A_U,i phi_i,k+1 on
+        the face above cell k, zero net flux with the conductance D_f/h fixes each class's
+        ratio between neighbouring cells, phi_i,k+1 / phi_i,k = (A_L,i + D_f/h) / (D_f/h -
+        A_U,i), and the mass constraint its level: every class solved exactly for frozen
+        coefficients, no linear system. Each class is scaled on its own, so the classes need
+        not sum to 1 in a cell; where the cells' Peclet numbers are large they overshoot and
+        a ratio turns non-positive: None then."""
+        a_lower, a_upper = self.flux.coefficients(phi[:, :-1], phi[:, 1:])
+        ratio = (a_lower + self._conductance) / (self._conductance - a_upper)
+        if not np.all(np.isfinite(ratio) & (ratio > 0)):
+            return None
+        log_phi = np.concatenate([np.zeros((self.n, 1)), np.cumsum(np.log(ratio), axis=1)],
+                                 axis=1)
+        shape = np.exp(log_phi - log_phi.max(axis=1, keepdims=True))
+        return shape * (self.targets / (self.h * (shape @ self.weights)))[:, None]
 
     def scale(self, phi: NDArray) -> NDArray:
         """Size of the terms of each equation (faces cell-major, then the constraints): the
@@ -358,11 +395,13 @@ def solve_zero_flux(s: NDArray | ConcentrationLaw, fractions: NDArray, gamma: fl
 
     while True:
         mixed = [(0.0, np.repeat(fractions[:, None], levels[0], axis=1))]
+        first = system(level_gamma(levels[0]), levels[0])
         try:
             # plain steps from well mixed: extrapolating through the well-mixed state was no
             # faster (measured on finest grids of 64-400 cells at Gamma = 5000 and 1e4)
             history, total_iter, solves, res = _continuation(
-                system, levels[0], mixed, level_gamma(levels[0]), tol, max_iter, False)
+                system, levels[0], mixed, level_gamma(levels[0]), tol, max_iter, False,
+                first=_fixed_point_guess(first, mixed[0][1]))
             break
         except ConvergenceError:
             # the coarsest grid can be too coarse for the sharpest sublayers (cell Peclet
@@ -379,14 +418,34 @@ def solve_zero_flux(s: NDArray | ConcentrationLaw, fractions: NDArray, gamma: fl
                                         len(levels))
 
 
+FIXED_POINT_GUESS = 5
+"""The coarsest grid's first Newton solve starts from up to this many iterations of the
+frozen-coefficient fixed point (:meth:`ZeroFluxSystem.fixed_point`) from well mixed,
+stopping at the first that has no next iterate. On the coarsest grids of the moderate
+Peclet numbers one iteration is what there is (the next has none), and from it Newton took
+6-8 steps where from well mixed it took 11-15 (10, 20 and 50 classes at Gamma 175-200)."""
+
+
+def _fixed_point_guess(system: ZeroFluxSystem, phi: NDArray) -> NDArray:
+    """phi after up to :data:`FIXED_POINT_GUESS` fixed-point iterations of ``system``."""
+    for _ in range(FIXED_POINT_GUESS):
+        following = system.fixed_point(phi)
+        if following is None:
+            break
+        phi = following
+    return phi
+
+
 def _continuation(system: Callable[[float, int], ZeroFluxSystem], cells: int,
                   history: list[_State], gamma: float, tol: float, max_iter: int,
-                  extrapolate: bool) -> tuple[list[_State], int, int, float]:
+                  extrapolate: bool, first: NDArray | None = None
+                  ) -> tuple[list[_State], int, int, float]:
     """Continuation in Gamma to ``gamma`` on ``cells`` cells from the converged states
     ``history`` (increasing Gamma, on this grid or coarser ones, the first well mixed).
 
-    Each try starts from :func:`_start`: first at the target, then, after a failure, half the
-    step from the newest state's Gamma, doubling it again after each success. Where even a
+    Each try starts from :func:`_start` (the first from ``first`` instead, if given): first
+    at the target, then, after a failure, half the step from the newest state's Gamma,
+    doubling it again after each success. Where even a
     step of ``gamma``/1e4 fails from a state of a coarser grid, that state is dropped and the
     continuation goes on from the one before it (a prolonged coarse solution can be too far
     from this grid's; the well-mixed state is the last resort); from a state of this grid
@@ -398,9 +457,10 @@ def _continuation(system: Callable[[float, int], ZeroFluxSystem], cells: int,
     step = gamma - history[-1][0]
     while history[-1][0] < gamma or history[-1][1].shape[1] != cells:
         g_try = min(gamma, history[-1][0] + step)
+        start = _start(history, g_try, cells, extrapolate) if first is None else first
+        first = None
         try:
-            phi, it, res = system(g_try, cells).newton(_start(history, g_try, cells, extrapolate),
-                                                       tol, max_iter)
+            phi, it, res = system(g_try, cells).newton(start, tol, max_iter)
         except ConvergenceError:
             if step > gamma * 1e-4:
                 step *= 0.5
