@@ -621,19 +621,17 @@ class ChuteCells:
         main = sigma * self.mass.copy()
         main[:, :-1] += lower
         main[:, 1:] -= upper
-        up = np.zeros((n, cells))
-        up[:, :-1] = upper
-        lo = np.zeros((n, cells))
-        lo[:, :-1] = -lower
-        pre = sp.diags([lo.ravel()[:-1], main.ravel(), up.ravel()[:-1]], [-1, 0, 1],
-                       shape=(n * cells, n * cells), format="csc")
-        lu = spla.splu(pre)
+        # every class's own tridiagonal operator, all factorised by one LAPACK call
+        classes = Tridiagonals(-lower[..., None], main[..., None], upper[..., None])
 
         def matvec(v: NDArray) -> NDArray:
             d = v.reshape(n, cells)
             return (sigma * self.mass * d + self._divergence(change(d))).ravel()
 
-        step, _ = gmres(matvec, lu.solve, -r.ravel(), 1e-8)
+        def precondition(v: NDArray) -> NDArray:
+            return classes.solve(v.reshape(n, cells, 1)).ravel()
+
+        step, _ = gmres(matvec, precondition, -r.ravel(), 1e-8)
         return step.reshape(n, cells)
 
     def stage(self, sigma: float, rhs: NDArray, guess: NDArray, t: float = 0.0) -> NDArray:
