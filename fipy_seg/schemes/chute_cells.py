@@ -120,31 +120,24 @@ class BorderedSteps:
 
     def __init__(self, n: int, cells: int, mass: NDArray, coupled: bool) -> None:
         self.n, self.cells, self.coupled = n, cells, coupled
+        self.mass = np.asarray(mass, float)
+        if not coupled:
+            return
         faces = cells - 1
-        # the running mass rows share the indices of dphi, the face rows (and, in the last
-        # cell, the constraint rows) those of m. Coupled, unknowns cell by cell (dphi_i,k at
-        # 2 n k + i, m_i,k at 2 n k + n + i): the band is the blocks'. Uncoupled, class by
-        # class (dphi_i,k at 2 (cells i + k), m_i,k next to it): n separate systems of
-        # bandwidth 2, where cell by cell the band was 2n wide all the same (SuperLU's
-        # factorisation was 42 % of the 50-class chute's solve)
-        if coupled:
-            phi = np.arange(cells)[:, None] * 2 * n + np.arange(n)[None, :]
-            run = phi + n
-        else:
-            phi = 2 * (np.arange(n)[None, :] * cells + np.arange(cells)[:, None])
-            run = phi + 1
+        # unknowns cell by cell: dphi_i,k at 2 n k + i, m_i,k at 2 n k + n + i; the running
+        # mass rows share the indices of dphi, the face rows (and, in the last cell, the
+        # constraint rows) those of m
+        phi = np.arange(cells)[:, None] * 2 * n + np.arange(n)[None, :]
+        run = phi + n
         self._phi, self._run = phi.ravel(), run.ravel()
-        if coupled:
-            rows = np.broadcast_to(run[:-1, :, None], (faces, n, n)).ravel()
-            below = np.broadcast_to(phi[:-1, None, :], (faces, n, n)).ravel()
-            above = np.broadcast_to(phi[1:, None, :], (faces, n, n)).ravel()
-        else:
-            rows, below, above = run[:-1].ravel(), phi[:-1].ravel(), phi[1:].ravel()
+        rows = np.broadcast_to(run[:-1, :, None], (faces, n, n)).ravel()
+        below = np.broadcast_to(phi[:-1, None, :], (faces, n, n)).ravel()
+        above = np.broadcast_to(phi[1:, None, :], (faces, n, n)).ravel()
         self.pattern = SparsePattern(
             np.concatenate([rows, rows, phi.ravel(), phi.ravel(), phi[1:].ravel(), run[-1]]),
             np.concatenate([below, above, phi.ravel(), run.ravel(), run[:-1].ravel(), run[-1]]),
             2 * n * cells)
-        self._fixed = np.concatenate([np.repeat(-np.asarray(mass, float), n), np.ones(n * cells),
+        self._fixed = np.concatenate([np.repeat(-self.mass, n), np.ones(n * cells),
                                       -np.ones(n * faces), np.ones(n)])
 
     def factor(self, lower: NDArray, upper: NDArray) -> Callable[[NDArray], NDArray]:
@@ -153,23 +146,42 @@ class BorderedSteps:
         n)). Returns its solve: a right-hand side with the face rows face by face, then the n
         constraint rows, to the change of phi cell by cell (the ordering of the residual and
         of the unknowns of :meth:`ZeroFluxSystem.residual`)."""
-        matrix = self.pattern.matrix(np.concatenate([lower.ravel(), upper.ravel(),
-                                                     self._fixed]))
-        if self.coupled:
-            solve_all = spla.splu(matrix, permc_spec="NATURAL").solve
-        else:
-            # class by class the matrix is tridiagonal: LAPACK's dgttrf, the partial pivoting
-            # SuperLU did in natural order, without its per-column cost (1.8 ms a factor)
-            lu = Tridiagonals(*(matrix.diagonal(k)[:, None] for k in (-1, 0, 1)))
-
-            def solve_all(full: NDArray) -> NDArray:
-                return lu.solve(full[:, None])[:, 0]
+        if not self.coupled:
+            return self._class_factor(lower, upper)
+        lu = spla.splu(self.pattern.matrix(np.concatenate([lower.ravel(), upper.ravel(),
+                                                           self._fixed])),
+                       permc_spec="NATURAL")
         size, phi, run = 2 * self.n * self.cells, self._phi, self._run
 
         def solve(rhs: NDArray) -> NDArray:
             full = np.zeros(size)
             full[run] = rhs
-            return solve_all(full)[phi]
+            return lu.solve(full)[phi]
+        return solve
+
+    def _class_factor(self, lower: NDArray, upper: NDArray) -> Callable[[NDArray], NDArray]:
+        """:meth:`factor` of the uncoupled system, class by class: with each class's unknowns
+        in the order dphi_0, m_0, dphi_1, m_1, ..., its running-mass row of cell k (-h u_k
+        dphi_k + m_k - m_k-1) at 2k, its face row k (lower_k dphi_k + upper_k dphi_k+1) at
+        2k + 1 and its constraint row (m_N-1) last, every class's system is tridiagonal, and
+        the n of them are one LAPACK ``dgttrf`` with its partial pivoting (the face rows have
+        no diagonal). Cell by cell, as the coupled system is ordered, its band was 2n wide:
+        SuperLU took 1.8 ms a factorisation of the 50-class chute's (42 % of its solve)."""
+        n, cells = self.n, self.cells
+        main = np.zeros((n, 2 * cells))
+        main[:, 0::2] = -self.mass
+        main[:, -1] = 1.0
+        below, above = np.zeros((2, n, 2 * cells - 1))
+        below[:, 1::2] = -1.0                       # m_k-1 in the running-mass rows
+        below[:, 0:-1:2] = lower.T                  # dphi_k in face row k
+        above[:, 0::2] = 1.0                        # m_k in the running-mass rows
+        above[:, 1::2] = upper.T                    # dphi_k+1 in face row k
+        lu = Tridiagonals(below[..., None], main[..., None], above[..., None])
+
+        def solve(rhs: NDArray) -> NDArray:
+            full = np.zeros((n, 2 * cells, 1))
+            full[:, 1::2, 0] = rhs.reshape(cells, n).T
+            return lu.solve(full)[:, 0::2, 0].T.ravel()
         return solve
 
 
