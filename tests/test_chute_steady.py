@@ -287,7 +287,7 @@ def test_strong_segregation_converges_at_second_order():
 def test_a_coarse_grid_at_strong_segregation_falls_back_to_continuation():
     """10 classes at Gamma = 5000 on 100 cells (cell Peclet number 9, asked for): the 50-cell
     solution does not converge on 100 cells, so the continuation drops it and climbs in Gamma
-    from the 25-cell one (measured: one state dropped, 15 extra Gamma steps). It ends on the
+    from the 25-cell one (measured: one state dropped, 12 extra Gamma steps). It ends on the
     scheme's solution: residual below the tolerance, the mass constraint (measured 2.8e-17),
     sum 1 (2.2e-16), bounds."""
     c = figure3_bins(10)
@@ -351,57 +351,92 @@ def test_krylov_path_equals_direct_for_two_classes_and_converges_at_second_order
 
 
 def test_krylov_steps_keep_each_class_mass_and_the_sum_exact():
-    """The inexact Krylov step's correction (``_exact_sum``), against the step's equations
-    written out (independent): summed over the classes the face rows are
-    -D_f/h (s_above - s_below) = -sum_i r_f,i, and each class's constraint row is
-    h sum_k u_k step_i,k = -r_con,i. For a random step and residual the corrected step meets
-    both to round-off (measured 2.9e-14 against face sums up to 5, 3.9e-16) with a correction
-    of the form phi_i,k (alpha_i + e_k) (third singular value 6e-16 of the largest
-    entry), and a step that meets them already is unchanged (7.2e-16)."""
+    """The inexact Krylov step's correction (``_exact_sum``), against the step's linear
+    system itself (the Jacobian-vector product of ``linearization`` and the constraint
+    rows): for a random step and residual at a random phi, the corrected step's face rows
+    summed over the classes and its constraint rows are those of an exact solve, J step =
+    -res, to round-off (measured 2.9e-14 against face sums up to 5, and 3.3e-16); the
+    correction has the form phi_i,k (alpha_i + e_k) (third singular value 6e-16 of the
+    largest entry); a step that meets them already is unchanged (7.2e-16). A class absent
+    from every cell gets a zero step (exactly) and the others their exact constraints
+    (2.2e-16) and face sums (4.1e-14)."""
     rng = np.random.default_rng(3)
     n, cells = 6, 30
     system = KrylovZeroFluxSystem(np.linspace(1.0, 2.0, n), 0.26, np.full(n, 1.0 / n), 50.0,
                                   lambda z: np.ones_like(z), np.ones_like, cells,
                                   diffusivity=lambda z: 1.0 + 0.5 * z)
+    mass = system.h * system.weights
+
+    def rows(phi, step):
+        """J step: (face rows summed over the classes, constraint rows)."""
+        change = system.linearization(phi)[0](step)
+        return change.sum(axis=0), step @ mass
+
     phi = rng.uniform(0.1, 1.0, (n, cells))
     phi /= phi.sum(axis=0)
     step, res = rng.normal(size=(n, cells)), rng.normal(size=n * cells)
     out = system._exact_sum(phi, step, res)
-    h, conductance = system.h, system.face_diffusivity / system.h
-    faces = res[: n * (cells - 1)].reshape(cells - 1, n).sum(axis=1)
-    total = out.sum(axis=0)
-    np.testing.assert_allclose(-conductance * np.diff(total), -faces, rtol=0, atol=3e-13)
-    np.testing.assert_allclose(h * (out @ system.weights), -res[n * (cells - 1):], rtol=0,
-                               atol=4e-15)
-    # the correction lies in the span phi_i,k (alpha_i + e_k): rank 2 once divided by phi
+    faces, constraints = rows(phi, out)
+    np.testing.assert_allclose(faces, -res[: n * (cells - 1)].reshape(cells - 1, n).sum(axis=1),
+                               rtol=0, atol=3e-13)
+    np.testing.assert_allclose(constraints, -res[n * (cells - 1):], rtol=0, atol=3e-15)
     ratio = (out - step) / phi
     assert np.linalg.svd(ratio - ratio.mean(), compute_uv=False)[2] < 1e-14 * np.abs(ratio).max()
     np.testing.assert_allclose(system._exact_sum(phi, out, res), out, rtol=0, atol=1e-14)
+    # class 2 absent everywhere: its own equations are homogeneous, its exact step 0
+    phi[2] = 0.0
+    phi /= phi.sum(axis=0)
+    res[n * (cells - 1) + 2] = 0.0
+    res[2: n * (cells - 1): n] = 0.0
+    out = system._exact_sum(phi, step, res)
+    assert not np.any(out[2])
+    faces, constraints = rows(phi, out)
+    np.testing.assert_allclose(faces, -res[: n * (cells - 1)].reshape(cells - 1, n).sum(axis=1),
+                               rtol=0, atol=4e-13)
+    np.testing.assert_allclose(constraints, -res[n * (cells - 1):], rtol=0, atol=3e-15)
 
 
-def test_the_coarsest_grids_guess_keeps_the_last_fixed_point_iterate_that_has_a_next():
-    """``_fixed_point_guess``: up to FIXED_POINT_GUESS iterations of the frozen-coefficient
-    fixed point, stopping where one has no next iterate. At Gamma 200 on the 19-cell grid
-    of 50 classes the first iterate exists and the second does not (a cell ratio turns
-    negative): the guess is the first iterate, to the bit; at Gamma 10 on 16 cells of three
-    classes all five exist and the guess is the fifth."""
-    from fipy_seg.schemes.chute_cells import FIXED_POINT_GUESS, _fixed_point_guess
+def test_krylov_solves_a_mixture_with_an_absent_class():
+    """A class of fraction 0 (allowed) stays absent, and the Krylov path solves the others
+    as the direct path does (three classes: one weight per face is the pair weight of the
+    one pair left, measured 1.4e-12 apart; the invariants to round-off, 2.2e-16)."""
+    f = np.array([0.3, 0.0, 0.7])
+    k = solve_steady(np.linspace(1.0, 2.0, 3), f, Gamma=50.0, cells=60, method="krylov")
+    d = solve_steady(np.linspace(1.0, 2.0, 3), f, Gamma=50.0, cells=60, method="direct")
+    np.testing.assert_allclose(k.phi, d.phi, rtol=0, atol=1e-11)
+    assert k.phi[1].max() < 1e-300
+    np.testing.assert_allclose(k.phi.sum(axis=0), 1.0, rtol=0, atol=2e-15)
+    np.testing.assert_allclose(k.phi.mean(axis=1), f, rtol=0, atol=2e-15)
+
+
+def test_the_coarsest_grid_starts_from_the_fixed_point():
+    """solve_zero_flux's first Newton solve, on the coarsest grid, starts from the
+    frozen-coefficient fixed point's iterates from well mixed, stopping at the first that has
+    no next one (``_fixed_point_guess``). Recorded at the solves themselves: at Gamma 200 on
+    the 19-cell grid of 50 classes the first iterate exists and the second does not, so the
+    start is ``fixed_point`` of the well-mixed state, to the bit; the finer grids start from
+    prolonged solutions."""
+    from fipy_seg.schemes import chute_cells
 
     c = bin_distribution(distribution("lognormal", sigma=0.3), 50, 0.5, 2.0)
-    cases = ((19, 200.0, c.diameters, c.fractions, 1),
-             (16, 10.0, np.array([1.0, 1.5, 2.0]), np.array([0.2, 0.3, 0.5]), 5))
-    for n_cells, gamma, d, f, expected in cases:
-        system = KrylovZeroFluxSystem(d, 0.26, f, gamma, lambda z: np.ones_like(z),
-                                      np.ones_like, n_cells)
-        mixed = np.repeat(f[:, None], n_cells, axis=1)
-        iterates = [mixed]
-        while len(iterates) <= FIXED_POINT_GUESS:
-            following = system.fixed_point(iterates[-1])
-            if following is None:
-                break
-            iterates.append(following)
-        assert len(iterates) - 1 == expected
-        np.testing.assert_array_equal(_fixed_point_guess(system, mixed), iterates[-1])
+    starts = []
+    newton = chute_cells.ZeroFluxSystem.newton
+
+    def recording(self, phi0, tol, max_iter):
+        starts.append((self, np.array(phi0)))
+        return newton(self, phi0, tol, max_iter)
+
+    chute_cells.ZeroFluxSystem.newton = recording
+    try:
+        solve_steady(c, None, Gamma=200.0, method="krylov")
+    finally:
+        chute_cells.ZeroFluxSystem.newton = newton
+    system, first = starts[0]
+    mixed = np.repeat(c.fractions[:, None], system.cells, axis=1)
+    once = system.fixed_point(mixed)
+    assert system.cells == 19 and system.fixed_point(once) is None
+    np.testing.assert_array_equal(first, once)
+    assert [s.cells for s, _ in starts[1:]] == [38, 76, 152]
 
 
 def test_krylov_needs_the_default_law():

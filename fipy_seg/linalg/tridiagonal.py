@@ -50,7 +50,12 @@ class Tridiagonals:
         self._factors = lapack.dgttrf(dl, self._flat(main), du)
         info = self._factors[-1]
         if info != 0:
-            raise ConvergenceError(f"a tridiagonal operator is singular (LAPACK info {info})")
+            # info - 1 is the zero pivot's flat index, groups first (:meth:`_flat`)
+            shape = (main.shape[-1],) + main.shape[:-1]
+            group, *where = (int(i) for i in np.unravel_index(info - 1, shape))
+            raise ConvergenceError(f"a tridiagonal operator is singular (zero pivot at "
+                                   f"{tuple(where)} of group {group}, the systems' "
+                                   f"(leading..., row) of shape {main.shape[:-1]})")
 
     @staticmethod
     def _flat(a: NDArray) -> NDArray:

@@ -106,6 +106,8 @@ class BorderedSteps:
     class (m_i,k - m_i,k-1 = h u_k dphi_i,k), the constraint row holds m_i,N alone and
     every row couples neighbouring cells only: the system is banded (2n - 1 diagonals on either
     side) and its LU in natural order keeps the band (1.7 M entries and 0.14 s there).
+    Uncoupled, each class's system is tridiagonal once its unknowns are ordered dphi_0, m_0,
+    dphi_1, m_1, ... (:meth:`_class_factor`).
 
     Parameters
     ----------
@@ -176,7 +178,12 @@ class BorderedSteps:
         below[:, 0:-1:2] = lower.T                  # dphi_k in face row k
         above[:, 0::2] = 1.0                        # m_k in the running-mass rows
         above[:, 1::2] = upper.T                    # dphi_k+1 in face row k
-        lu = Tridiagonals(below[..., None], main[..., None], above[..., None])
+        try:
+            lu = Tridiagonals(below[..., None], main[..., None], above[..., None])
+        except ConvergenceError as error:
+            raise ConvergenceError(f"the classes' Newton systems on {cells} cells (class, "
+                                   f"row 2k for cell k's running mass, 2k + 1 for its face "
+                                   f"or the constraint): {error}") from error
 
         def solve(rhs: NDArray) -> NDArray:
             full = np.zeros((n, 2 * cells, 1))
@@ -407,13 +414,13 @@ def solve_zero_flux(s: NDArray | ConcentrationLaw, fractions: NDArray, gamma: fl
 
     while True:
         mixed = [(0.0, np.repeat(fractions[:, None], levels[0], axis=1))]
-        first = system(level_gamma(levels[0]), levels[0])
+        coarsest = system(level_gamma(levels[0]), levels[0])
         try:
             # plain steps from well mixed: extrapolating through the well-mixed state was no
             # faster (measured on finest grids of 64-400 cells at Gamma = 5000 and 1e4)
             history, total_iter, solves, res = _continuation(
                 system, levels[0], mixed, level_gamma(levels[0]), tol, max_iter, False,
-                first=_fixed_point_guess(first, mixed[0][1]))
+                first=_fixed_point_guess(coarsest, mixed[0][1]))
             break
         except ConvergenceError:
             # the coarsest grid can be too coarse for the sharpest sublayers (cell Peclet
@@ -495,12 +502,12 @@ class KrylovZeroFluxSystem(ZeroFluxSystem):
     The flux is :class:`fipy_seg.schemes.pairflux.SharedWeightLogFlux` (O(n N) per evaluation); each
     Newton step is solved by GMRES with Jacobian-vector products of the same cost, preconditioned
     by the exact Jacobian of every class with the other classes frozen (one bidiagonal system
-    with a constraint row per class, all factorised together in the banded form of
-    :class:`BorderedSteps`), to the relative residual
+    with a constraint row per class; with the running masses of :class:`BorderedSteps`, one
+    tridiagonal system per class), to the relative residual
     :func:`~fipy_seg.linalg.newton.gmres_tolerance` asks (inexact Newton, as the layers'
-    steps: on the 50-class chute at Gamma 200, 25 Newton steps and 147 GMRES iterations
-    against 21 and 377 with a fixed 1e-10, the wall time 0.109 -> 0.086 s), each step's
-    classes' masses and sum then made exact (:meth:`_exact_sum`). Cost per Newton step is
+    steps; on the 50-class chute at Gamma 200 it took 25 Newton steps and 147 GMRES
+    iterations where a fixed 1e-10 took 21 and 377), each step's classes' masses and sum
+    then made exact (:meth:`_exact_sum`). Cost per Newton step is
     O(n N) times the GMRES iterations, against O(n^3 N) for the dense-block LU.
 
     Parameters as for :class:`ZeroFluxSystem`, with ``diameters`` and ``B`` of the law
@@ -546,19 +553,28 @@ class KrylovZeroFluxSystem(ZeroFluxSystem):
         leave -D_f/h (s_above - s_below) = -sum_i r_f,i, which with the summed constraint
         rows fixes the sum s of the step in every cell. The correction phi_i,k (alpha_i +
         e_k) then meets s in every cell and each class's constraint row h sum_k u_k
-        step_i,k = -r_con,i: e eliminated, alpha solves an n x n system, singular along
-        alpha = 1, e = -1 (no correction), whose gauge sum(alpha) = 0 is added to it."""
+        step_i,k = -r_con,i: e eliminated, alpha solves an n x n system (a graph Laplacian
+        over the classes, singular along alpha = 1, e = -1, no correction), whose gauge
+        sum(alpha) = 0 is added to it. A class absent from every cell has only its own
+        homogeneous equations: its step is 0, and it is left out of the system. Where D
+        vanishes on a face the sum is not fixed across it: the step is returned as it is."""
+        if not np.all(self._conductance > 0):
+            return step
         n, cells = self.n, self.cells
+        mass = self.h * self.weights
+        present = phi @ mass > 0
+        step = np.where(present[:, None], step, 0.0)
         faces = res[: n * (cells - 1)].reshape(cells - 1, n).sum(axis=1)
         rise = np.concatenate([[0.0], np.cumsum(faces / self._conductance)])
-        weights = self.h * self.weights
         masses = -res[n * (cells - 1):]
-        s = rise + (masses.sum() - weights @ rise) / weights.sum()
-        t, m = s - step.sum(axis=0), masses - step @ weights
+        s = rise + (masses.sum() - mass @ rise) / mass.sum()
+        t, m = s - step.sum(axis=0), (masses - step @ mass)[present]
         total = phi.sum(axis=0)
-        shared = (phi * (weights / total)) @ phi.T
-        alpha = np.linalg.solve(np.diag(phi @ weights) - shared + 1.0 / n,
-                                m - phi @ (weights * t / total))
+        on = phi[present]
+        laplacian = np.diag(on @ mass) - (on * (mass / total)) @ on.T
+        alpha = np.zeros(n)
+        alpha[present] = np.linalg.solve(laplacian + 1.0 / on.shape[0],
+                                         m - on @ (mass * t / total))
         return step + phi * (alpha[:, None] + (t - alpha @ phi) / total)
 
 
