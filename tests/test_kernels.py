@@ -115,6 +115,26 @@ def test_chain_factors_are_lapacks_and_a_zero_pivot_is_named():
         TridiagonalChain(lower, singular, upper)
 
 
+def test_stacked_tridiagonals_name_their_first_zero_pivot():
+    """Tridiagonals stacks its systems group by group into one LAPACK dgttrf: a singular
+    system is refused naming its zero pivot by (leading..., row) and group, the first in
+    the stacked order (group 1's class 1 from row 2 on comes after group 0's, which is
+    regular, and before group 1's class 2, singular everywhere). The chute's class-by-class
+    Newton systems say what their rows are."""
+    from fipy_seg.schemes.chute_cells import BorderedSteps
+
+    lower, main, upper = _systems((3, 4, 2), 5, False)
+    singular = main.copy()
+    lower[1, 1:, 1] = upper[1, 1:, 1] = singular[1, 2:, 1] = 0.0
+    lower[2, :, 1] = upper[2, :, 1] = singular[2, :, 1] = 0.0
+    with pytest.raises(ConvergenceError, match=r"zero pivot at \(1, 2\) of group 1"):
+        Tridiagonals(lower, singular, upper)
+    # face rows with no coefficients: the running-mass rows alone cannot be solved
+    with pytest.raises(ConvergenceError, match=r"classes' Newton systems on 3 cells \(class, "
+                                               r"row 2k .*zero pivot at \(0, "):
+        BorderedSteps(2, 3, np.ones(3), False).factor(np.zeros((2, 2)), np.zeros((2, 2)))
+
+
 def _random_band(size: int, bands: int):
     """A random band matrix (``bands`` sub- and superdiagonals) in LAPACK's band storage,
     its dgbtrf factors and pivots, and the generator that made it; its pivoting interchanges
