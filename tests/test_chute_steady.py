@@ -359,7 +359,8 @@ def test_krylov_steps_keep_each_class_mass_and_the_sum_exact():
     correction has the form phi_i,k (alpha_i + e_k) (third singular value 6e-16 of the
     largest entry); a step that meets them already is unchanged (7.2e-16). A class absent
     from every cell gets a zero step (exactly) and the others their exact constraints
-    (2.2e-16) and face sums (4.1e-14)."""
+    (2.2e-16) and face sums (4.1e-14). Where D vanishes on a face the step is returned as it
+    is."""
     rng = np.random.default_rng(3)
     n, cells = 6, 30
     system = KrylovZeroFluxSystem(np.linspace(1.0, 2.0, n), 0.26, np.full(n, 1.0 / n), 50.0,
@@ -394,6 +395,12 @@ def test_krylov_steps_keep_each_class_mass_and_the_sum_exact():
     np.testing.assert_allclose(faces, -res[: n * (cells - 1)].reshape(cells - 1, n).sum(axis=1),
                                rtol=0, atol=4e-13)
     np.testing.assert_allclose(constraints, -res[n * (cells - 1):], rtol=0, atol=3e-15)
+    # no diffusion on the lower half's faces: the sum is not fixed across them, and the
+    # step is left as it is
+    dry = KrylovZeroFluxSystem(np.linspace(1.0, 2.0, n), 0.26, np.full(n, 1.0 / n), 50.0,
+                               lambda z: np.ones_like(z), np.ones_like, cells,
+                               diffusivity=lambda z: np.maximum(z + 0.5, 0.0))
+    assert np.array_equal(dry._exact_sum(phi, step, res), step)
 
 
 def test_krylov_solves_a_mixture_with_an_absent_class():
