@@ -398,7 +398,7 @@ def test_newton_gives_up_when_no_step_lowers_the_residual():
         return np.abs(x) + 1.0
 
     with pytest.raises(ConvergenceError, match="stalled"):
-        newton(residual, lambda x, r: np.ones_like(x), np.zeros(3), 1.0, 1e-10, 40, "test")
+        newton(residual, lambda x, r, err: np.ones_like(x), np.zeros(3), 1.0, 1e-10, 40, "test")
     assert len(calls) == 12
 
 
@@ -417,7 +417,7 @@ def test_newton_stops_where_the_caller_says_the_solve_has_settled():
     def residual(x):
         return x**2 - 2.0
 
-    def step(x, r):
+    def step(x, r, err):
         return -r / (2 * x)
 
     x, it, err = newton(residual, step, np.ones(1), 1.0, 1e-12, 40, "test", settled=settled)

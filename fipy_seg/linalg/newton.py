@@ -72,14 +72,17 @@ def _scaled_norms(r, scale):
     return big, big * np.sqrt(total)
 
 
-def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDArray], NDArray],
+def newton(residual: Callable[[NDArray], NDArray],
+           step: Callable[[NDArray, NDArray, float], NDArray],
            x0: NDArray, scale: NDArray | Callable[[NDArray], NDArray], rtol: float,
            max_iter: int, what: str, also: Callable[[NDArray], bool] | None = None,
            settled: Callable[[NDArray, NDArray], bool] | None = None
            ) -> tuple[NDArray, int, float]:
     """Damped Newton from ``x0``; returns (x, Newton steps, max |F / scale|).
 
-    ``step(x, F(x))`` returns the Newton update; ``scale`` is an array or a function of x;
+    ``step(x, F(x), err)`` returns the Newton update, err the max |F / scale| at x just
+    measured (an inexact step's tolerance follows it: :func:`gmres_tolerance`); ``scale``
+    is an array or a function of x;
     ``what`` names the system in the error; ``also(x)``, if given, must hold too for
     convergence (a constraint the residual hardly sees), unless the residual is below
     ``rtol`` and no step lowers it further. ``settled(x, F(x))``, if given, is asked after
@@ -96,7 +99,7 @@ def newton(residual: Callable[[NDArray], NDArray], step: Callable[[NDArray, NDAr
             return x, it, err
         if it == max_iter or not np.isfinite(err):
             break
-        dx = step(x, r)
+        dx = step(x, r, err)
         lam = 1.0
         while True:
             trial = np.maximum(x + lam * dx, 0.1 * x)

@@ -284,9 +284,9 @@ class ZeroFluxSystem:
         r_con = self.h * (phi @ self.weights) - self.targets
         return np.concatenate([self.face_flux(phi).T.ravel(), r_con])
 
-    def linear_step(self, phi: NDArray, res: NDArray, tol: float) -> NDArray:
+    def linear_step(self, phi: NDArray, res: NDArray, error: float, tol: float) -> NDArray:
         """The Newton step: solve J step = -res (banded LU, :class:`BorderedSteps`; exact,
-        whatever the Newton tolerance ``tol``)."""
+        whatever the scaled residual ``error`` and the Newton tolerance ``tol``)."""
         d_lower, d_upper = self.face_jacobian(phi)
         return self.steps.factor(np.moveaxis(d_lower, 2, 0), np.moveaxis(d_upper, 2, 0))(-res)
 
@@ -327,8 +327,8 @@ class ZeroFluxSystem:
         def residual(x: NDArray) -> NDArray:
             return self.residual(x.reshape(shape).T)
 
-        def step(x: NDArray, r: NDArray) -> NDArray:
-            return self.linear_step(x.reshape(shape).T, r, tol)
+        def step(x: NDArray, r: NDArray, error: float) -> NDArray:
+            return self.linear_step(x.reshape(shape).T, r, error, tol)
 
         x, it, err = newton(residual, step, phi0.T.ravel(),
                             lambda x: self.scale(x.reshape(shape).T), tol, max_iter,
@@ -527,7 +527,7 @@ class KrylovZeroFluxSystem(ZeroFluxSystem):
         return SharedWeightLogFlux(self._diameters, self._B, self.face_shear,
                                    np.full(self.cells - 1, self.h), self.face_diffusivity)
 
-    def linear_step(self, phi: NDArray, res: NDArray, tol: float) -> NDArray:
+    def linear_step(self, phi: NDArray, res: NDArray, error: float, tol: float) -> NDArray:
         n, cells, h = self.n, self.cells, self.h
         change, lower, upper = self.linearization(phi)
         precondition = self.steps.factor(lower.T, upper.T)
@@ -537,7 +537,6 @@ class KrylovZeroFluxSystem(ZeroFluxSystem):
             return np.concatenate([change(dphi).T.ravel(),
                                    h * (dphi @ self.weights)])
 
-        error = float(np.max(np.abs(res) / self.scale(phi)))
         step, its = gmres(matvec, precondition, -res, gmres_tolerance(error, tol))
         self.gmres_iterations += its
         return self._exact_sum(phi, step.reshape(cells, n).T, res).T.ravel()
@@ -667,7 +666,7 @@ class ChuteCells:
         def residual(phi: NDArray) -> NDArray:
             return self.residual(phi) + sigma * self.mass * phi - rhs
 
-        def step(phi: NDArray, r: NDArray) -> NDArray:
+        def step(phi: NDArray, r: NDArray, _: float) -> NDArray:
             if self.krylov:
                 return self._krylov_step(phi, r, sigma)
             jac = self._jacobian(phi, sigma)

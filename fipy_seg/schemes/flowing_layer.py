@@ -841,12 +841,12 @@ class LayerScheme:
                     r = r + self.kx[:, i] * (c - ahead)
             return r
 
-        def step(c: NDArray, r: NDArray) -> NDArray:
+        def step(c: NDArray, r: NDArray, error: float) -> NDArray:
             products = _reuse(last, c) or self._products(c[..., None], up, cols, flux)
             if self.method == "direct":
                 lub, piv = self._column_factors(products, cols, 0.0, flux)
                 return self._band.solve(lub[0], piv[0], -r)
-            eta = gmres_tolerance(float(np.abs(r / scale).max()), self.rtol)
+            eta = gmres_tolerance(error, self.rtol)
             system = _KrylovColumns(self, products, cols, 0.0, coupled=False)
             x, its = system.solve(-r[..., None], eta)
             report.gmres_iterations += its
@@ -957,14 +957,13 @@ class LayerScheme:
             last[:] = [(c, self._products(c, self.upstream(c), slice(None), self.flux))]
             return self._layer_residual(last[0][1], feed, sigma, rhs)
 
-        def step(c: NDArray, r: NDArray) -> NDArray:
+        def step(c: NDArray, r: NDArray, error: float) -> NDArray:
             products = (_reuse(last, c)
                         or self._products(c, self.upstream(c), slice(None), self.flux))
             if self.method == "direct":
                 return self._forward_substitution(products, r, sigma)
             system = _KrylovColumns(self, products, slice(None), sigma, coupled=True)
-            x, its = system.solve(-r, gmres_tolerance(float(np.abs(r / scale).max()),
-                                                      self.rtol))
+            x, its = system.solve(-r, gmres_tolerance(error, self.rtol))
             report.gmres_iterations += its
             return x
 
